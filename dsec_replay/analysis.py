@@ -267,8 +267,21 @@ def _recorded_peak(
     return float(np.nanmax(force[in_contact])), events
 
 
-def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
-    """Run the whole pipeline on one recording (no files written)."""
+@dataclass(frozen=True)
+class LoadedRun:
+    """A recording read into its run table, with the robot model, primitives and body model."""
+
+    recording: Any
+    run_table: RunTable
+    model: RobotModel
+    model_source: str
+    primitives: list[Primitive]
+    primitives_source: str
+    body_model: Any
+
+
+def load_run(path: Path, options: AnalyzeOptions) -> LoadedRun:
+    """Read a recording and resolve the robot model and collision primitives (no physics yet)."""
     for c in options.controllers:
         if c not in CONTROLLERS:
             msg = f"unknown controller {c!r}; use fi, bec or dsec"
@@ -277,7 +290,14 @@ def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
     rt = build_run_table(recording, load_profile(options.profile), urdf_override=options.urdf)
     model, model_source = _model(rt, options)
     primitives, prim_source = resolve_primitives(model.link_names, model.urdf_text, None)
-    body_model = load_body_model()
+    return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model())
+
+
+def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
+    """Run the whole pipeline on one recording (no files written)."""
+    run = load_run(path, options)
+    recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
+    primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
     frame = rt.frame
     humans = _humans(frame, rt, options, body_model)
     if not humans:
