@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         batch_inputs = _inputs(scenario, range(args.batch), cap if scenario == "guidance" else None)
         for controller in CONTROLLERS:
             config = SimConfig(controller=controller, law=law)
-            sim = Simulator(model, prims, config, region_table(body, law))
+            sim = Simulator(model, prims, config, region_table(body, law, model.total_mass_kg))
             wall_1, single = _timed(sim, batch_inputs[:1], args.repeat)
             wall_n, many = _timed(sim, batch_inputs, args.repeat)
             sim_1 = _simulated_s(single[0], config.dt_s)

@@ -1,25 +1,38 @@
 """Measured counterparts of the paper's Tables II and III, with the ablation and a sensitivity sweep.
 
-Runs, with the documented default parameters and seed 0:
+Runs, with the derived default parameters (``dsec_replay/physics/params.py``: E_min = (f F_T)^2/(2k)
+with f = 0.5, E_max = 1/2 M v_top^2, lambda per region from the tracking error, E_BEC = 1/2 M v_red^2)
+and seed 0:
 
 * the 4 collision scenarios (``COLLISION_SCENARIOS``), 30 trials each, under fixed impedance
   (``fi``), BEC (``bec``), DSEC-Aware (``dsec``) and the ablation ``bec-distance`` (BEC whose
   total-energy bound is DSEC's distance-dependent bound of the most critical pair,
   ``LawParams(bec_bound="distance")``);
 * the guidance task under fi, bec, bec-distance and dsec (completion time, s);
-* DSEC-Aware on ee_hand and platform_foot for ``contact_force_fraction`` f in (0.4, 0.7, 1.0)
-  (f scales E_min = (f F_QS)^2 / (2 k), J).
+* DSEC-Aware on the ``--sens-scenarios`` (default: all 4 collision scenarios) for
+  ``contact_force_fraction`` f in ``SENS_FRACTIONS`` = (0.05, 0.1, 0.15, 0.25, 0.5), f a fraction of
+  the region's transient limit F_T (E_min = (f F_T)^2 / (2 k), J). The default f = 0.5 reuses the
+  first ``--sens-trials`` trials of the main DSEC runs (a trial's result does not depend on its
+  batch). For each scenario, the improvement (BEC - DSEC)/BEC, with the BEC mean of the main table,
+  is interpolated linearly in f to give the f that reproduces the paper's 58 % (Table III, 58.04 %)
+  and the paper's own Table II value of that row, or "not reached in the range".
 
-Jobs are (scenario, variant) pairs spread over a ProcessPoolExecutor with 2 workers. The result is
-a Markdown document printed to stdout and, with ``--out PATH``, written to PATH.
+The Markdown header lists the derived parameter values: E_max and E_BEC from
+``LawParams().resolve(M)``, and ``LawParams.derivation(region)`` of every body region the
+scenarios contain (read from the scenario data).
 
-Usage: ``python bench/table2_sim.py [--trials 30] [--guidance-trials 30] [--sens-trials 10] [--out FILE]``.
+Jobs are (scenario, variant[, f]) batches spread over a ProcessPoolExecutor with 2 workers. The
+result is a Markdown document printed to stdout and, with ``--out PATH``, written to PATH.
+
+Usage: ``python bench/table2_sim.py [--trials 30] [--guidance-trials 30] [--sens-trials 10]
+[--sens-scenarios ee_hand,platform_foot] [--out FILE]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import itertools
 import math
 import sys
 import time
@@ -33,10 +46,10 @@ import numpy as np
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import load_body_model
-from dsec_replay.physics.params import LawParams
+from dsec_replay.physics.params import DEFAULT_CONTACT_FORCE_FRACTION, LawParams
 from dsec_replay.sim.evaluate import TrialSummary, summarize
 from dsec_replay.sim.runner import TrialRun, run_trials
-from dsec_replay.sim.scenarios import COLLISION_SCENARIOS
+from dsec_replay.sim.scenarios import COLLISION_SCENARIOS, load_scenarios
 
 #: variant name -> (controller, LawParams changes)
 VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
@@ -47,8 +60,11 @@ VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
 }
 COLLISION_VARIANTS = ("fi", "bec", "bec-distance", "dsec")
 GUIDANCE_VARIANTS = ("fi", "bec", "bec-distance", "dsec")
-SENS_SCENARIOS = ("ee_hand", "platform_foot")
-SENS_FRACTIONS = (0.4, 0.7, 1.0)
+SENS_SCENARIOS = COLLISION_SCENARIOS
+#: f in E_min = (f F_T)^2 / (2k), a fraction of the transient limit F_T (f = 0.5: the impact at the bound is F_QS).
+SENS_FRACTIONS = (0.05, 0.1, 0.15, 0.25, 0.5)
+#: The paper's overall DSEC-over-BEC improvement (%), Table III / abstract: 58.04 %.
+PAPER_GAIN_PCT = 58.0
 
 #: Paper, Table II: peak impact force (N), mean and std, FI / BEC / DSEC, and DSEC's improvement over BEC (%).
 PAPER_TABLE2: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float], float]] = {
@@ -142,14 +158,89 @@ def _gain(bec: float, dsec: float) -> str:
     return f"{100.0 * (bec - dsec) / bec:.1f}"
 
 
+def _scenario_regions(scenarios: Sequence[str]) -> dict[str, list[str]]:
+    """ISO region id -> the scenarios (of those given) with a body part in that region (scenario data order)."""
+    data = load_scenarios()
+    regions: dict[str, list[str]] = {}
+    for sc in scenarios:
+        for body in data.get(sc, {}).get("body", []):
+            rid = body.get("region")
+            if rid:
+                regions.setdefault(str(rid), [])
+                if sc not in regions[rid]:
+                    regions[rid].append(sc)
+    return regions
+
+
+def _derived_header(scenarios: Sequence[str]) -> list[str]:
+    """Markdown lines: the derived law parameters of the default model and every region the scenarios use."""
+    model = RobotModel.default()
+    body_model = load_body_model()
+    law = LawParams().resolve(model.total_mass_kg)
+    out = [
+        "### Derived parameter values used (`LawParams().resolve(M)`, `LawParams.derivation(region)`)",
+        "",
+        (
+            f"Robot total mass M = {model.total_mass_kg:.2f} kg; f = {law.contact_force_fraction} of F_T "
+            f"(contact_force_fraction); v_top = {law.top_speed_mps} m/s → E_max = ½ M v_top² = {law.e_max_j:.2f} J; "
+            f"v_red = {law.reduced_speed_mps} m/s → E_BEC = ½ M v_red² = {law.bec_bound_value_j:.2f} J; "
+            f"tracking error δ = {law.tracking_error_m} m."
+        ),
+        "",
+        (
+            "| Region | Scenarios | F_T (N) | k (N/m) | E_T = F_T²/2k (J) | E_min = (f F_T)²/2k (J) | f F_T (N) "
+            "| λ (1/m) | Ē(δ) (J) | Braking distance at v_red (m) |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for rid, used in _scenario_regions(scenarios).items():
+        d = law.derivation(body_model.region(rid))
+        brake = d["braking_distance_at_reduced_speed_m"]
+        out.append(
+            f"| {rid} | {', '.join(used)} | {d['f_t_n']:.0f} | {d['k_npm']:.0f} | {d['e_t_j']:.3f} | {d['e_min_j']:.3f} "
+            f"| {law.contact_force_fraction * d['f_t_n']:.0f} | {d['decay_per_m']:.3f} | "
+            f"{d['bound_at_tracking_error_j']:.3f} | {'n/a' if brake is None else f'{brake:.3f}'} |"
+        )
+    out.append("")
+    return out
+
+
+def _gain_pct(bec: float, dsec: float) -> float:
+    """(BEC - DSEC) / BEC in % (nan if undefined)."""
+    if not (math.isfinite(bec) and math.isfinite(dsec)) or bec <= 0.0:
+        return math.nan
+    return 100.0 * (bec - dsec) / bec
+
+
+def _crossings(fs: Sequence[float], gains: Sequence[float], target: float) -> list[float]:
+    """Every f where the piecewise-linear interpolation of gain(f) through the measured points equals target."""
+    pts = sorted((f, g) for f, g in zip(fs, gains, strict=True) if math.isfinite(g))
+    found: list[float] = []
+    for (f0, g0), (f1, g1) in itertools.pairwise(pts):
+        if g0 == target:
+            found.append(f0)
+        elif (g0 - target) * (g1 - target) < 0.0:
+            found.append(f0 + (target - g0) * (f1 - f0) / (g1 - g0))
+    if pts and pts[-1][1] == target:
+        found.append(pts[-1][0])
+    return found
+
+
+def _f_text(fs: Sequence[float], gains: Sequence[float], target: float) -> str:
+    """The interpolated f reproducing target % (all crossings), or 'not reached in the range'."""
+    hits = _crossings(fs, gains, target)
+    return ", ".join(f"{f:.3f}" for f in hits) if hits else "not reached in the range"
+
+
 def render(results: dict[tuple[str, str, float | None], list[TrialSummary]], progress: dict[str, list[float]],
            args: argparse.Namespace, wall_s: float) -> str:  # fmt: skip
     """The Markdown document."""
     out: list[str] = []
     now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     out.append(f"Generated {now} by `{' '.join(['.venv/bin/python', 'bench/table2_sim.py', *sys.argv[1:]])}` "
-               f"(seed 0; wall time {wall_s:.0f} s on 2 workers).")  # fmt: skip
+               f"(seed 0; wall time {wall_s:.0f} s on {args.workers} workers).")  # fmt: skip
     out.append("")
+    out.extend(_derived_header([*COLLISION_SCENARIOS, "guidance"]))
     out.append(f"### Peak impact force (N), {args.trials} trials per cell, mean ± std (sample std)")
     out.append("")
     out.append("A trial without human contact counts as 0 N (as in the tests); such cells also give the mean over the "
@@ -219,17 +310,41 @@ def render(results: dict[tuple[str, str, float | None], list[TrialSummary]], pro
     out.append(f"DSEC vs BEC completion time ((BEC − DSEC)/BEC over completed trials): {_gain(tb, td)} % "
                f"(paper: {PAPER_TABLE3[2]} %).")  # fmt: skip
     out.append("")
-    out.append(f"### Sensitivity: DSEC mean peak force (N) vs contact_force_fraction f, {args.sens_trials} trials")
+    sens = [sc for sc in args.sens_scenarios if sc in COLLISION_SCENARIOS]
+    fs = list(SENS_FRACTIONS)
+    out.append(f"### Sensitivity: DSEC mean peak force (N) vs contact_force_fraction f (fraction of F_T), "
+               f"{args.sens_trials} trials")  # fmt: skip
     out.append("")
-    out.append("| Scenario | " + " | ".join(f"f = {f}" for f in SENS_FRACTIONS) + " |")
-    out.append("|---|" + "---|" * len(SENS_FRACTIONS))
-    for sc in SENS_SCENARIOS:
-        cells = []
-        for f in SENS_FRACTIONS:
+    out.append(f"E_min = (f F_T)²/(2k); λ is re-derived for each f (Ē(δ) = E_T). The f = {DEFAULT_CONTACT_FORCE_FRACTION} "
+               f"column (the default) is the first {args.sens_trials} trials of the main DSEC runs. Below each force: "
+               "the improvement (BEC − DSEC)/BEC against the BEC mean of the main table "
+               f"({args.trials} trials). The last two columns interpolate that improvement linearly in f between "
+               f"the measured points: the f that gives the paper's overall {PAPER_GAIN_PCT:.0f} % and the f that "
+               "gives the paper's own Table II value of the row.")  # fmt: skip
+    out.append("")
+    out.append("| Scenario | " + " | ".join(f"f = {f}" for f in fs) + f" | f for {PAPER_GAIN_PCT:.0f} % | f for paper row |")
+    out.append("|---|" + "---|" * (len(fs) + 2))
+    for sc in sens:
+        bec = _mean(_peaks(results[(sc, "bec", None)]))
+        cells, gains = [], []
+        for f in fs:
             key = (sc, "dsec", f)
             s = results[key] if key in results else results[(sc, "dsec", None)][: args.sens_trials]
-            cells.append(_ms(_peaks(s)))
-        out.append(f"| {sc} | " + " | ".join(cells) + " |")
+            g = _gain_pct(bec, _mean(_peaks(s)))
+            gains.append(g)
+            cells.append(f"{_ms(_peaks(s))} ({'n/a' if not math.isfinite(g) else f'{g:.1f} %'})")
+        row_target = PAPER_TABLE2[sc][3]
+        out.append(f"| {sc} | " + " | ".join(cells) + f" | {_f_text(fs, gains, PAPER_GAIN_PCT)} | "
+                   f"{_f_text(fs, gains, row_target)} ({row_target} %) |")  # fmt: skip
+    out.append("")
+    for sc in sens:
+        bec = _mean(_peaks(results[(sc, "bec", None)]))
+        gains = []
+        for f in fs:
+            key = (sc, "dsec", f)
+            s = results[key] if key in results else results[(sc, "dsec", None)][: args.sens_trials]
+            gains.append(_gain_pct(bec, _mean(_peaks(s))))
+        out.append(f"f reproducing {PAPER_GAIN_PCT:.0f} % on {sc}: {_f_text(fs, gains, PAPER_GAIN_PCT)}.")
     out.append("")
     return "\n".join(out)
 
@@ -240,13 +355,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--guidance-trials", type=int, default=30, help="trials per guidance cell")
     parser.add_argument("--sens-trials", type=int, default=10, help="trials per sensitivity cell")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--sens-scenarios", type=lambda t: tuple(x for x in t.split(",") if x),
+                        default=SENS_SCENARIOS, help="comma-separated collision scenarios of the sensitivity sweep")
     parser.add_argument("--out", type=Path, default=None, help="write the Markdown here as well")
     args = parser.parse_args(argv)
+    unknown = [sc for sc in args.sens_scenarios if sc not in COLLISION_SCENARIOS]
+    if unknown:
+        parser.error(f"unknown sensitivity scenario(s) {', '.join(unknown)} (use {', '.join(COLLISION_SCENARIOS)})")
+    if args.sens_trials > args.trials:
+        parser.error("--sens-trials must not exceed --trials (the default-f cells reuse the main DSEC runs)")
     jobs = [Job("guidance", v, args.guidance_trials) for v in ("bec-distance", "bec", "dsec", "fi")]
+    # the default f's cells reuse the first sens_trials trials of the main DSEC runs
+    # (a trial's result does not depend on its batch); the slowest (smallest f) first
+    jobs += [Job(sc, "dsec", args.sens_trials, f) for f in SENS_FRACTIONS if f != DEFAULT_CONTACT_FORCE_FRACTION
+             for sc in args.sens_scenarios]  # fmt: skip
     jobs += [Job(sc, v, args.trials) for sc in COLLISION_SCENARIOS for v in COLLISION_VARIANTS]
-    # f = 0.4 is the default: its cells reuse the first sens_trials trials of the main DSEC runs
-    # (a trial's result does not depend on its batch)
-    jobs += [Job(sc, "dsec", args.sens_trials, f) for sc in SENS_SCENARIOS for f in SENS_FRACTIONS if f != 0.4]
     start = time.perf_counter()
     results: dict[tuple[str, str, float | None], list[TrialSummary]] = {}
     progress: dict[str, list[float]] = {}

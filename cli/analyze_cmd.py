@@ -57,15 +57,21 @@ def analyze(
     with console.status(f"analyzing {path.name} ..."):
         analysis = analyze_recording(path, options)
         write_analysis(analysis, target, force=force)
-    table = Table(title=f"dsec-replay analyze {path.name} -> {target}")
-    for col in ("source", "peak impact force (N)", "peak predicted F_imp (N)", "peak Danger Index (J)", "max E_j/Ē_j"):
+    table = Table(title=f"dsec-replay analyze {path.name} -> {target} (worst contact per source)")
+    for col in ("source", "worst contact", "start (s)", "impact speed (m/s)", "predicted F_imp at impact (N)",
+                "peak force (N)", "max E_j/Ē_j before contact"):  # fmt: skip
         table.add_column(col, justify="right")
-    for source, s in analysis.metrics["sources"].items():
-        def fmt(x: object, spec: str = ".1f") -> str:
-            return "n/a" if x is None else format(x, spec)
 
-        table.add_row(source, fmt(s["peak_impact_force_n"]), fmt(s["peak_predicted_impact_force_n"]),
-                      fmt(s["peak_danger_index"], ".2f"), fmt(s["max_energy_ratio"], ".2f"))  # fmt: skip
+    def fmt(x: object, spec: str = ".1f") -> str:
+        return "n/a" if x is None else format(x, spec)
+
+    for source, s in analysis.metrics["sources"].items():
+        worst = s.get("worst_contact") or {}
+        peak = worst.get("peak_force_n")
+        peak_cell = "n/a" if peak is None else f"{peak:.1f} ({worst.get('force_kind') or 'n/a'})"
+        table.add_row(source, str(worst.get("pair") or "none"), fmt(worst.get("start_s"), ".3f"),
+                      fmt(worst.get("impact_speed_mps"), ".3f"), fmt(worst.get("predicted_impact_force_n")),
+                      peak_cell, fmt(s.get("max_energy_ratio_before_contact"), ".2f"))  # fmt: skip
     Console(width=max(Console().width, 110)).print(table)
 
 

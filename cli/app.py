@@ -64,7 +64,7 @@ def map_errors(func: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _register_commands() -> None:
-    from dsec_replay_cli import analyze_cmd, audit_cmd, demo_cmd, inspect_cmd, report_cmd, simulate_cmd
+    from dsec_replay_cli import analyze_cmd, audit_cmd, demo_cmd, inspect_cmd, report_cmd, simulate_cmd, sweep_cmd
 
     analyze_cmd.register(app)
     audit_cmd.register(app)
@@ -72,6 +72,7 @@ def _register_commands() -> None:
     demo_cmd.register(app)
     inspect_cmd.register(app)
     simulate_cmd.register(app)
+    sweep_cmd.register(app)
     for info in app.registered_commands:
         if info.callback is not None and not hasattr(info.callback, "__wrapped__"):
             info.callback = map_errors(info.callback)

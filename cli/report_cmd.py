@@ -6,12 +6,19 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from dsec_replay_cli.analyze_cmd import _parse_humans
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+)
 
 from dsec_replay.analysis import AnalyzeOptions, load_config
 from dsec_replay.errors import UsageError
-from dsec_replay_cli.analyze_cmd import _parse_humans
 from dsec_replay.report.batch import DEFAULT_GROUP_BY, build_report, fmt_pct, parse_tags
 
 

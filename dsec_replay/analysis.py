@@ -1,35 +1,36 @@
-"""``analyze``: one recording -> run table -> physics per source -> counterfactuals -> files.
+"""``analyze``: one recording -> run table -> physics per source -> counterfactuals -> metrics.
 
-The pipeline of the architecture, in one place:
+The pipeline of the architecture, in one place (orchestration; metrics compute in
+:mod:`dsec_replay.metrics`, drawing is in :mod:`dsec_replay.report.run_report`):
 
 1. ingest: :func:`dsec_replay.io.readers.open_recording` and the aligned run table;
 2. model: the recording's ``/robot_description`` (``--urdf`` overrides, the packaged default is
    the last fallback); when the URDF is the packaged default's, the default model with its
    reflected rotor inertia is used;
-3. physics of the recorded run: :func:`dsec_replay.recompute.recompute`, source ``recorded``;
-4. counterfactuals: :func:`dsec_replay.sim.counterfactual.replay` under each controller, each
-   recomputed with the same physics, sources ``fi``, ``bec``, ``dsec``;
-5. outputs (atomic; an existing output folder needs ``force``): ``pairs.parquet``,
-   ``robot.parquet``, ``metrics.json``, ``report.md``, ``report.html`` (self-contained),
-   ``figures/*.png`` and ``timeline.rrd`` (Rerun 0.41, with a blueprint; ``rerun=False`` skips it); per source the smoothness (SPARC, LDLJ) of the end-effector speed and the
-   controllable force (docs/metrics.md).
-
-``peak_impact_force_n`` of the recorded source is the largest wrist force magnitude measured
-while a body part was within 1 cm of the robot, when that contact is on the links beyond the
-wrist sensor (``null`` otherwise, and without a wrench topic: the sensor cannot see it); of a
-counterfactual, the largest simulated contact force with a body part. Body-part tracks are
-smoothed over 0.2 s before the physics (tracking noise would dominate their velocity).
+3. human model: each body part's region and radius from the recording's run info when it carries
+   them, else from the profile; ``--human`` adds fixed parts (metrics.json ``human_model``);
+4. physics of the recorded run: :func:`dsec_replay.recompute.recompute`, source ``recorded``;
+   where the recording carries the safety controller's own state (``/dsec_controller/state``),
+   its applied damping and P_damp replace the re-derivation and ``controller_state`` reports the
+   residual between the two;
+5. counterfactuals: :func:`dsec_replay.sim.counterfactual.replay` under each controller, each
+   recomputed with the same physics at the controller's 1 kHz step and carrying what the
+   simulated controller computed and applied (E_j, Ē_j, P_ext, d_c,j, P_damp, binding);
+6. metrics per source (:func:`dsec_replay.metrics.summary.source_metrics`): contacts with their
+   pair, time, impact speed, predicted F_imp and Danger Index at impact, peak force and its kind,
+   the ISO/TS 15066 limits; the worst contact; the bound by phase; the hazard horizon; braking
+   per pair; and how the recorded headline moves with a +-1 cm error of the human position.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import shutil
 import tempfile
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,19 +39,18 @@ import pandas as pd
 
 from dsec_replay import __version__
 from dsec_replay.critical_points import HumanTrack
-from dsec_replay.errors import InputError, OutputExistsError, UsageError
+from dsec_replay.errors import InputError, OutputExistsError, PhysicsError, UsageError
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import open_recording
 from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.metrics.contacts import Evidence, recorded_evidence, simulated_evidence
+from dsec_replay.metrics.summary import source_metrics
 from dsec_replay.model.collision import resolve_primitives
-from dsec_replay.model.primitives import BodyPart
+from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
-from dsec_replay.recompute import Recomputed, recompute
-from dsec_replay.model.primitives import Primitive
-from dsec_replay.report.html import render_html
-from dsec_replay.report.timeline import write_timeline
+from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
 from dsec_replay.report.interaction import controllable_force_n
 from dsec_replay.report.smoothness import ee_kinematics, ldlj, sparc
 from dsec_replay.sim.counterfactual import _smooth as _smooth_track
@@ -58,10 +58,25 @@ from dsec_replay.sim.counterfactual import replay
 from dsec_replay.sim.engine import CONTROLLERS
 from dsec_replay.sim.evaluate import summarize
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: A body part this close to the robot (m) is "near" for the controllable-force mask.
 CONTACT_GAP_M = 0.01
 #: Body-part tracks are smoothed over this window (s) before the physics (tracking noise).
 TRACK_SMOOTHING_S = 0.2
+#: Radius (m) of a body part given with --human (no recording or profile says otherwise).
+FIXED_PART_RADIUS_M = 0.05
+#: Fields of the recorded controller state -> pairs.parquet columns (what the controller applied).
+RECORDED_STATE_FIELDS = {"damping_nspm": "d_dsec_nspm", "p_damp_w": "p_damp_w", "binding": "binding"}
+#: Fields compared with the re-derivation (the residual in metrics.json).
+RESIDUAL_FIELDS = {"energy_j": "energy_j", "energy_bound_j": "energy_bound_j", "damping_nspm": "d_dsec_nspm"}
+#: Simulator log prefixes -> pairs.parquet columns (the simulated controller's own states).
+SIM_STATE_COLUMNS = {
+    "E": "energy_j", "Ebar": "energy_bound_j", "ebrate": "energy_bound_rate_jps", "pext": "p_ext_w",
+    "pdamp": "p_damp_w", "d": "d_dsec_nspm", "bind": "binding", "feasible": "dsec_feasible",
+}  # fmt: skip
+#: Axis shifts of the human position for the sensitivity of the recorded headline.
+SENSITIVITY_AXES = (("+x", (1, 0, 0)), ("-x", (-1, 0, 0)), ("+y", (0, 1, 0)), ("-y", (0, -1, 0)),
+                    ("+z", (0, 0, 1)), ("-z", (0, 0, -1)))  # fmt: skip
 
 
 def _period_s(frame: pd.DataFrame) -> float:
@@ -70,7 +85,12 @@ def _period_s(frame: pd.DataFrame) -> float:
 
 @dataclass(frozen=True)
 class AnalyzeOptions:
-    """What ``dsec-replay analyze`` was asked for."""
+    """What ``dsec-replay analyze`` was asked for.
+
+    Attributes:
+        sensitivity: recompute the recorded headline with the human position shifted by
+            +-``law.tracking_error_m`` along each world axis (metrics.json ``sensitivity``).
+    """
 
     profile: str = "ridgeback-6dof"
     urdf: Path | None = None
@@ -79,16 +99,18 @@ class AnalyzeOptions:
     controllers: tuple[str, ...] = CONTROLLERS
     counterfactual: bool = True
     rerun: bool = True
+    sensitivity: bool = True
     law: LawParams = field(default_factory=LawParams)
 
 
 def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
     """Options from a TOML file: top-level ``profile``, ``base``, ``controllers``, ``counterfactual``,
-    ``rerun``, ``[humans]`` (PART = [x, y, z]) and ``[law]`` (any :class:`LawParams` field,
-    ``region_overrides`` as ``[law.region_overrides.<region>]`` with e_max_j, e_min_j, decay_per_m).
-    Keys not given keep the command line's values; an unknown key is an error."""
+    ``rerun``, ``sensitivity``, ``[humans]`` (PART = [x, y, z]) and ``[law]`` (any :class:`LawParams`
+    field; ``region_overrides`` as ``[law.region_overrides.<region>]`` with e_max_j, e_min_j,
+    decay_per_m; ``exclude_pairs`` / ``include_pairs`` as lists of patterns). Keys not given keep
+    the command line's values; an unknown key is an error."""
     import tomllib
-    from dataclasses import fields, replace
+    from dataclasses import fields
 
     from dsec_replay.physics.energy import BoundParams
 
@@ -97,23 +119,26 @@ def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         msg = f"cannot read config {path}: {err}"
         raise InputError(msg) from err
-    allowed = {"profile", "base", "controllers", "counterfactual", "rerun", "humans", "law"}
+    allowed = {"profile", "base", "controllers", "counterfactual", "rerun", "sensitivity", "humans", "law"}
     unknown = set(data) - allowed
     if unknown:
         msg = f"config {path}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}"
         raise UsageError(msg)
     law_data = dict(data.get("law", {}))
-    law_fields = {f.name for f in fields(LawParams)}
+    law_fields = {f.name for f in fields(LawParams)} - {"robot_mass_kg"}
     bad = set(law_data) - law_fields
     if bad:
         msg = f"config {path}: unknown [law] keys {sorted(bad)}; allowed: {sorted(law_fields)}"
         raise UsageError(msg)
-    if "region_overrides" in law_data:
-        law_data["region_overrides"] = {k: BoundParams(**v) for k, v in law_data["region_overrides"].items()}
     try:
+        if "region_overrides" in law_data:
+            law_data["region_overrides"] = {k: BoundParams(**v) for k, v in law_data["region_overrides"].items()}
+        for key in ("exclude_pairs", "include_pairs"):
+            if key in law_data:
+                law_data[key] = tuple(law_data[key])
         law = replace(base.law, **law_data)
-    except TypeError as err:
-        msg = f"config {path}: {err}"
+    except (TypeError, PhysicsError, AttributeError) as err:
+        msg = f"config {path}: [law]: {err}"
         raise UsageError(msg) from err
     humans = dict(base.humans)
     for name, xyz in data.get("humans", {}).items():
@@ -125,6 +150,7 @@ def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
         controllers=tuple(data.get("controllers", base.controllers)),
         counterfactual=bool(data.get("counterfactual", base.counterfactual)),
         rerun=bool(data.get("rerun", base.rerun)),
+        sensitivity=bool(data.get("sensitivity", base.sensitivity)),
         humans=humans,
         law=law,
     )
@@ -179,22 +205,53 @@ def _coordinates(frame: pd.DataFrame, model: RobotModel) -> tuple[np.ndarray, np
     return q, v
 
 
-def _humans(frame: pd.DataFrame, rt: RunTable | None, options: AnalyzeOptions, body_model: Any) -> dict[str, HumanTrack]:
+def _humans(
+    frame: pd.DataFrame, rt: RunTable, options: AnalyzeOptions, body_model: BodyModel, *, smooth: bool = True
+) -> dict[str, HumanTrack]:
+    """Body-part tracks on ``frame``'s grid: the run table's parts (smoothed over
+    TRACK_SMOOTHING_S against tracking noise when ``smooth``) and the ``--human`` fixed parts."""
     out: dict[str, HumanTrack] = {}
     n = len(frame)
-    regions = {} if rt is None else {name: (p.region, p.radius_m) for name, p in rt.human_parts().items()}
-    for name, (region, radius) in regions.items():
+    for name, p in rt.human_parts().items():
         cols = [f"{name}_{a}" for a in "xyz"]
         if not all(c in frame for c in cols):
             continue
         pts = frame[cols].interpolate(limit_direction="both").to_numpy()
-        if np.isfinite(pts).all():
-            # tracking noise (30 Hz, mm) would dominate the human velocity in v_rel: smooth first
+        if not np.isfinite(pts).all():
+            continue
+        bcols = [f"{name}_b_{a}" for a in "xyz"]
+        b = frame[bcols].interpolate(limit_direction="both").to_numpy() if all(c in frame for c in bcols) else None
+        if b is not None and not np.isfinite(b).all():
+            b = None
+        if smooth:
             window = max(1, int(round(TRACK_SMOOTHING_S / _period_s(frame))))
-            out[name] = HumanTrack(BodyPart(name, region, radius), _smooth_track(pts, window))
+            pts = _smooth_track(pts, window)
+            b = None if b is None else _smooth_track(b, window)
+        out[name] = HumanTrack(BodyPart(name, p.region, p.radius_m), pts, b)
     for name, xyz in options.humans.items():
         region = body_model.region(name).id
-        out[name] = HumanTrack(BodyPart(name, region, 0.05), np.tile(np.asarray(xyz, dtype=float), (n, 1)))
+        out[name] = HumanTrack(BodyPart(name, region, FIXED_PART_RADIUS_M), np.tile(np.asarray(xyz, dtype=float), (n, 1)))
+    return out
+
+
+def _human_model(rt: RunTable, options: AnalyzeOptions, body_model: BodyModel) -> list[dict[str, Any]]:
+    """The human model used: part, region, radius and where each came from (metrics.json)."""
+    out: list[dict[str, Any]] = []
+    info = rt.header.get("humans", {})
+    for name, p in rt.human_parts().items():
+        h = info.get(name, {})
+        out.append({
+            "part": name, "region": body_model.region(p.region).id, "radius_m": p.radius_m,
+            "radius_source": h.get("radius_source", "profile"), "region_source": h.get("region_source", "profile"),
+            "track": h.get("source"), "capsule": bool(h.get("capsule", False)),
+            "profile_radius_m": h.get("profile_radius_m"),
+        })  # fmt: skip
+    for name, xyz in options.humans.items():
+        out.append({
+            "part": name, "region": body_model.region(name).id, "radius_m": FIXED_PART_RADIUS_M,
+            "radius_source": "--human (default radius)", "region_source": "part name", "track": f"fixed at {list(xyz)}",
+            "capsule": False, "profile_radius_m": None,
+        })  # fmt: skip
     return out
 
 
@@ -224,49 +281,6 @@ def _motion_metrics(model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame)
     }
 
 
-def _source_metrics(pairs: pd.DataFrame, robot: pd.DataFrame, peak_force: float | None, contacts: list[dict[str, Any]],
-                    dt_s: float) -> dict[str, Any]:  # fmt: skip
-    ratio = (pairs["energy_j"] / pairs["energy_bound_j"]).to_numpy()
-    over = pairs.assign(over=ratio > 1.0).groupby("time_ns")["over"].any()
-    di = pairs["danger_index"].replace(np.inf, np.nan)
-    return {
-        "peak_impact_force_n": peak_force,
-        "peak_danger_index": float(di.max()) if len(di) and di.notna().any() else None,
-        "peak_predicted_impact_force_n": float(pairs["f_imp_n"].max()) if len(pairs) else None,
-        "max_energy_ratio": float(np.nanmax(ratio)) if len(ratio) else None,
-        "time_over_bound_s": float(over.sum()) * dt_s,
-        "max_kinetic_energy_j": float(robot["kinetic_energy_j"].max()),
-        "completion_time_s": None,
-        "contacts": contacts,
-    }
-
-
-def _recorded_peak(
-    frame: pd.DataFrame, pairs: pd.DataFrame, sensed_links: set[str]
-) -> tuple[float | None, list[dict[str, Any]]]:
-    cols = ["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]
-    if not all(c in frame for c in cols) or not len(pairs):
-        return None, []
-    closest = pairs.loc[pairs.groupby("time_ns")["distance_m"].idxmin()].set_index("time_ns")
-    touching = closest["distance_m"] < CONTACT_GAP_M
-    if touching.any() and not closest.loc[touching, "robot_link"].isin(sensed_links).all():
-        return None, [{"note": "contact away from the wrist sensor: no measured force"}]
-    near = touching
-    force = np.linalg.norm(frame[cols].to_numpy(), axis=1)
-    in_contact = near.reindex(frame.index, fill_value=False).to_numpy()
-    if not in_contact.any():
-        return 0.0, []
-    starts = np.where(in_contact & ~np.r_[False, in_contact[:-1]])[0]
-    ends = np.where(in_contact & ~np.r_[in_contact[1:], False])[0]
-    t0 = frame.index[0]
-    events = [
-        {"start_s": (frame.index[a] - t0) * 1e-9, "end_s": (frame.index[b] - t0) * 1e-9,
-         "peak_wrist_force_n": float(np.nanmax(force[a : b + 1]))}
-        for a, b in zip(starts, ends, strict=True)
-    ]  # fmt: skip
-    return float(np.nanmax(force[in_contact])), events
-
-
 @dataclass(frozen=True)
 class LoadedRun:
     """A recording read into its run table, with the robot model, primitives and body model."""
@@ -293,63 +307,150 @@ def load_run(path: Path, options: AnalyzeOptions) -> LoadedRun:
     return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model())
 
 
-def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
-    """Run the whole pipeline on one recording (no files written)."""
-    run = load_run(path, options)
-    recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
-    primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
+def _wrench_force(frame: pd.DataFrame) -> np.ndarray | None:
+    cols = ["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]
+    if not all(c in frame for c in cols):
+        return None
+    f = np.linalg.norm(frame[cols].to_numpy(dtype=float), axis=1)
+    return f if np.isfinite(f).any() else None
+
+
+def _sensed_links(model: RobotModel) -> set[str]:
+    return model.rigid_descendants("arm_ft_link") if "arm_ft_link" in model.link_names else set()
+
+
+def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
+    """pair -> field -> (N,) the recorded controller's own state on the run table's grid."""
+    getter = getattr(rt, "controller_state", None)
+    if getter is None:
+        return {}
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for fld in set(RECORDED_STATE_FIELDS) | set(RESIDUAL_FIELDS):
+        for pair, values in getter(fld).items():
+            out.setdefault(pair, {})[fld] = np.asarray(values, dtype=float)
+    return out
+
+
+def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
+    """Recomputed vs recorded controller state, per field over all pairs (where recorded)."""
+    out: dict[str, Any] = {}
+    for fld, col in RESIDUAL_FIELDS.items():
+        rec_vals: list[np.ndarray] = []
+        our_vals: list[np.ndarray] = []
+        for pair, fields in state.items():
+            if fld not in fields:
+                continue
+            rows = pairs["pair"].to_numpy() == pair
+            if rows.sum() != len(fields[fld]):
+                continue
+            ok = np.isfinite(fields[fld])
+            rec_vals.append(fields[fld][ok])
+            our_vals.append(pairs.loc[rows, col].to_numpy(dtype=float)[ok])
+        if not rec_vals:
+            continue
+        r = np.concatenate(rec_vals)
+        o = np.concatenate(our_vals)
+        diff = o - r
+        corr = None
+        if r.size > 2 and np.std(r) > 0 and np.std(o) > 0:
+            corr = float(np.corrcoef(r, o)[0, 1])
+        out[col] = {
+            "samples": int(r.size), "rms": float(np.sqrt(np.mean(diff**2))), "max_abs": float(np.max(np.abs(diff))),
+            "median_recorded": float(np.median(r)), "median_recomputed": float(np.median(o)), "correlation": corr,
+        }  # fmt: skip
+    return out
+
+
+def _recorded_source(
+    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams
+) -> tuple[Recomputed, dict[str, Any]]:
+    """Physics of the recorded run, with the recorded controller's own state where it has one."""
+    rt, model = run.run_table, run.model
     frame = rt.frame
-    humans = _humans(frame, rt, options, body_model)
-    if not humans:
-        msg = "no body part is tracked in the recording; give one with --human PART=X,Y,Z"
-        raise InputError(msg)
     q, v = _coordinates(frame, model)
-    rec = recompute(model, frame.index.to_numpy(), q, v, primitives, humans, body_model, options.law, source="recorded")
-    robot = _robot_table(rec, frame)
-    dt_s = float(np.median(np.diff(frame.index.to_numpy()))) * 1e-9
-    sensed = model.rigid_descendants("arm_ft_link") if "arm_ft_link" in model.link_names else set()
-    peak, events = _recorded_peak(frame, rec.pairs, sensed)
-    sources: dict[str, Any] = {"recorded": _source_metrics(rec.pairs, robot, peak, events, dt_s)}
-    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs))
-    all_pairs = [rec.pairs]
-    all_robot = [robot]
-    if options.counterfactual and model.base == "planar" and model.name == "ridgeback_6dof":
-        for cf in replay(rt, model, primitives, body_model, options.controllers, law=options.law):  # type: ignore[arg-type]
-            cf_frame = cf.frame.iloc[::2]  # the run table's 500 Hz grid
-            cq, cv = _coordinates(cf_frame, model)
-            cf_humans = _humans(cf_frame, rt, AnalyzeOptions(humans=options.humans), body_model)
-            res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, options.law,
-                            source=cf.controller)  # fmt: skip
-            cf_robot = _robot_table(res, cf_frame)
-            summary = summarize(cf.result)
-            contacts = cf.result.contacts.to_dict(orient="records")
-            sources[cf.controller] = _source_metrics(res.pairs, cf_robot, summary.peak_impact_force_n, contacts, 2 * 1e-3)
-            sources[cf.controller].update(_motion_metrics(model, cf_robot, res.pairs))
-            sources[cf.controller]["completion_time_s"] = summary.completed_s
-            all_pairs.append(res.pairs)
-            all_robot.append(cf_robot)
-    metrics = {
-        "schema_version": SCHEMA_VERSION,
-        "input": {
-            "path": str(path),
-            "sha256": _sha256(path),
-            "format": recording.format,
-            "duration_s": float((frame.index[-1] - frame.index[0]) * 1e-9),
-            "recovered": bool(recording.health.recovered),
-        },
-        "tool": {"name": "dsec-replay", "version": __version__},
-        "model": {"name": model.name, "urdf_sha256": model.urdf_sha256, "source": model_source,
-                  "primitives": prim_source},  # fmt: skip
-        "config": {"profile": options.profile, "base": options.base, "controllers": list(options.controllers),
-                   "counterfactual": options.counterfactual, "law": options.law.as_dict(),
-                   "humans": {k: list(v_) for k, v_ in options.humans.items()}},  # fmt: skip
-        "run_info": rt.header.get("run_info"),
-        "sources": sources,
+    state = _recorded_state(rt)
+    p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
+    rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
+                    source="recorded", p_damp_w=p_damp or None)  # fmt: skip
+    info: dict[str, Any] = {"recorded": bool(state), "residual": {}}
+    if state:
+        info["residual"] = _residuals(rec.pairs, state)
+        applied = {p: {RECORDED_STATE_FIELDS[k]: v_ for k, v_ in f.items() if k in RECORDED_STATE_FIELDS}
+                   for p, f in state.items()}  # fmt: skip
+        rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot)
+    return rec, info
+
+
+def _sim_state(cf_frame: pd.DataFrame, pairs: list[str]) -> dict[str, dict[str, np.ndarray]]:
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for p in pairs:
+        cols = {col: cf_frame[f"{pre}~{p}"].to_numpy(dtype=float) for pre, col in SIM_STATE_COLUMNS.items()
+                if f"{pre}~{p}" in cf_frame}  # fmt: skip
+        if cols:
+            out[p] = cols
+    return out
+
+
+def _headline(m: dict[str, Any]) -> dict[str, Any]:
+    w = m.get("worst_contact") or {}
+    hz = m.get("hazard") or {}
+    return {
+        "worst_contact_pair": w.get("pair"),
+        "worst_contact_start_s": w.get("start_s"),
+        "impact_speed_mps": w.get("impact_speed_mps"),
+        "predicted_impact_force_n": w.get("predicted_impact_force_n"),
+        "peak_force_n": w.get("peak_force_n"),
+        "within_transient_limit": w.get("within_transient_limit"),
+        "contacted_parts": sorted({c["body_part"] for c in m.get("contacts", [])}),
+        "max_energy_ratio_before_contact": m.get("max_energy_ratio_before_contact"),
+        "hazard_peak_predicted_impact_force_n": hz.get("peak_predicted_impact_force_n"),
+        "hazard_peak_danger_index": hz.get("peak_danger_index"),
     }
-    if options.counterfactual and len(all_pairs) == 1:
-        metrics["counterfactual_note"] = "counterfactuals need the default planar model (ridgeback_6dof)"
-    return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
-                    pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun)  # fmt: skip
+
+
+def _sensitivity(
+    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any]
+) -> dict[str, Any]:
+    """The recorded headline with every tracked body part shifted by +-delta along each world axis."""
+    rt, model = run.run_table, run.model
+    frame = rt.frame
+    q, v = _coordinates(frame, model)
+    delta = law.tracking_error_m
+    shifts: dict[str, Any] = {}
+    wrench = _wrench_force(frame)
+    t0 = int(frame.index[0])
+    for label, axis in SENSITIVITY_AXES:
+        off = delta * np.asarray(axis, dtype=float)
+        moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
+        rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded")
+        ev = recorded_evidence(rec.pairs, wrench, _sensed_links(model))
+        m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
+                           bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
+        shifts[label] = _headline(m)
+    base = _headline(nominal)
+    ranges: dict[str, Any] = {}
+    for key, value in base.items():
+        vals = [s[key] for s in shifts.values()]
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals
+        ):
+            ranges[key] = {"nominal": value, "min": min([value, *vals]), "max": max([value, *vals])}
+        else:
+            ranges[key] = {"nominal": value, "changes": any(x != value for x in vals)}
+    changes = [k for k in ("worst_contact_pair", "within_transient_limit", "contacted_parts")
+               if any(s[k] != base[k] for s in shifts.values())]  # fmt: skip
+    return {
+        "human_position_error_m": delta,
+        "shifts": list(shifts),
+        "headline": ranges,
+        "per_shift": shifts,
+        "depends_on_tracking": changes,
+        "note": (
+            "the recorded source recomputed with every tracked body part moved by the tracking error along "
+            "each world axis; 'depends_on_tracking' lists what changes (worst pair, whether it is within F_T, "
+            "which parts are touched)"
+        ),
+    }
 
 
 def _robot_table(rec: Recomputed, frame: pd.DataFrame) -> pd.DataFrame:
@@ -364,145 +465,132 @@ def _robot_table(rec: Recomputed, frame: pd.DataFrame) -> pd.DataFrame:
     return robot
 
 
-def _figures(analysis: Analysis, out: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = []
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for source, grp in analysis.robot.groupby("source", sort=False):
-        t = (grp["time_ns"].to_numpy() - analysis.robot["time_ns"].min()) * 1e-9
-        ax.plot(t, grp["contact_force_n"], label=str(source))
-    names.append(_finish(fig, ax, out, "force_time.png", "time (s)", "contact force (N)",
-                         "Contact force per controller (recorded: wrist sensor magnitude)"))  # fmt: skip
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    worst = analysis.pairs.assign(ratio=analysis.pairs["energy_j"] / analysis.pairs["energy_bound_j"])
-    for source, grp in worst.groupby("source", sort=False):
-        series = grp.groupby("time_ns")["ratio"].max()
-        t = (series.index.to_numpy() - analysis.robot["time_ns"].min()) * 1e-9
-        ax.plot(t, series.to_numpy(), label=str(source))
-    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="E_j = Ē_j")
-    names.append(_finish(fig, ax, out, "energy_ratio.png", "time (s)", "max over pairs of E_j / Ē_j (-)",
-                         "Directional energy against its distance-dependent bound"))  # fmt: skip
-    names.append(_figure_ee_path(analysis, out, plt))
-    names.append(_figure_internal_states(analysis, out, plt))
-    return names
+def _completion(run_info: Any) -> tuple[float | None, str | None]:
+    """The recorded run's task completion time (s) from its run info, when it carries one."""
+    if isinstance(run_info, dict):
+        summary = run_info.get("summary")
+        if isinstance(summary, dict):
+            value = summary.get("completed_s")
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                return float(value), "run_info.summary.completed_s"
+    return None, None
 
 
-def _finish(fig: Any, ax: Any, out: Path, name: str, xlabel: str, ylabel: str, title: str) -> str:
-    """Label, legend, grid and save a one-axes figure into ``out/figures/name``; returns ``name``."""
-    import matplotlib.pyplot as plt
-
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "figures" / name, dpi=110)
-    plt.close(fig)
-    return name
+def _primitive_info(prim: Primitive) -> dict[str, Any]:
+    shape = prim.shape
+    info: dict[str, Any] = {"name": prim.name, "link": prim.link, "shape": type(shape).__name__.lower(),
+                            "xyz_m": list(prim.xyz_m), "rpy_rad": list(prim.rpy_rad)}  # fmt: skip
+    for attr in ("radius_m", "length_m", "half_extents_m"):
+        if hasattr(shape, attr):
+            value = getattr(shape, attr)
+            info[attr] = list(value) if isinstance(value, tuple) else value
+    return info
 
 
-def _figure_ee_path(analysis: Analysis, out: Path, plt: Any) -> str:
-    """Fig. 9 style: the end-effector path per source, top view (m)."""
-    model = analysis.model
-    fig, ax = plt.subplots(figsize=(6.5, 5))
-    for source, grp in analysis.robot.groupby("source", sort=False):
-        q = np.zeros((len(grp), model.nv))
-        for i, name in enumerate(model.coordinate_names):
-            col = name if name in BASE_COORDINATES else f"q_{name}"
-            q[:, i] = grp[col].to_numpy() if col in grp else 0.0
-        _, ee = model.link_placement(model.kinematics(q), "ee_link" if "ee_link" in model.link_names else model.link_names[-1])
-        ax.plot(ee[:, 0], ee[:, 1], label=str(source))
-    for name, part in analysis.run_table.human_parts().items():
-        pts = part.point_m[np.all(np.isfinite(part.point_m), axis=1)]
-        if len(pts):
-            ax.scatter(pts[:, 0].mean(), pts[:, 1].mean(), marker="x", color="k")
-            ax.annotate(name, (pts[:, 0].mean(), pts[:, 1].mean()), textcoords="offset points", xytext=(4, 4))
-    ax.axis("equal")
-    return _finish(fig, ax, out, "ee_path.png", "x (m, world)", "y (m, world)",
-                   "End-effector path per controller (top view; x = body parts)")  # fmt: skip
-
-
-def _figure_internal_states(analysis: Analysis, out: Path, plt: Any) -> str:
-    """Fig. 10 style, most critical pair: E_j and Ē_j, P_ext and P_damp, normal and tangential speed
-    with the DSEC damping, Danger Index and F_imp."""
-    pairs = analysis.pairs
-    ratio = pairs["energy_j"] / pairs["energy_bound_j"]
-    critical = str(pairs.loc[ratio.idxmax(), "pair"]) if len(pairs) else ""
-    sel = pairs[pairs["pair"] == critical]
-    t0 = analysis.robot["time_ns"].min()
-    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
-    colors = {"recorded": "C0", "fi": "C1", "bec": "C2", "dsec": "C3"}
-    for source, grp in sel.groupby("source", sort=False):
-        t = (grp["time_ns"].to_numpy() - t0) * 1e-9
-        c = colors.get(str(source))
-        axes[0].plot(t, np.maximum(grp["energy_j"], 1e-4), color=c, label=f"E_j {source}")
-        axes[0].plot(t, grp["energy_bound_j"], ls="--", color=c, label=f"Ē_j {source}")
-        if source == "dsec":
-            axes[1].plot(t, grp["p_ext_w"], label="P_ext (dsec)")
-            axes[1].plot(t, grp["d_dsec_nspm"] * grp["v_proj_mps"] ** 2, label="P_damp = d v² (dsec)")
-        axes[3].plot(t, grp["danger_index"], color=c, label=f"f_D {source}")
-        if source in ("bec", "dsec"):
-            axes[2].plot(t, grp["v_proj_mps"], color=c, label=f"normal v_proj {source}")
-            axes[2].plot(t, grp["v_tan_mps"], ls=":", color=c, label=f"tangential {source}")
-        if source == "dsec":
-            axd = axes[2].twinx()
-            axd.plot(t, grp["d_dsec_nspm"], color="k", lw=0.8, label="d_c,j dsec (N s/m)")
-            axd.set_ylabel("DSEC damping (N s/m)")
-            axd.legend(fontsize=7, loc="upper right")
-    ax2 = axes[3].twinx()
-    rec = sel[sel["source"] == "recorded"]
-    ax2.plot((rec["time_ns"].to_numpy() - t0) * 1e-9, rec["f_imp_n"], color="gray", lw=0.8, label="F_imp recorded (N)")
-    ax2.set_ylabel("predicted F_imp (N)")
-    axes[0].set_yscale("log")
-    axes[0].set_ylabel("energy (J, log; floor 1e-4)")
-    axes[1].set_ylabel("power (W)")
-    axes[2].set_ylabel("speed (m/s)")
-    axes[3].set_ylabel("Danger Index (J)")
-    axes[3].set_xlabel("time (s)")
-    axes[0].set_title(f"Internal states of the most critical pair {critical}")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc="upper left")
-    ax2.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(out / "figures" / "internal_states.png", dpi=110)
-    plt.close(fig)
-    return "internal_states.png"
-
-
-def _report_md(analysis: Analysis, figures: Sequence[str]) -> str:
-    m = analysis.metrics
-    lines = [
-        f"# dsec-replay analysis of `{Path(m['input']['path']).name}`",
-        "",
-        f"- input sha256 `{m['input']['sha256']}`, format {m['input']['format']}, "
-        f"duration {m['input']['duration_s']:.2f} s",
-        f"- model {m['model']['name']} ({m['model']['source']}), urdf sha256 `{m['model']['urdf_sha256'][:16]}...`",
-        f"- tool dsec-replay {m['tool']['version']}",
-        "",
-        "| source | peak impact force (N) | peak predicted F_imp (N) | peak Danger Index (J) | max E_j/Ē_j | time over bound (s) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for source, s in m["sources"].items():
-        def fmt(x: Any, spec: str = ".1f") -> str:
-            return "n/a" if x is None else format(x, spec)
-
-        lines.append(
-            f"| {source} | {fmt(s['peak_impact_force_n'])} | {fmt(s['peak_predicted_impact_force_n'])} | "
-            f"{fmt(s['peak_danger_index'], '.2f')} | {fmt(s['max_energy_ratio'], '.2f')} | {s['time_over_bound_s']:.3f} |"
-        )
-    lines += ["", *[f"![{f}](figures/{f})" for f in figures], ""]
-    return "\n".join(lines)
+def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
+    """Run the whole pipeline on one recording (no files written)."""
+    run = load_run(path, options)
+    recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
+    primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
+    law = options.law.resolve(model.total_mass_kg)
+    frame = rt.frame
+    humans = _humans(frame, rt, options, body_model)
+    if not humans:
+        msg = "no body part is tracked in the recording; give one with --human PART=X,Y,Z"
+        raise InputError(msg)
+    t0 = int(frame.index[0])
+    bec_col = bec_damping_column(law.bec_weighting)
+    rec, ctrl_info = _recorded_source(run, options, humans, law)
+    robot = _robot_table(rec, frame)
+    dt_s = _period_s(frame)
+    ev = recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model))
+    sources: dict[str, Any] = {
+        "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
+    }
+    done, done_source = _completion(rt.header.get("run_info"))
+    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs))
+    sources["recorded"].update({"completion_time_s": done, "completion_time_source": done_source})
+    all_pairs = [rec.pairs]
+    all_robot = [robot]
+    notes: list[str] = []
+    if options.counterfactual and model.base == "planar" and model.name == "ridgeback_6dof":
+        for cf in replay(rt, model, primitives, body_model, options.controllers, law=law):  # type: ignore[arg-type]
+            cf_frame = cf.frame
+            dt_cf = _period_s(cf_frame)
+            cq, cv = _coordinates(cf_frame, model)
+            cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
+            res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
+                            source=cf.controller, dt_s=dt_cf)  # fmt: skip
+            # what the simulated controller computed and applied, not a re-derivation
+            pairs_cf = apply_controller_state(res.pairs, _sim_state(cf_frame, cf.result.pairs), "simulated")
+            cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
+            if "d_bec" in cf_frame:
+                cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
+                cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
+            forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in pairs_cf["pair"].unique()
+                      if f"fc~{p}" in cf_frame}  # fmt: skip
+            evidence: Evidence = simulated_evidence(pairs_cf, forces)
+            m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
+            m.update(_motion_metrics(model, cf_robot, pairs_cf))
+            summary = summarize(cf.result)
+            m.update({
+                "completion_time_s": summary.completed_s,
+                "completion_time_source": "simulated task" if summary.completed_s is not None else None,
+                "simulated_until_s": (int(cf_frame.index[-1]) - t0) * 1e-9,
+            })  # fmt: skip
+            sources[cf.controller] = m
+            all_pairs.append(pairs_cf)
+            all_robot.append(cf_robot)
+    elif options.counterfactual:
+        notes.append("counterfactuals need the default planar model (ridgeback_6dof); none were run")
+    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"]) if options.sensitivity else None
+    regions = sorted({h.part.region for h in humans.values()})
+    metrics = {
+        "schema_version": SCHEMA_VERSION,
+        "input": {
+            "path": str(path),
+            "sha256": _sha256(path),
+            "format": recording.format,
+            "duration_s": float((frame.index[-1] - frame.index[0]) * 1e-9),
+            "start_ns": t0,
+            "recovered": bool(recording.health.recovered),
+        },
+        "tool": {"name": "dsec-replay", "version": __version__},
+        "model": {
+            "name": model.name, "urdf_sha256": model.urdf_sha256, "source": model_source, "base": model.base,
+            "total_mass_kg": model.total_mass_kg, "armature_kgm2": dict(model.armature),
+            "coordinates": list(model.coordinate_names), "primitives_source": prim_source,
+            "primitives": [_primitive_info(p) for p in primitives],
+            "sensed_links": sorted(_sensed_links(model)),
+        },  # fmt: skip
+        "human_model": _human_model(rt, options, body_model),
+        "body_model": {"profile": body_model.profile, "attribution": body_model.attribution},
+        "config": {
+            "profile": options.profile, "base": options.base, "controllers": list(options.controllers),
+            "counterfactual": options.counterfactual, "sensitivity": options.sensitivity,
+            "law": law.as_dict(), "law_as_given": options.law.as_dict(),
+            "bounds": {r: law.derivation(body_model.region(r)) for r in regions},
+            "humans": {k: list(v_) for k, v_ in options.humans.items()},
+        },  # fmt: skip
+        "controller_state": ctrl_info,
+        "run_info": rt.header.get("run_info"),
+        "warnings": list(rt.header.get("warnings", [])),
+        "notes": notes,
+        "sources": sources,
+        "sensitivity": sensitivity,
+    }
+    if notes:
+        metrics["counterfactual_note"] = notes[0]
+    return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
+                    pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun)  # fmt: skip
 
 
 def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Path:
     """Write the analysis files into ``out`` atomically (a temporary folder renamed into place)."""
+    from dsec_replay.report.html import render_html
+    from dsec_replay.report.run_report import figures, report_markdown
+    from dsec_replay.report.timeline import write_timeline
+
     if out.exists() and not force:
         msg = f"{out} exists; use --force to replace it"
         raise OutputExistsError(msg)
@@ -513,10 +601,11 @@ def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Pat
         (stage / "figures").mkdir()
         analysis.pairs.to_parquet(stage / "pairs.parquet", index=False)
         analysis.robot.to_parquet(stage / "robot.parquet", index=False)
-        (stage / "metrics.json").write_text(json.dumps(analysis.metrics, indent=2, default=_json_default) + "\n")
-        figures = _figures(analysis, stage)
-        (stage / "report.md").write_text(_report_md(analysis, figures))
-        pngs = {name: (stage / "figures" / name).read_bytes() for name in figures}
+        text = json.dumps(sanitize(analysis.metrics), indent=2, allow_nan=False) + "\n"
+        (stage / "metrics.json").write_text(text)
+        names = figures(analysis, stage / "figures")
+        (stage / "report.md").write_text(report_markdown(analysis, names))
+        pngs = {name: (stage / "figures" / name).read_bytes() for name in names}
         topics = sorted(analysis.run_table.header.get("time_bases", {}))
         title = f"dsec-replay analysis of {Path(str(analysis.metrics['input']['path'])).name}"
         (stage / "report.html").write_text(render_html(title, analysis.metrics, pngs, topics), encoding="utf-8")
@@ -538,9 +627,19 @@ def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Pat
     return out
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
+def sanitize(obj: Any) -> Any:
+    """JSON-ready copy: numpy scalars to Python, tuples to lists, non-finite floats to None."""
+    if isinstance(obj, dict):
+        return {str(k): sanitize(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [sanitize(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if obj is None or isinstance(obj, str):
+        return obj
     return str(obj)

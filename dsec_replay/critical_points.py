@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError
 from dsec_replay.model.distance import ClosestPoints, closest_points, shape_world_placement
-from dsec_replay.model.primitives import BodyPart, Primitive
+from dsec_replay.model.primitives import BodyPart, Box, Capsule, Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
 
 FloatArray = NDArray[np.float64]
@@ -50,11 +50,42 @@ class CriticalPair:
     part: BodyPart
     points: ClosestPoints
     jacobian: FloatArray  # (N, 3, nv) translational Jacobian of the robot point p_j
+    closable: NDArray[np.bool_]  # (N,) the robot can close the pair (see primitive_heights)
 
 
 def pair_name(primitive: Primitive, part: BodyPart) -> str:
     """Stable pair label ``<primitive>~<part>`` used in tables and timelines."""
     return f"{primitive.name}~{part.name}"
+
+
+def primitive_heights(prim: Primitive, shape_r: FloatArray, shape_t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Lowest and highest world z (m) of a placed primitive, (N,) each."""
+    shape = prim.shape
+    if isinstance(shape, Box):
+        half = np.abs(shape_r[:, 2, :]) @ np.asarray(shape.half_extents_m, dtype=float)
+    elif isinstance(shape, Capsule):
+        half = np.abs(shape_r[:, 2, 2]) * 0.5 * shape.length_m + shape.radius_m
+    else:
+        half = np.full(shape_t.shape[0], float(shape.radius_m))  # type: ignore[union-attr]
+    return shape_t[:, 2] - half, shape_t[:, 2] + half
+
+
+def closable_mask(
+    model: RobotModel, prim: Primitive, shape_r: FloatArray, shape_t: FloatArray, track: HumanTrack
+) -> NDArray[np.bool_]:
+    """Whether the robot can close the pair: always for a primitive the arm moves; for one that
+    only the planar base moves (its height never changes) or that nothing moves, only while its
+    height range overlaps the body part's (z +- radius). Such a pair never gets DSEC damping."""
+    support = model.support_mask(prim.link)
+    n = shape_t.shape[0]
+    if np.any(support & ~model.base_dof_mask()):
+        return np.ones(n, dtype=bool)
+    lo, hi = primitive_heights(prim, shape_r, shape_t)
+    za = track.a_m[:, 2]
+    zb = za if track.b_m is None else track.b_m[:, 2]
+    r = track.part.radius_m
+    gap = np.maximum(np.minimum(za, zb) - r - hi, lo - (np.maximum(za, zb) + r))
+    return gap <= 0.0
 
 
 def _previous_good_directions(first: ClosestPoints) -> FloatArray:
@@ -98,5 +129,6 @@ def critical_pairs(
                 fallback = _previous_good_directions(pts)
                 pts = closest_points(*args, human_radius_m=track.part.radius_m, fallback_direction=fallback)
             jac = model.point_jacobians(kin, prim.link, pts.robot_point_m)
-            out.append(CriticalPair(pair_name(prim, track.part), prim, track.part, pts, jac))
+            closable = closable_mask(model, prim, shape_r, shape_t, track)
+            out.append(CriticalPair(pair_name(prim, track.part), prim, track.part, pts, jac, closable))
     return out

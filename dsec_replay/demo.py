@@ -43,7 +43,7 @@ def _smoothstep(s: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 def demo_run(model: RobotModel, *, duration_s: float = 6.0, rate_hz: float = 100.0) -> DemoRun:
     """Build the approach run for ``model`` (the default model's coordinate names are expected)."""
-    n = int(round(duration_s * rate_hz)) + 1
+    n = round(float(duration_s * rate_hz)) + 1
     t = np.arange(n) / rate_hz
     s, ds = _smoothstep(t / duration_s)
     names = model.coordinate_names

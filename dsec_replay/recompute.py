@@ -37,10 +37,21 @@ FloatArray = NDArray[np.float64]
 PAIR_COLUMNS = [
     "time_ns", "source", "pair", "robot_link", "primitive", "body_part", "body_region",
     "px", "py", "pz", "hx", "hy", "hz", "rx", "ry", "rz",
-    "distance_m", "v_proj_mps", "v_tan_mps", "v_rel_mps", "m_eff_kg", "energy_j", "energy_bound_j",
-    "energy_bound_rate_jps", "p_ext_w", "d_dsec_nspm", "dsec_feasible", "f_imp_n",
-    "danger_index", "danger_threshold", "hazardous", "direction_fallback",
+    "distance_m", "v_proj_mps", "v_tan_mps", "v_rel_mps", "m_eff_kg", "m_eff_capped", "energy_j", "energy_bound_j",
+    "energy_bound_rate_jps", "p_ext_w", "p_damp_w", "d_dsec_nspm", "binding", "dsec_feasible", "monitored",
+    "closable", "controller_state", "f_imp_n", "danger_index_j", "danger_threshold_j", "hazardous",
+    "direction_fallback",
 ]  # fmt: skip
+#: Controller-state columns a recorded or simulated controller can supply in place of the re-derivation.
+STATE_COLUMNS = ("energy_j", "energy_bound_j", "energy_bound_rate_jps", "p_ext_w", "p_damp_w", "d_dsec_nspm",
+                 "binding", "dsec_feasible")  # fmt: skip
+
+
+def bec_damping_column(weighting: str) -> str:
+    """Name of BEC's global damping column for a weighting, in its real unit: mass weighting
+    (tau = -d M qdot) gives d in 1/s; identity weighting (tau = -d qdot) d in N s/m on base
+    axes and N m s/rad on revolute joints."""
+    return "d_bec_per_s" if weighting == "mass" else "d_bec_nspm_or_nmsprad"
 
 
 @dataclass(frozen=True)
@@ -78,15 +89,18 @@ def _pair_frame(
 ) -> pd.DataFrame:
     pts = pair.points
     region = body.region(pair.part.region)
-    bound_params = params.bound_for(region.id, region.f_qs_n, region.k_n_per_m)
+    bound_params = params.bound_for(region)
 
     v_point = np.einsum("nkv,nv->nk", pair.jacobian, velocities)  # m/s
     v_proj = energy.projected_speed_mps(v_point, pts.direction)
     v_human = energy.time_derivative(pts.human_point_m, t_s)
     v_rel = np.einsum("nk,nk->n", v_point - v_human, pts.direction)
     inv_mass = RobotModel.inverse_directional_mass(kin, pair.jacobian, pts.direction)
-    m_eff = energy.effective_mass_kg(inv_mass)
-    e_j = energy.directional_energy_j(v_proj, inv_mass)
+    # one robot mass for E_j, F_imp and the Danger Index: m_eff capped at the robot's total mass,
+    # so that E_j -> 0 as v_proj -> 0 in every direction and no mass is infinite
+    inv_capped = impact.capped_inverse_mass_per_kg(inv_mass, total_mass_kg)
+    m_eff = 1.0 / inv_capped
+    e_j = energy.directional_energy_j(v_proj, inv_capped)
     bound = energy.energy_bound_j(pts.distance_m, bound_params)
     d_rate = energy.time_derivative(pts.distance_m, t_s)
     bound_rate = energy.energy_bound_rate_jps(pts.distance_m, d_rate, bound_params)
@@ -100,16 +114,16 @@ def _pair_frame(
         dt_s,
         trigger=params.trigger,
         d_max_nspm=(
-            damping.stable_dsec_d_max_nspm(inv_mass, dt_s) if params.dsec_d_max_nspm is None else params.dsec_d_max_nspm
+            damping.stable_dsec_d_max_nspm(inv_capped, dt_s) if params.dsec_d_max_nspm is None else params.dsec_d_max_nspm
         ),
         v_eps_mps=params.v_eps_mps,
     )
-    inv_capped = impact.capped_inverse_mass_per_kg(inv_mass, total_mass_kg)
+    monitored = params.monitors(pair.primitive.name, pair.primitive.link, pair.part.name)
+    acts = pair.closable & monitored
+    d = np.where(acts, law.damping, 0.0)
     f_imp = impact.impact_force_from_inverse_mass_n(v_rel, region.k_n_per_m, region.m_h_kg, inv_capped)
     di = impact.danger_index_j(f_imp, region.k_n_per_m, region.m_h_kg, inv_capped)
-    threshold = impact.danger_threshold_j(
-        region.transient_force_limit_n(), region.k_n_per_m, region.m_h_kg, inv_mass, m_r_cap_kg=total_mass_kg
-    )
+    threshold = impact.danger_threshold_j(region.transient_force_limit_n(), region.k_n_per_m, region.m_h_kg, inv_capped)
     n = len(time_ns)
     return pd.DataFrame(
         {
@@ -133,20 +147,87 @@ def _pair_frame(
             "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * pts.direction, axis=1),
             "v_rel_mps": v_rel,
             "m_eff_kg": m_eff,
+            "m_eff_capped": inv_mass < inv_capped,
             "energy_j": e_j,
             "energy_bound_j": bound,
             "energy_bound_rate_jps": bound_rate,
             "p_ext_w": p_ext,
-            "d_dsec_nspm": law.damping,
-            "dsec_feasible": law.feasible,
+            "p_damp_w": d * v_proj**2,
+            "d_dsec_nspm": d,
+            "binding": d > 0.0,
+            "dsec_feasible": law.feasible | ~acts,
+            "monitored": np.full(n, monitored),
+            "closable": pair.closable,
+            "controller_state": "recomputed",
             "f_imp_n": f_imp,
-            "danger_index": di,
-            "danger_threshold": threshold,
+            "danger_index_j": di,
+            "danger_threshold_j": threshold,
             "hazardous": impact.hazardous(di, threshold),
             "direction_fallback": pts.degenerate,
         },
         index=pd.RangeIndex(n),
     )
+
+
+def _closest_of_link(pairs: pd.DataFrame) -> NDArray[np.bool_]:
+    """True on the rows whose pair is the closest of its (link, body part) at that instant: the
+    paper's critical point is the closest boundary point of each link (ties: the first pair)."""
+    keys = [pairs["time_ns"], pairs["robot_link"], pairs["body_part"]]
+    best = pairs.groupby(keys, sort=False)["distance_m"].transform("min").to_numpy()
+    winner = pairs["distance_m"].to_numpy() <= best
+    first = ~pd.DataFrame({"t": pairs["time_ns"], "l": pairs["robot_link"], "b": pairs["body_part"], "w": winner})[
+        winner
+    ].duplicated(["t", "l", "b"])
+    out = np.zeros(len(pairs), dtype=bool)
+    out[np.flatnonzero(winner)[first.to_numpy()]] = True
+    return out
+
+
+def apply_controller_state(
+    pairs: pd.DataFrame, state: Mapping[str, Mapping[str, FloatArray]], kind: str
+) -> pd.DataFrame:
+    """Replace the re-derived controller columns by what the controller itself computed.
+
+    Args:
+        pairs: a pairs table of ONE source (rows in pair blocks on the same time grid).
+        state: pair name -> column name (one of :data:`STATE_COLUMNS`) -> (N,) values on that
+            grid; NaN keeps the re-derived value at that sample.
+        kind: ``"simulated"`` or ``"recorded"``, written to ``controller_state`` where replaced.
+    """
+    out = pairs.copy()
+    for name, cols in state.items():
+        rows = np.flatnonzero(out["pair"].to_numpy() == name)
+        if not rows.size:
+            continue
+        replaced = np.zeros(rows.size, dtype=bool)
+        for col, values in cols.items():
+            if col not in STATE_COLUMNS:
+                msg = f"unknown controller-state column {col!r}"
+                raise InputError(msg)
+            vals = np.asarray(values, dtype=float)
+            if vals.shape != (rows.size,):
+                msg = f"controller state {name}/{col}: {vals.shape} values for {rows.size} samples"
+                raise InputError(msg)
+            ok = np.isfinite(vals)
+            current = out[col].to_numpy()[rows].copy()
+            if current.dtype == bool:
+                current[ok] = vals[ok] > 0.5
+            else:
+                current = current.astype(float)
+                current[ok] = vals[ok]
+            out.iloc[rows, out.columns.get_loc(col)] = current
+            replaced |= ok
+        if "d_dsec_nspm" in cols and "binding" not in cols:
+            d = out["d_dsec_nspm"].to_numpy()[rows]
+            out.iloc[rows, out.columns.get_loc("binding")] = d > 0.0
+        if "d_dsec_nspm" in cols and "p_damp_w" not in cols:
+            d = out["d_dsec_nspm"].to_numpy()[rows]
+            v = out["v_proj_mps"].to_numpy()[rows]
+            out.iloc[rows, out.columns.get_loc("p_damp_w")] = d * v**2
+        ks = out["controller_state"].to_numpy()[rows].astype(object)
+        ks[replaced] = kind
+        out.iloc[rows, out.columns.get_loc("controller_state")] = ks
+    return out
 
 
 def recompute(
@@ -161,6 +242,7 @@ def recompute(
     *,
     source: str = "recorded",
     p_damp_w: Mapping[str, FloatArray] | None = None,
+    dt_s: float | None = None,
 ) -> Recomputed:
     """All per-pair and global quantities of one run.
 
@@ -172,10 +254,12 @@ def recompute(
         primitives: collision primitives of the robot.
         humans: body-part tracks by name.
         body: ISO/TS 15066 body model for the region parameters.
-        params: law parameters.
+        params: law parameters (resolved here against the model's total mass).
         source: value of the ``source`` column (``recorded``, ``fi``, ``bec``, ``dsec``).
         p_damp_w: optional damping power (W) the recorded controller applied, per pair name.
+        dt_s: control period of the laws (s); default: the median sample period.
     """
+    params = params.resolve(model.total_mass_kg)
     time_ns = np.asarray(time_ns, dtype=np.int64)
     coords = np.atleast_2d(np.asarray(coords, dtype=float))
     velocities = np.atleast_2d(np.asarray(velocities, dtype=float))
@@ -186,7 +270,8 @@ def recompute(
     if not np.all(np.isfinite(velocities)):
         msg = "velocities contain NaN (fill gaps before the physics)"
         raise InputError(msg)
-    dt_s = sample_period_s(time_ns)
+    period = sample_period_s(time_ns)
+    dt_s = period if dt_s is None else float(dt_s)
     t_s = (time_ns - time_ns[0]) * 1e-9
     kin = model.kinematics(coords)
     pairs = critical_pairs(model, kin, primitives, humans)
@@ -199,6 +284,12 @@ def recompute(
     ]  # fmt: skip
     if frames:
         pair_df = pd.concat(frames, ignore_index=True)
+        # of a link's primitives only the closest one per body part applies damping
+        keep = _closest_of_link(pair_df)
+        d = np.where(keep, pair_df["d_dsec_nspm"].to_numpy(), 0.0)
+        pair_df["d_dsec_nspm"] = d
+        pair_df["binding"] = d > 0.0
+        pair_df["p_damp_w"] = d * pair_df["v_proj_mps"].to_numpy() ** 2
     else:
         pair_df = pd.DataFrame({c: [] for c in PAIR_COLUMNS if c != "source"})
     pair_df.insert(1, "source", source)
@@ -207,7 +298,7 @@ def recompute(
     ke = energy.kinetic_energy_j(kin.mass_matrix, velocities)
     p_ext = damping.estimate_p_ext_w(energy.time_derivative(ke, t_s))
     if params.bec_bound == "fixed" or not frames:
-        bec_bound = np.full(n, params.bec_bound_j)
+        bec_bound = np.full(n, params.bec_bound_value_j)
     else:
         bec_bound = np.min(np.stack([f["energy_bound_j"].to_numpy() for f in frames]), axis=0)
     bec = damping.bec_damping(
@@ -235,6 +326,6 @@ def recompute(
     robot["kinetic_energy_j"] = ke
     robot["bec_bound_j"] = bec_bound
     robot["p_ext_total_w"] = p_ext
-    robot["d_bec_nspm"] = bec.damping
+    robot[bec_damping_column(params.bec_weighting)] = bec.damping
     robot["bec_feasible"] = bec.feasible
     return Recomputed(pairs=pair_df, robot=robot)

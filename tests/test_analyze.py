@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from dsec_replay_cli.app import app
 from typer.testing import CliRunner
 
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import load_body_model
-from dsec_replay_cli.app import app
+from dsec_replay.recompute import bec_damping_column
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"
@@ -35,23 +36,25 @@ def test_writes_every_file(analysis_dir: Path) -> None:
                  "figures/energy_ratio.png"):  # fmt: skip
         assert (analysis_dir / name).is_file(), name
     m = json.loads((analysis_dir / "metrics.json").read_text())
-    assert m["schema_version"] == 1
+    assert m["schema_version"] == 2
     assert m["input"]["format"] == "ros1-bag" and len(m["input"]["sha256"]) == 64
     assert m["model"]["source"] == "recording" and m["tool"]["name"] == "dsec-replay"
     assert set(m["sources"]) == {"recorded", "fi", "bec", "dsec"}
     pairs = pd.read_parquet(analysis_dir / "pairs.parquet")
     need = {"time_ns", "source", "pair", "robot_link", "body_part", "body_region", "px", "py", "pz", "hx", "hy", "hz",
             "rx", "ry", "rz", "distance_m", "v_proj_mps", "m_eff_kg", "energy_j", "energy_bound_j", "d_dsec_nspm",
-            "f_imp_n", "danger_index"}  # fmt: skip
+            "f_imp_n", "danger_index_j", "danger_threshold_j", "m_eff_capped", "p_damp_w", "binding", "monitored",
+            "closable", "controller_state"}  # fmt: skip
     assert need <= set(pairs.columns)
     robot = pd.read_parquet(analysis_dir / "robot.parquet")
     assert {"time_ns", "source", "base_x", "base_y", "base_yaw", "q_arm_elbow_joint", "v_arm_elbow_joint",
-            "kinetic_energy_j", "d_bec_nspm", "wrench_fx_n", "wrench_tz_nm", "contact_force_n"} <= set(robot.columns)  # fmt: skip
+            "kinetic_energy_j", bec_damping_column(m["config"]["law"]["bec_weighting"]), "wrench_fx_n", "wrench_tz_nm",
+            "contact_force_n"} <= set(robot.columns)  # fmt: skip
 
 
 def test_pairs_rows_satisfy_the_paper_formulas(analysis_dir: Path) -> None:
     pairs = pd.read_parquet(analysis_dir / "pairs.parquet")
-    law = json.loads((analysis_dir / "metrics.json").read_text())["config"]["law"]
+    bounds = json.loads((analysis_dir / "metrics.json").read_text())["config"]["bounds"]
     body = load_body_model()
     total = RobotModel.default().total_mass_kg
     finite = np.isfinite(pairs["m_eff_kg"])
@@ -61,15 +64,15 @@ def test_pairs_rows_satisfy_the_paper_formulas(analysis_dir: Path) -> None:
     assert np.allclose(p["energy_j"], want_e, rtol=1e-9, atol=1e-12)
     for region_id, grp in p.groupby("body_region"):
         region = body.region(str(region_id))
-        e_min = (law["contact_force_fraction"] * region.f_qs_n) ** 2 / (2 * region.k_n_per_m)
+        b = bounds[str(region_id)]  # the bound derived per region (config.bounds)
         d = np.maximum(grp["distance_m"], 0.0)
-        want_b = law["e_max_j"] * (1 - np.exp(-law["decay_per_m"] * d)) + e_min  # eq. 10
+        want_b = b["e_max_j"] * (1 - np.exp(-b["decay_per_m"] * d)) + b["e_min_j"]  # eq. 10
         assert np.allclose(grp["energy_bound_j"], want_b, rtol=1e-9)
         # eq. 26 simplified: m_max^2 v_rel^2 / (m_h + m_r), m_r capped at the robot's total mass
         m_r = np.minimum(grp["m_eff_kg"], total)
         m_max = np.maximum(region.m_h_kg, m_r)
         want_di = m_max**2 * np.maximum(grp["v_rel_mps"], 0.0) ** 2 / (region.m_h_kg + m_r)
-        assert np.allclose(grp["danger_index"], want_di, rtol=1e-6, atol=1e-9)
+        assert np.allclose(grp["danger_index_j"], want_di, rtol=1e-6, atol=1e-9)
 
 
 def test_counterfactual_peaks_keep_the_simulator_ordering(analysis_dir: Path) -> None:
@@ -141,9 +144,12 @@ def test_config_file_sets_the_law_parameters(tmp_path: Path) -> None:
     m = json.loads((out / "metrics.json").read_text())
     assert m["config"]["law"]["contact_force_fraction"] == 0.7 and m["config"]["law"]["e_max_j"] == 10.0
     pairs = pd.read_parquet(out / "pairs.parquet")
-    hand = load_body_model().region("hand")
+    hand = m["config"]["bounds"]["hand"]  # the bound derived for the region from the law (config.bounds)
+    region = load_body_model().region("hand")
+    assert hand["e_max_j"] == 10.0
+    assert hand["e_min_j"] == pytest.approx((0.7 * region.transient_force_limit_n()) ** 2 / (2 * region.k_n_per_m))
     rows = pairs[pairs["body_region"] == "hand"]
-    want = 10.0 * (1 - np.exp(-2.0 * np.maximum(rows["distance_m"], 0))) + (0.7 * hand.f_qs_n) ** 2 / (2 * hand.k_n_per_m)
+    want = 10.0 * (1 - np.exp(-hand["decay_per_m"] * np.maximum(rows["distance_m"], 0))) + hand["e_min_j"]
     assert np.allclose(rows["energy_bound_j"], want, rtol=1e-9)
     bad = tmp_path / "bad.toml"
     bad.write_text("[law]\nno_such_knob = 1\n")

@@ -11,12 +11,12 @@ from typing import Any
 import numpy as np
 import pytest
 import typer
+from dsec_replay_cli import audit_cmd
+from dsec_replay_cli.app import map_errors
 from typer.testing import CliRunner
 
 from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
 from dsec_replay.report.audit import AuditOptions, audit_analysis, canonical, dumps, write_audit
-from dsec_replay_cli import audit_cmd
-from dsec_replay_cli.app import map_errors
 
 ROOT = Path(__file__).resolve().parents[1]
 FOOT = ROOT / "fixtures" / "platform_foot_bec_t000.mcap"
@@ -113,7 +113,7 @@ def test_hand_passes_with_measured_force(hand: tuple[Analysis, dict[str, Any]]) 
     assert ev["force"]["limit_n"] == limit and ev["force"]["peak_n"] < limit
     # counterfactuals: the simulated contacts with the same body part
     for source in ("bec", "dsec"):
-        contacts = [c for c in analysis.metrics["sources"][source]["contacts"] if c.get("body") == "right_hand"]
+        contacts = [c for c in analysis.metrics["sources"][source]["contacts"] if c.get("body_part") == "right_hand"]
         assert ev["counterfactual"][source]["peak_force_n"] == pytest.approx(max(c["peak_force_n"] for c in contacts),
                                                                              rel=1e-5)  # fmt: skip
     assert ev["counterfactual"]["fi"]["peak_force_n"] > ev["counterfactual"]["dsec"]["peak_force_n"]

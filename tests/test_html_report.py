@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from dsec_replay.report.html import render_html
+from dsec_replay.report.html import CONTACT_HEADERS, DEFAULT_COLUMNS, render_html
 
 EVIL = "<script>alert(1)</script>"
 VOID = {"meta", "img", "br", "hr", "link", "input", "col", "area", "base", "source", "wbr"}
@@ -34,27 +34,45 @@ def _png(color: str) -> bytes:
 
 
 def _metrics() -> dict[str, Any]:
+    contact = {
+        "pair": f"ee_sphere~{EVIL}", "robot_link": "ee_link", "body_part": EVIL, "body_region": "hand",
+        "start_s": 1.0, "end_s": 1.2, "duration_s": 0.2, "bounces": 2, "impact_time_s": 0.998,
+        "impact_speed_mps": 0.21, "m_eff_kg": 2.5, "predicted_impact_force_n": 41.7, "danger_index": 0.05,
+        "peak_force_n": 40.2, "force_kind": "measured",
+        "limits": {"f_qs_n": 140.0, "f_t_n": 280.0, "energy_limit_j": 0.49},
+        "peak_over_f_t": 0.144, "within_transient_limit": True,
+    }
     source = {
+        "contacts": [contact],
+        "worst_contact": contact,
         "peak_impact_force_n": 40.2,
-        "peak_predicted_impact_force_n": 55.0,
-        "peak_danger_index": 15.0,
-        "max_energy_ratio": 0.93,
-        "time_over_bound_s": 0.0,
+        "peak_impact_force_kind": "measured",
+        "peak_impact_force_pair": contact["pair"],
+        "predicted_impact_force_n": 41.7,
+        "danger_index_at_impact": 0.05,
+        "first_contact_s": 1.0,
+        "max_energy_ratio_before_contact": 0.93,
+        "time_over_bound_before_contact_s": 0.0,
+        "hazard": {"peak_predicted_impact_force_n": 55.0, "peak_danger_index": 15.0,
+                   "peak_danger_index_at": {"pair": contact["pair"], "time_s": 0.8, "distance_m": 0.2}},
         "max_kinetic_energy_j": 3.2,
         "completion_time_s": None,
         "sparc": -1.52,
         "ldlj": -6.1,
         "controllable_force_n": 15.1,
-        "contacts": [{"start_s": 1.0, "end_s": 1.2, "body_part": EVIL, "peak_wrist_force_n": 40.2}],
     }
     return {
-        "schema_version": 1,
+        "schema_version": 2,
         "input": {"path": f"/data/{EVIL}.bag", "sha256": "ab" * 32, "format": "ros1", "duration_s": 12.5,
-                  "recovered": False},  # fmt: skip
+                  "recovered": False},
         "tool": {"name": "dsec-replay", "version": "0.1.0"},
         "model": {"name": "ridgeback_6dof", "urdf_sha256": "cd" * 32, "source": "recording"},
         "config": {"profile": "ridgeback-6dof", "humans": {EVIL: [1.0, 2.0, 0.0]}},
-        "sources": {"recorded": source, "bec": {**source, "peak_impact_force_n": 95.8, "sparc": None}},
+        "warnings": [f"human part {EVIL} without data"],
+        "sources": {
+            "recorded": source,
+            "bec": {**source, "peak_impact_force_n": 95.8, "peak_impact_force_kind": "simulated", "sparc": None},
+        },
     }
 
 
@@ -108,11 +126,25 @@ def test_structure_parses_cleanly(doc: str) -> None:
     assert checker.stack == []  # every element closed
     names = [t for t, _ in checker.tags]
     assert names.count("html") == 1 and names.count("body") == 1 and names.count("title") == 1
-    # metrics table: a header row and one row per source, 11 cells each (source + 10 metrics)
+    # metrics table: a header row and one row per source, one cell per column after the source
     rows = re.findall(r"<tr><td class=\"k\">(recorded|bec)</td>((?:<td>.*?</td>)+)</tr>", doc)
     assert [r[0] for r in rows] == ["recorded", "bec"]
-    assert all(r[1].count("<td>") == 10 for r in rows)
+    assert all(r[1].count("<td>") == len(DEFAULT_COLUMNS) for r in rows)
     assert "95.8" in rows[1][1] and "40.2" in rows[0][1] and "n/a" in rows[1][1]
+    assert "simulated" in rows[1][1] and "measured" in rows[0][1]  # the kind of the peak force
+    # nested keys are read: the hazard view's peaks
+    assert "<td>55</td>" in rows[0][1] and "<td>15</td>" in rows[0][1]
+
+
+def test_contacts_table(doc: str) -> None:
+    head = "".join(f"<th>{h}</th>" for h in CONTACT_HEADERS)
+    assert doc.count(f"<tr>{head}</tr>") == 2  # one table per source with contacts
+    row = re.search(r"<tr><td class=\"k\">ee_sphere~[^<]*</td>(.*?)</tr>", doc)
+    assert row is not None
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row.group(0))
+    assert len(cells) == len(CONTACT_HEADERS)
+    assert cells[1] == "&lt;script&gt;alert(1)&lt;/script&gt;"  # body part, escaped
+    assert cells[2:] == ["1", "2", "0.21", "41.7", "40.2 (measured)", "280"]
 
 
 def test_recording_text_is_escaped(doc: str) -> None:
@@ -144,7 +176,7 @@ def test_everything_embedded(doc: str) -> None:
 
 def test_provenance_shown(doc: str) -> None:
     text = "".join(_parse(doc).text)
-    for needle in ("ab" * 32, "cd" * 32, "dsec-replay", "0.1.0", "ridgeback_6dof", "ros1", "schema version 1"):
+    for needle in ("ab" * 32, "cd" * 32, "dsec-replay", "0.1.0", "ridgeback_6dof", "ros1", "schema version 2"):
         assert needle in text
 
 

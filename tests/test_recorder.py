@@ -299,6 +299,15 @@ def test_controller_state_run_info_and_urdf(fmt: str, sim: dict[str, Any], writt
     assert info["scenario"] == "ee_hand" and info["controller"] == "dsec" and info["trial"] == 0
     assert info["drawn"]["base_speed_mps"] == pytest.approx(sim["info"]["drawn"]["base_speed_mps"])
     assert "tool_version" in info
+    # the body model travels with the recording (recorder default from `bodies`) and wins
+    assert info["humans"] == {n: {"region": r, "radius_m": rad, "capsule": False} for n, r, rad in sim["bodies"] if r}
+    assert {n: h["radius_source"] for n, h in tab.header["humans"].items() if n in info["humans"]} == dict.fromkeys(info["humans"], "run_info")
+    assert not [w for w in tab.header["warnings"] if "run info" in w]
+    # the power-balance arrays of the controller state, per pair, at the 100 Hz instants
+    for fld, pre in (("p_damp_w", "pdamp"), ("binding", "bind")):
+        if f"{pre}~{pairs[0]}" in frame_sim.columns:
+            got = tab.controller_state(fld)[pairs[-1]][on]
+            np.testing.assert_array_equal(got, _truth(sim, tab, [f"{pre}~{pairs[-1]}"])[on, 0])
     if fmt in ("ros2", "mcap"):
         assert meta["run_info"]["scenario"] == "ee_hand" and meta["run_info"]["controller"] == "dsec"
         assert json.loads(meta["run_info"]["drawn"]) == json.loads(json.dumps(sim["info"]["drawn"]))

@@ -14,14 +14,21 @@ from typing import Any
 
 import pytest
 import typer
+from dsec_replay_cli import report_cmd
+from dsec_replay_cli.app import map_errors
 from typer.testing import CliRunner
 
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.physics.params import LawParams
 from dsec_replay.report import batch
-from dsec_replay.report.batch import RunResult, aggregate, cache_key, discover, options_config, run_batch
-from dsec_replay_cli import report_cmd
-from dsec_replay_cli.app import map_errors
+from dsec_replay.report.batch import (
+    RunResult,
+    aggregate,
+    cache_key,
+    discover,
+    options_config,
+    run_batch,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -235,7 +242,7 @@ def test_improvement_by_hand() -> None:
     assert ",recorded,peak_impact_force_n,1,25.0,\n" in batch.render_csv(rep)
     # higher-is-better and undefined cases
     assert batch.improvement_pct("sparc", -2.0, -1.5) == pytest.approx(25.0)
-    assert batch.improvement_pct("time_over_bound_s", 0.0, 0.1) is None
+    assert batch.improvement_pct("time_over_bound_before_contact_s", 0.0, 0.1) is None
 
 
 def test_html_escapes_recording_text_and_embeds_png() -> None:

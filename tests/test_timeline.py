@@ -17,6 +17,7 @@ import pytest
 
 from dsec_replay.report.timeline import (
     AMBER_RGBA,
+    BEC_DAMPING_COLUMNS,
     GREEN_RGBA,
     RED_RGBA,
     SOURCES,
@@ -28,7 +29,7 @@ from dsec_replay.report.timeline import (
 )
 
 rr = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 
@@ -99,12 +100,17 @@ def test_entities_of_every_source(
             assert any(k.startswith("static:") for k in ent), prim.name  # the shape
         assert "Points3D:positions" in content[f"/world/{s}/human_points"]
         assert "Arrows3D:vectors" in content[f"/world/{s}/critical_arrow"]
-        for g in ("kinetic_energy_j", "d_bec_nspm", "contact_force_n", "energy_ratio_max"):
+        robot = analysis.robot[analysis.robot["source"] == s]
+        d_bec = next(c for c in BEC_DAMPING_COLUMNS if c in robot and robot[c].notna().any())
+        for g in ("kinetic_energy_j", d_bec, "contact_force_n", "energy_ratio_max"):
             assert "Scalars:scalars" in content[f"/plots/{s}/{g}"], (s, g)
         n_pairs = analysis.pairs.loc[analysis.pairs["source"] == s, "pair"].nunique()
         assert n_pairs == 30
         logged = _logged_pairs(content, s)
         assert len(logged) == n_pairs  # the full-rate file fits the budget: every pair
+        some = min(logged)
+        for q in ("energy_bound_j", "d_dsec_nspm", "p_ext_w", "p_damp_w", "f_imp_n", "danger_index_j"):
+            assert "Scalars:scalars" in content[f"/plots/{s}/{some}/{q}"], (s, q)
 
 
 def test_time_covers_the_recording(analysis: Any, content: dict[str, Any]) -> None:
@@ -127,10 +133,10 @@ def test_scalars_match_pairs_table(analysis: Any, content: dict[str, Any]) -> No
     t_peak = int(rec.loc[rec["energy_j"].idxmax(), "time_ns"])
     assert got[t_peak] == pytest.approx(float(rec["energy_j"].max()), rel=0, abs=0)
     assert got[t_peak] > 0.0
-    di = content[f"/plots/recorded/{_esc(pair)}/danger_index"]
+    di = content[f"/plots/recorded/{_esc(pair)}/danger_index_j"]
     k = len(rows) // 2
     di_by_t = dict(zip(di["time"], (v[0] for v in di["Scalars:scalars"]), strict=True))
-    assert di_by_t[int(rows["time_ns"].iloc[k])] == float(rows["danger_index"].iloc[k])
+    assert di_by_t[int(rows["time_ns"].iloc[k])] == float(rows["danger_index_j"].iloc[k])
     ke = content["/plots/recorded/kinetic_energy_j"]
     robot = analysis.robot[analysis.robot["source"] == "recorded"].sort_values("time_ns")
     assert [v[0] for v in ke["Scalars:scalars"]] == robot["kinetic_energy_j"].tolist()

@@ -282,8 +282,8 @@ def profile_from_dict(data: Mapping[str, Any], *, source: str = "") -> Profile:
                 msg = f"profile {name}: human part {pname!r}: {key} must be a non-negative integer"
                 raise InputError(msg)
         radius = raw.get("radius_m", 0.05)
-        if not isinstance(radius, (int, float)) or not radius > 0:
-            msg = f"profile {name}: human part {pname!r}: radius_m must be a positive number (m)"
+        if not isinstance(radius, (int, float)) or isinstance(radius, bool) or not 0 < radius < float("inf"):
+            msg = f"profile {name}: human part {pname!r}: radius_m must be a positive finite number (m)"
             raise InputError(msg)
         humans.append(
             HumanPart(pname, str(region), topic, frame, topic_b, frame_b, float(radius), index, index_b)

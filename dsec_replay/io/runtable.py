@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -30,7 +32,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError, ModelError, RecordingError
 from dsec_replay.io.align import Aligned, Gap, align_columns, quat_to_yaw, uniform_grid
-from dsec_replay.io.profile import HumanPart, Profile, RoleMatch, resolve_roles
+from dsec_replay.io.profile import ISO_REGIONS, HumanPart, Profile, RoleMatch, resolve_roles
 from dsec_replay.io.recording import Recording
 from dsec_replay.io.streams import Stream, StreamSet, extract_streams
 from dsec_replay.io.tf import TfBuffer, quat_conjugate, quat_rotate
@@ -154,6 +156,54 @@ class RunTable:
             out[name] = HumanPartTrack(name, str(info["region"]), float(info["radius_m"]), a, b, valid)
         return out
 
+    def controller_state(self, field: str) -> dict[str, FloatArray]:
+        """Pair name -> (N,) aligned values of the recorded controller state's per-pair array
+        ``field`` (column ``ctrl_<field>_<i>``), e.g. ``controller_state("damping_nspm")``.
+
+        Index ``i`` maps to ``header["controller_labels"]["pairs"][i]`` (or ``pair_names``;
+        without such a label the keys are ``"0"``, ``"1"``...). Values are NaN where the
+        controller state has a gap, for pairs beyond the recorded width, where the recording
+        lacks the field (a field of the packaged ``ControllerState`` message that an older
+        recording does not carry), and for fields the recorder wrote as placeholder zeros
+        (listed in the run info's ``recorder.zero_filled``). Empty when the recording has no
+        controller state.
+
+        Raises:
+            KeyError: ``field`` is a scalar field (read ``frame["ctrl_<field>"]``), or neither
+                an array of this recording's controller state nor of the packaged message.
+        """
+        has_state = "controller_state" in self.header.get("streams", {}) or gap_column("controller_state") in self.frame.columns
+        if not has_state:
+            return {}
+        if f"ctrl_{field}" in self.frame.columns:
+            msg = f"controller state field {field!r} is a scalar: read frame['ctrl_{field}']"
+            raise KeyError(msg)
+        prefix = f"ctrl_{field}_"
+        width = 0
+        for c in self.frame.columns:
+            if isinstance(c, str) and c.startswith(prefix) and c[len(prefix):].isdigit():
+                width = max(width, int(c[len(prefix):]) + 1)
+        if width == 0 and field not in _packaged_controller_arrays():
+            known = sorted(_recorded_controller_arrays(self.frame.columns) | set(_packaged_controller_arrays()))
+            msg = f"controller state has no array field {field!r}; known: {', '.join(known)}"
+            raise KeyError(msg)
+        labels = self.header.get("controller_labels") or {}
+        names = labels.get("pairs") or labels.get("pair_names")
+        keys = [str(x) for x in names] if isinstance(names, list) and names else [str(i) for i in range(width)]
+        n = len(self.frame)
+        info = self.header.get("run_info")
+        recorder = info.get("recorder") if isinstance(info, dict) else None
+        zero_filled = recorder.get("zero_filled") if isinstance(recorder, dict) else None
+        placeholder = isinstance(zero_filled, list) and field in zero_filled
+        out: dict[str, FloatArray] = {}
+        for i, key in enumerate(keys):
+            col = f"{prefix}{i}"
+            if placeholder or col not in self.frame.columns:
+                out[key] = np.full(n, np.nan)
+            else:
+                out[key] = self.frame[col].to_numpy(dtype=np.float64, copy=True)
+        return out
+
     @property
     def gaps(self) -> list[dict[str, Any]]:
         """The gaps listed in the header."""
@@ -192,6 +242,31 @@ class RunTable:
         frame = table.to_pandas()
         frame.index = pd.Index(np.asarray(frame.index, dtype=np.int64), name="time_ns")
         return cls(frame, header, urdf.decode() if urdf is not None else None)
+
+
+def _packaged_controller_arrays() -> tuple[str, ...]:
+    """The ``float64[]`` fields of the packaged ``dsec_replay_msgs/ControllerState`` message."""
+    global _PACKAGED_ARRAYS
+    if _PACKAGED_ARRAYS is None:
+        try:
+            text = files("dsec_replay.sim").joinpath("data/ControllerState.msg").read_text(encoding="utf-8")
+        except (FileNotFoundError, OSError):
+            text = ""
+        _PACKAGED_ARRAYS = tuple(re.findall(r"^\s*float64\[\]\s+(\w+)", text, flags=re.MULTILINE))
+    return _PACKAGED_ARRAYS
+
+
+_PACKAGED_ARRAYS: tuple[str, ...] | None = None
+
+
+def _recorded_controller_arrays(columns: Any) -> set[str]:
+    """Array field names present as ``ctrl_<field>_<i>`` columns."""
+    out = set()
+    for c in columns:
+        m = re.fullmatch(r"ctrl_(\w+?)_(\d+)", str(c))
+        if m:
+            out.add(m.group(1))
+    return out
 
 
 # ------------------------------------------------------------------------------ building
@@ -460,6 +535,7 @@ def build_run_table(
         except json.JSONDecodeError:
             warnings.append("run_info is not valid JSON; kept as text")
             run_info = ss.texts["run_info"]
+    _apply_run_info_humans(humans_info, profile, run_info, warnings)
     ctrl = ss.streams.get("controller_state")
     header: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
@@ -499,6 +575,106 @@ def build_run_table(
         "warnings": warnings,
     }
     return RunTable(frame, header, urdf_text)
+
+
+#: Radii closer than this (m) agree.
+RADIUS_TOLERANCE_M = 1e-9
+
+
+def _valid_radius(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+
+
+def _apply_run_info_humans(
+    humans_info: dict[str, dict[str, Any]], profile: Profile, run_info: Any, warnings: list[str]
+) -> None:
+    """Take each profile part's radius and region from the recording's run info when it has them.
+
+    The run info's ``humans`` (``{name: {"region", "radius_m", "capsule"}}``, written by the
+    simulator's recorder) describes the body model the recording was made with; it wins over
+    the profile's, with one warning per part where the two disagree (the profile's values are
+    kept as ``profile_radius_m`` / ``profile_region``). Every part records ``radius_source`` and
+    ``region_source`` (``"run_info"`` or ``"profile"``). Malformed entries give a warning and
+    the profile's values, never an exception. The geometry (sphere or capsule) always comes
+    from the profile: it is what the topics describe.
+    """
+    for part in profile.humans:
+        info = humans_info[part.name]
+        info.update(
+            profile_radius_m=part.radius_m,
+            profile_region=part.region,
+            radius_source="profile",
+            region_source="profile",
+        )
+    if not isinstance(run_info, dict) or "humans" not in run_info:
+        return
+    rec_humans = run_info["humans"]
+    if not isinstance(rec_humans, dict):
+        warnings.append(
+            f"the recording's run info 'humans' is {type(rec_humans).__name__}, not an object: "
+            "the profile's radii and regions are used"
+        )
+        return
+    for part in profile.humans:
+        if part.name not in rec_humans:
+            continue
+        msg = _take_run_info_part(part, rec_humans[part.name], humans_info[part.name])
+        if msg:
+            warnings.append(f"human part {part.name}: {msg}")
+    untracked = sorted(str(k) for k in rec_humans if k not in humans_info)
+    if untracked:
+        warnings.append(
+            f"the recording's run info lists human parts the profile does not track (not analysed): {', '.join(untracked)}"
+        )
+
+
+def _take_run_info_part(part: HumanPart, entry: Any, info: dict[str, Any]) -> str | None:
+    """Apply one run-info human entry to a part's header entry; the warning text, if any."""
+    if not isinstance(entry, dict):
+        return (
+            f"the recording's run info entry is {type(entry).__name__}, not an object: using the profile's "
+            f"radius {part.radius_m:.10g} m (region {part.region})"
+        )
+    clauses: list[str] = []
+    radius_differs = region_differs = False
+    radius, region = part.radius_m, part.region
+    if "radius_m" in entry:
+        raw = entry["radius_m"]
+        if _valid_radius(raw):
+            radius = float(raw)
+            info.update(radius_m=radius, radius_source="run_info")
+            radius_differs = abs(radius - part.radius_m) > RADIUS_TOLERANCE_M
+        else:
+            clauses.append(
+                f"the recording's run info radius_m {raw!r} is not a positive finite number (m): "
+                f"using the profile's {part.radius_m:.10g} m"
+            )
+    if "region" in entry:
+        raw = entry["region"]
+        if isinstance(raw, str) and raw in ISO_REGIONS:
+            region = raw
+            info.update(region=region, region_source="run_info")
+            region_differs = region != part.region
+        else:
+            clauses.append(
+                f"the recording's run info region {raw!r} is not an ISO/TS 15066 region id: using the profile's {part.region}"
+            )
+    if radius_differs or region_differs:
+        if radius_differs and region_differs:
+            what = f"radius {radius:.10g} m and region {region}, the profile {part.radius_m:.10g} m and region {part.region}"
+        elif radius_differs:
+            what = f"radius {radius:.10g} m (region {region}), the profile {part.radius_m:.10g} m"
+        else:
+            what = f"region {region} (radius {radius:.10g} m), the profile {part.region}"
+        clauses.insert(0, f"the recording's run info gives {what}: using the recording's")
+    if "capsule" in entry:
+        raw = entry["capsule"]
+        if not isinstance(raw, bool):
+            clauses.append(f"the recording's run info capsule {raw!r} is not true/false (ignored)")
+        elif raw != part.is_capsule:
+            shape = ("a capsule", "a sphere") if raw else ("a sphere", "a capsule")
+            clauses.append(f"the recording's run info describes {shape[0]}, the profile {shape[1]}: the profile's geometry is kept")
+    return "; ".join(clauses) or None
 
 
 def _human_from_tf(

@@ -187,7 +187,7 @@ def _counterfactual(metrics: dict[str, Any], part: str, force_limit_n: float) ->
         s = metrics.get("sources", {}).get(source)
         if s is None:
             continue
-        contacts = [c for c in s.get("contacts", []) if isinstance(c, dict) and c.get("body") == part]
+        contacts = [c for c in s.get("contacts") or [] if isinstance(c, dict) and c.get("body_part") == part]
         peaks = [float(c["peak_force_n"]) for c in contacts if c.get("peak_force_n") is not None]
         peak = max(peaks) if peaks else 0.0
         out[source] = {
@@ -334,7 +334,7 @@ def _event(
 
     # Danger Index and E_j <= Ē_j before onset
     ev_rows = rows[(rows["time_ns"] >= start_ns - int(BOUND_WINDOW_S * 1e9)) & (rows["time_ns"] <= end_ns)]
-    di = ev_rows["danger_index"].to_numpy(dtype=float)
+    di = ev_rows["danger_index_j"].to_numpy(dtype=float)
     di_inf = bool(np.isinf(di).any())
     di_fin = di[np.isfinite(di)]
     before = rows[(rows["time_ns"] >= start_ns - int(BOUND_WINDOW_S * 1e9)) & (rows["time_ns"] < start_ns)]
@@ -458,12 +458,12 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
                 "damage_window_s": DAMAGE_WINDOW_S, "max_track_gap_s": MAX_TRACK_GAP_S, "force_sensor_link": "arm_ft_link",
                 "sensed_links": sorted(sensed),
             },
-        },  # fmt: skip
+        },
         "run_info_summary": run_info.get("summary") if isinstance(run_info, dict) else None,
         "counterfactual_sources": sorted(k for k in m.get("sources", {}) if k != "recorded"),
         "events": events,
         "overall": {"verdict": overall, "events": len(events),
-                    "counts": {v: verdicts.count(v) for v in (PASS, FAIL, INCONCLUSIVE)}, "notes": notes},  # fmt: skip
+                    "counts": {v: verdicts.count(v) for v in (PASS, FAIL, INCONCLUSIVE)}, "notes": notes},
     }
 
 
@@ -485,19 +485,19 @@ def audit_markdown(doc: dict[str, Any]) -> str:
         f"# dsec-replay audit of `{inp['name']}`: **{doc['overall']['verdict']}**",
         "",
         f"- command: `{doc['command']}`",
-        f"- input sha256 `{inp['sha256']}`, format {inp['format']}, duration {_fmt(inp['duration_s'])} s, "
-        f"recovered {_fmt(inp['recovered'])}, truncated {_fmt(inp['truncated'])}",
-        f"- tool {doc['tool']['name']} {doc['tool']['version']}; model {doc['model']['name']} "
-        f"(urdf sha256 `{doc['model']['urdf_sha256']}`); body model {doc['config']['body_model']}",
+        (f"- input sha256 `{inp['sha256']}`, format {inp['format']}, duration {_fmt(inp['duration_s'])} s, "
+        f"recovered {_fmt(inp['recovered'])}, truncated {_fmt(inp['truncated'])}"),
+        (f"- tool {doc['tool']['name']} {doc['tool']['version']}; model {doc['model']['name']} "
+        f"(urdf sha256 `{doc['model']['urdf_sha256']}`); body model {doc['config']['body_model']}"),
         f"- events: {doc['overall']['events']} ({', '.join(f'{k} {v}' for k, v in doc['overall']['counts'].items())})",
         *[f"- note: {n}" for n in doc["overall"]["notes"]],
         "",
     ]
     if doc["events"]:
         lines += [
-            "| # | body part (region) | robot link | start-end (s) | kind | peak force (N) | limit (N) | predicted F_imp (N) | "
+            ("| # | body part (region) | robot link | start-end (s) | kind | peak force (N) | limit (N) | predicted F_imp (N) | "
             "v_rel (m/s) | v_max (m/s) | E (J) | E limit (J) | peak DI (J) | E_j<=Ē_j 1 s before | "
-            "BEC peak (N) | DSEC peak (N) | verdict |",
+            "BEC peak (N) | DSEC peak (N) | verdict |"),
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for e in doc["events"]:

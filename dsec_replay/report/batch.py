@@ -8,17 +8,19 @@ Pipeline:
 2. :func:`run_batch` analyzes each recording with
    :func:`dsec_replay.analysis.analyze_recording` (optionally in a process pool) and caches its
    ``metrics.json`` under ``<out>/runs/<name>-<sha8>/``; a cached result is reused when the cache
-   key (input sha256 + analysis config + tool version) is unchanged;
+   key (input sha256 + analysis config + tool version + code digest + the ``metrics.json``
+   schema version) is unchanged and the cached file has that schema version;
 3. :func:`aggregate` groups the runs (run-info keys, ``--tag`` constants, manifest columns) and
    computes, per group and source (``recorded``, ``fi``, ``bec``, ``dsec``), the count, mean and
-   sample standard deviation (ddof = 1) of every numeric metric, and the improvement of
+   sample standard deviation (ddof = 1) of every metric of :data:`KNOWN_METRICS`, and the improvement of
    DSEC-Aware over BEC in % (counterfactual sources of the same runs; recorded groups of the
    same scenario run under each controller);
 4. :func:`write_tables` writes ``table.md``, ``table.csv``, ``improvement.csv``, ``table.json``,
    ``table.tex`` and ``report.html`` atomically.
 
 Units follow the metric names (``_n`` N, ``_j`` J, ``_s`` s); ratios are dimensionless; the
-Danger Index is in J.
+Danger Index is in J. Nested per-source values are flattened with ``_`` (``hazard`` ->
+``peak_danger_index`` is ``hazard_peak_danger_index``).
 """
 
 from __future__ import annotations
@@ -40,26 +42,37 @@ from pathlib import Path
 from typing import Any
 
 from dsec_replay import __version__
+from dsec_replay.analysis import SCHEMA_VERSION as METRICS_SCHEMA_VERSION
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.errors import DsecReplayError, InputError, OutputExistsError, UsageError
 from dsec_replay.io.readers import sniff
 
 SCHEMA_VERSION = 1
+#: Schema version of the per-run ``metrics.json`` the tables read; part of the cache key, and a
+#: cached ``metrics.json`` of another schema is recomputed.
+RUN_SCHEMA_VERSION: int = METRICS_SCHEMA_VERSION
 #: The sources in table order (the recorded run, then the counterfactual controllers).
 SOURCES: tuple[str, ...] = ("recorded", "fi", "bec", "dsec")
-#: The metrics every table shows first (others found in metrics.json follow, sorted).
+#: The metrics the tables show, in order (per-source keys of metrics.json; nested keys
+#: flattened with ``_``, see :func:`flat_source`). Contact metrics (peak force, predicted F_imp
+#: and Danger Index at the impact of the worst contact), then the far-field hazard view, the
+#: energy bound before the first contact, and the task / smoothness figures.
 KNOWN_METRICS: tuple[str, ...] = (
     "peak_impact_force_n",
-    "peak_predicted_impact_force_n",
-    "peak_danger_index",
-    "max_energy_ratio",
-    "time_over_bound_s",
+    "predicted_impact_force_n",
+    "danger_index_at_impact",
+    "hazard_peak_predicted_impact_force_n",
+    "hazard_peak_danger_index",
+    "max_energy_ratio_before_contact",
+    "time_over_bound_before_contact_s",
     "max_kinetic_energy_j",
     "completion_time_s",
-    "controllable_force_n",
     "sparc",
     "ldlj",
+    "controllable_force_n",
 )
+#: Nested per-source sections whose numeric values enter as ``<section>_<key>``.
+FLATTENED_SECTIONS: tuple[str, ...] = ("hazard",)
 #: Metrics where a larger value is better (smoothness); every other metric is "lower is better".
 HIGHER_IS_BETTER: frozenset[str] = frozenset({"sparc", "ldlj"})
 DEFAULT_GROUP_BY: tuple[str, ...] = ("scenario", "controller")
@@ -225,8 +238,10 @@ def code_sha256() -> str:
 
 
 def cache_key(sha256: str, config: Mapping[str, Any]) -> str:
-    """SHA-256 (hex) of the input digest, the analysis config, the tool version and the code digest."""
-    record = {"input_sha256": sha256, "config": config, "tool_version": __version__, "code_sha256": code_sha256()}
+    """SHA-256 (hex) of the input digest, the analysis config, the tool version, the code digest
+    and the ``metrics.json`` schema version."""
+    record = {"input_sha256": sha256, "config": config, "tool_version": __version__, "code_sha256": code_sha256(),
+              "metrics_schema_version": RUN_SCHEMA_VERSION}  # fmt: skip
     blob = json.dumps(record, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -313,6 +328,8 @@ def _load_cached(job: _Job) -> dict[str, Any] | None:
         metrics: dict[str, Any] = json.loads(metrics_file.read_text())
     except (OSError, ValueError):
         return None
+    if not isinstance(metrics, dict) or metrics.get("schema_version") != RUN_SCHEMA_VERSION:
+        return None
     return metrics
 
 
@@ -321,7 +338,7 @@ def _store(job: _Job, metrics: Mapping[str, Any], config: Mapping[str, Any]) -> 
     (job.folder / "cache_key.json").unlink(missing_ok=True)
     _atomic_write(job.folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     record = {"key": job.key, "input_sha256": job.sha256, "config": config, "tool_version": __version__,
-              "code_sha256": code_sha256()}  # fmt: skip
+              "code_sha256": code_sha256(), "metrics_schema_version": RUN_SCHEMA_VERSION}  # fmt: skip
     _atomic_write(job.folder / "cache_key.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
 
 
@@ -519,14 +536,31 @@ def _numeric(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
+def flat_source(src: Mapping[str, Any]) -> dict[str, Any]:
+    """One source's block of metrics.json with the :data:`FLATTENED_SECTIONS` flattened.
+
+    ``{"hazard": {"peak_danger_index": 3.4}}`` gives ``hazard_peak_danger_index: 3.4``; the
+    top-level keys are kept as they are (lists and dicts other than those sections too).
+    """
+    out = dict(src)
+    for section in FLATTENED_SECTIONS:
+        block = src.get(section)
+        if isinstance(block, Mapping):
+            for k, v in block.items():
+                if _numeric(v) or v is None:
+                    out.setdefault(f"{section}_{k}", v)
+    return out
+
+
 def metric_names(results: Sequence[RunResult]) -> list[str]:
-    """Every numeric metric of any source of any run: :data:`KNOWN_METRICS` order, then sorted."""
+    """The :data:`KNOWN_METRICS` any source of any run has (a number, or null), in that order."""
     found: set[str] = set()
     for r in results:
         for src in (r.metrics.get("sources") or {}).values():
             if isinstance(src, dict):
-                found.update(k for k, v in src.items() if _numeric(v) or (v is None and k in KNOWN_METRICS))
-    return [m for m in KNOWN_METRICS if m in found] + sorted(found - set(KNOWN_METRICS))
+                flat = flat_source(src)
+                found.update(k for k in KNOWN_METRICS if k in flat and (_numeric(flat[k]) or flat[k] is None))
+    return [m for m in KNOWN_METRICS if m in found]
 
 
 @dataclass
@@ -574,7 +608,7 @@ def _source_value(result: RunResult, source: str, metric: str) -> float | None:
     src = (result.metrics.get("sources") or {}).get(source)
     if not isinstance(src, dict):
         return None
-    v = src.get(metric)
+    v = flat_source(src).get(metric)
     return float(v) if _numeric(v) else None
 
 
@@ -686,8 +720,8 @@ def render_md(report: BatchReport) -> str:
     lines = [
         "# dsec-replay report",
         "",
-        f"{len(report.results)} recording(s), grouped by {', '.join(report.group_by)}. "
-        "Cells: mean ± sample std (ddof = 1; std blank for n = 1); n = runs with a value.",
+        (f"{len(report.results)} recording(s), grouped by {', '.join(report.group_by)}. "
+        "Cells: mean ± sample std (ddof = 1; std blank for n = 1); n = runs with a value."),
         "",
         "## Metrics per group and source",
         "",
@@ -775,17 +809,17 @@ def render_json(report: BatchReport) -> str:
              "group": key,
              "run_info": {k: (r.metrics.get("run_info") or {}).get(k) for k in ("scenario", "controller", "trial", "seed")}}
             for r, key in zip(report.results, report.run_keys, strict=True)
-        ],  # fmt: skip
+        ],
         "groups": [
             {"key": g.key, "runs": [r.name for r in g.runs],
              "sources": {src: {m: _stat_json(s) for m, s in stats.items()} for src, stats in g.stats.items()}}
             for g in report.groups
-        ],  # fmt: skip
+        ],
         "improvements": [
             {"basis": i.basis, "group": i.group, "metric": i.metric, "bec": _stat_json(i.bec),
              "dsec": _stat_json(i.dsec), "improvement_pct": i.pct}
             for i in report.improvements
-        ],  # fmt: skip
+        ],
     }
     return json.dumps(_clean_json(doc), indent=2) + "\n"
 
@@ -813,16 +847,22 @@ def tex_escape(text: str) -> str:
 
 _TEX_HEADS = {
     "peak_impact_force_n": r"$F_\mathrm{peak}$ (N)",
-    "peak_predicted_impact_force_n": r"$\hat F_\mathrm{imp}$ (N)",
-    "peak_danger_index": r"DI (J)",
-    "max_energy_ratio": r"$\max E_j/\bar E_j$",
-    "time_over_bound_s": r"$t_{E>\bar E}$ (s)",
+    "predicted_impact_force_n": r"$\hat F_\mathrm{imp}$ (N)",
+    "danger_index_at_impact": r"DI (J)",
+    "hazard_peak_predicted_impact_force_n": r"$\hat F_\mathrm{imp}^\mathrm{hz}$ (N)",
+    "hazard_peak_danger_index": r"$\mathrm{DI}^\mathrm{hz}$ (J)",
+    "max_energy_ratio_before_contact": r"$\max_{t<t_c} E_j/\bar E_j$",
+    "time_over_bound_before_contact_s": r"$t_{E>\bar E}^{t<t_c}$ (s)",
     "max_kinetic_energy_j": r"$K_\mathrm{max}$ (J)",
     "completion_time_s": r"$t_\mathrm{task}$ (s)",
     "controllable_force_n": r"$F_\mathrm{ctrl}$ (N)",
     "sparc": "SPARC",
     "ldlj": "LDLJ",
 }
+_TEX_LEGEND = (
+    "$F_\\mathrm{peak}$: peak contact force; $\\hat F_\\mathrm{imp}$, DI: predicted impact force and Danger Index"
+    " at the impact of the worst contact; hz: peak over the hazard horizon; $t_c$: first contact."
+)
 _SOURCE_NAMES = {"recorded": "recorded", "fi": "FI", "bec": "BEC", "dsec": "DSEC-Aware"}
 
 
@@ -844,7 +884,7 @@ def render_tex(report: BatchReport) -> str:
         "\\begin{table}[t]",
         "\\centering",
         "\\scriptsize",
-        f"\\caption{{Metrics per group and controller (mean $\\pm$ std, {len(report.results)} runs).}}",
+        f"\\caption{{Metrics per group and controller (mean $\\pm$ std, {len(report.results)} runs). {_TEX_LEGEND}}}",
         "\\label{tab:dsec-replay-metrics}",
         f"\\begin{{tabular}}{{{spec}}}",
         "\\toprule",
@@ -875,8 +915,12 @@ def render_tex(report: BatchReport) -> str:
 
 _PLOT_LABELS = {
     "peak_impact_force_n": "peak impact force (N)",
-    "peak_predicted_impact_force_n": "peak predicted impact force F_imp (N)",
-    "peak_danger_index": "peak Danger Index (J)",
+    "predicted_impact_force_n": "predicted impact force F_imp at impact (N)",
+    "danger_index_at_impact": "Danger Index at impact (J)",
+    "hazard_peak_predicted_impact_force_n": "hazard: peak predicted impact force F_imp (N)",
+    "hazard_peak_danger_index": "hazard: peak Danger Index (J)",
+    "max_energy_ratio_before_contact": "max E_j/Ē_j before contact (-)",
+    "time_over_bound_before_contact_s": "time over bound before contact (s)",
 }
 
 
@@ -924,12 +968,12 @@ def render_html(report: BatchReport) -> str:
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8"><title>dsec-replay report</title>',
-        "<style>body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse;font-size:0.85em}"
+        ("<style>body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse;font-size:0.85em}"
         "td,th{border:1px solid #bbb;padding:3px 6px;text-align:right}th{background:#eee}"
-        "td.l{text-align:left}img{max-width:100%;height:auto}div.wide{overflow-x:auto}</style></head><body>",
+        "td.l{text-align:left}img{max-width:100%;height:auto}div.wide{overflow-x:auto}</style></head><body>"),
         "<h1>dsec-replay report</h1>",
-        f"<p>{len(report.results)} recording(s), grouped by {e(', '.join(report.group_by))}. "
-        "Cells: mean ± sample std (ddof = 1), n in parentheses.</p>",
+        (f"<p>{len(report.results)} recording(s), grouped by {e(', '.join(report.group_by))}. "
+        "Cells: mean ± sample std (ddof = 1), n in parentheses.</p>"),
         f'<img alt="peak impact force per group and source" src="data:image/png;base64,{png}">',
         "<h2>Metrics per group and source</h2>",
         '<div class="wide"><table><tr>'

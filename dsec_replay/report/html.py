@@ -16,13 +16,17 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-#: (metrics key, column header) of the per-source metrics table, in order.
+#: (metrics key, column header) of the per-source metrics table, in order; a dotted key
+#: (``hazard.peak_danger_index``) reads a nested value.
 DEFAULT_COLUMNS: tuple[tuple[str, str], ...] = (
     ("peak_impact_force_n", "peak impact force (N)"),
-    ("peak_predicted_impact_force_n", "peak predicted F_imp (N)"),
-    ("peak_danger_index", "peak Danger Index (J)"),
-    ("max_energy_ratio", "max E_j/Ē_j (-)"),
-    ("time_over_bound_s", "time over bound (s)"),
+    ("peak_impact_force_kind", "peak force kind"),
+    ("predicted_impact_force_n", "predicted F_imp at impact (N)"),
+    ("danger_index_at_impact", "Danger Index at impact (J)"),
+    ("hazard.peak_predicted_impact_force_n", "hazard: peak predicted F_imp (N)"),
+    ("hazard.peak_danger_index", "hazard: peak Danger Index (J)"),
+    ("max_energy_ratio_before_contact", "max E_j/Ē_j before contact (-)"),
+    ("time_over_bound_before_contact_s", "time over bound before contact (s)"),
     ("max_kinetic_energy_j", "max kinetic energy (J)"),
     ("completion_time_s", "completion time (s)"),
     ("sparc", "SPARC (-)"),
@@ -71,36 +75,72 @@ def _fmt(value: Any) -> str:
     return _esc(value)
 
 
+def _kv_value(value: Any) -> str:
+    if isinstance(value, (Mapping, list, tuple)):
+        return json.dumps(value, sort_keys=True, default=str)
+    return str(value)
+
+
 def _kv_table(rows: Sequence[tuple[str, Any]]) -> str:
-    body = "".join(f'<tr><th class="k">{_esc(k)}</th><td class="k"><code>{_esc(v)}</code></td></tr>' for k, v in rows)
+    body = "".join(
+        f'<tr><th class="k">{_esc(k)}</th><td class="k"><code>{_esc(_kv_value(v))}</code></td></tr>' for k, v in rows
+    )
     return f"<table>{body}</table>"
+
+
+def _lookup(values: Mapping[str, Any], key: str) -> Any:
+    """``values[key]``; a dotted key descends into nested mappings (None when absent)."""
+    if key in values:
+        return values[key]
+    head, _, rest = key.partition(".")
+    inner = values.get(head)
+    if rest and isinstance(inner, Mapping):
+        return _lookup(inner, rest)
+    return None
 
 
 def _metrics_table(sources: Mapping[str, Mapping[str, Any]], columns: Sequence[tuple[str, str]]) -> str:
     head = '<tr><th class="k">source</th>' + "".join(f"<th>{_esc(h)}</th>" for _, h in columns) + "</tr>"
     rows = []
     for source, values in sources.items():
-        cells = "".join(f"<td>{_fmt(values.get(key))}</td>" for key, _ in columns)
+        cells = "".join(f"<td>{_fmt(_lookup(values, key))}</td>" for key, _ in columns)
         rows.append(f'<tr><td class="k">{_esc(source)}</td>{cells}</tr>')
     return f"<table><thead>{head}</thead><tbody>{''.join(rows)}</tbody></table>"
 
 
+#: Column headers of the per-source contacts table.
+CONTACT_HEADERS: tuple[str, ...] = (
+    "pair", "body part", "start (s)", "bounces", "impact speed (m/s)", "predicted F_imp at impact (N)",
+    "peak force (N)", "F_T (N)",
+)  # fmt: skip
+
+
+def _contact_row(ev: Mapping[str, Any]) -> str:
+    limits = ev.get("limits") if isinstance(ev.get("limits"), Mapping) else {}
+    peak = _fmt(ev.get("peak_force_n"))
+    if ev.get("force_kind") is not None:
+        peak += f" ({_esc(ev['force_kind'])})"
+    cells = [
+        f'<td class="k">{_esc(ev.get("pair", ""))}</td>',
+        f'<td class="k">{_esc(ev.get("body_part", ""))}</td>',
+        f"<td>{_fmt(ev.get('start_s'))}</td>",
+        f"<td>{_fmt(ev.get('bounces'))}</td>",
+        f"<td>{_fmt(ev.get('impact_speed_mps'))}</td>",
+        f"<td>{_fmt(ev.get('predicted_impact_force_n'))}</td>",
+        f"<td>{peak}</td>",
+        f"<td>{_fmt(limits.get('f_t_n'))}</td>",
+    ]
+    return "<tr>" + "".join(cells) + "</tr>"
+
+
 def _contacts(sources: Mapping[str, Mapping[str, Any]]) -> str:
     parts = []
+    head = "".join(f"<th>{_esc(h)}</th>" for h in CONTACT_HEADERS)
     for source, values in sources.items():
-        events = values.get("contacts") or []
+        events = [ev for ev in values.get("contacts") or [] if isinstance(ev, Mapping)]
         if not events:
             continue
-        keys: list[str] = []
-        for ev in events:
-            for k in ev if isinstance(ev, Mapping) else ():
-                if k not in keys:
-                    keys.append(str(k))
-        head = "".join(f"<th>{_esc(k)}</th>" for k in keys)
-        body = "".join(
-            "<tr>" + "".join(f"<td>{_fmt(ev.get(k)) if isinstance(ev, Mapping) else ''}</td>" for k in keys) + "</tr>"
-            for ev in events
-        )
+        body = "".join(_contact_row(ev) for ev in events)
         parts.append(f"<h3>{_esc(source)}</h3><table><tr>{head}</tr>{body}</table>")
     return "".join(parts) if parts else "<p>No contact events.</p>"
 
@@ -127,9 +167,10 @@ def render_html(
 ) -> str:
     """The whole report as one HTML document (UTF-8 text, no external reference).
 
-    ``title``: the page title (escaped). ``metrics``: the ``metrics.json`` dictionary (its
-    ``input``, ``tool``, ``model``, ``config`` and per-source ``sources`` sections are shown;
-    missing sections are skipped). ``figures``: file name -> PNG bytes, embedded in order.
+    ``title``: the page title (escaped). ``metrics``: the ``metrics.json`` dictionary (schema 2:
+    its ``input``, ``tool``, ``model``, ``body_model``, ``config``, ``warnings``, ``notes`` and
+    per-source ``sources`` sections, with each source's ``contacts``, are shown; missing
+    sections are skipped). ``figures``: file name -> PNG bytes, embedded in order.
     ``topics``: the recording's topic names (escaped). ``columns``: (metrics key, header) of
     the per-source table. ``markdown_rows``: an optional extra table given as rows of cells
     (the first row is the header), e.g. the rows of ``report.md``'s table split on ``|``.
@@ -152,11 +193,15 @@ def render_html(
         out.append("</tbody></table>")
     out.append("<h2>Contact events</h2>")
     out.append(_contacts(sources))
+    remarks = [("warning", w) for w in metrics.get("warnings") or []] + [("note", n) for n in metrics.get("notes") or []]
+    if remarks:
+        out.append("<h2>Warnings and notes</h2>")
+        out.append("<ul>" + "".join(f"<li>{_esc(kind)}: {_esc(text)}</li>" for kind, text in remarks) + "</ul>")
     if figures:
         out.append("<h2>Figures</h2>")
         out.extend(_figure(name, png) for name, png in figures.items())
     out.append("<h2>Provenance</h2>")
-    for section, heading in (("input", "Input"), ("tool", "Tool"), ("model", "Model")):
+    for section, heading in (("input", "Input"), ("tool", "Tool"), ("model", "Model"), ("body_model", "Body model")):
         block = metrics.get(section)
         if isinstance(block, Mapping):
             out.append(f"<h3>{heading}</h3>")

@@ -1,8 +1,9 @@
 """The Rerun ``.rrd`` timeline of ``dsec-replay analyze`` (rerun-sdk 0.41).
 
 One recording (application id ``dsec_replay``) on the recording's own clock: a single
-timeline ``time`` of kind *timestamp* holding the run table's ``time_ns`` (int64 ns since the
-Unix epoch, exactly as recorded; the counterfactual sources share that clock). Everything
+timeline ``time`` of kind *timestamp* holding each source's ``time_ns`` (int64 ns since the
+Unix epoch: the recorded source exactly as in the run table, the counterfactual sources on the
+simulator's 1 kHz grid from the same start, so all share that clock). Everything
 time-varying is bulk-logged with ``send_columns``; shapes and styling are static.
 
 Entity layout, for each source ``S`` in ``recorded``, ``fi``, ``bec``, ``dsec`` present in the
@@ -22,10 +23,13 @@ analysis:
   green below 0.8, amber below 1, red from 1. ``E_j / Ē_j`` is defined as +inf where
   ``Ē_j <= 0 J`` and ``E_j > 0 J``, and 0 where both are 0 J (never NaN).
 * ``plots/S/<pair>/<q>``: ``Scalars`` of ``energy_j`` (J), ``energy_bound_j`` (J),
-  ``d_dsec_nspm`` (N·s/m), ``f_imp_n`` (N), ``danger_index`` (J) per pair, and
-  ``plots/S/energy_ratio_max`` (max over pairs of ``E_j / Ē_j``, -, non-finite values clipped
-  to 1e6 for plotting);
-* ``plots/S/<g>`` for the global quantities ``kinetic_energy_j`` (J), ``d_bec_nspm`` (N·s/m),
+  ``d_dsec_nspm`` (N·s/m), ``p_ext_w`` (W), ``p_damp_w`` (W), ``f_imp_n`` (N),
+  ``danger_index_j`` (J) per pair, and ``plots/S/energy_ratio_max`` (max over pairs of
+  ``E_j / Ē_j``, -, non-finite values clipped to 1e6 for plotting);
+* ``plots/S/<g>`` for the global quantities present in the robot table: ``kinetic_energy_j``
+  (J), BEC's damping ``d_bec_per_s`` (1/s, mass weighting) or ``d_bec_nspm_or_nmsprad``
+  (N·s/m or N·m·s/rad, identity weighting; see
+  :func:`dsec_replay.recompute.bec_damping_column`), ``p_ext_total_w`` (W),
   ``contact_force_n`` (N).
 
 Besides, ``world/human/<part>`` holds the tracked body-part centres of the run table (m,
@@ -33,10 +37,10 @@ Besides, ``world/human/<part>`` holds the tracked body-part centres of the run t
 counterfactual replays move the same body parts along the same track.
 
 Size policy (``max_bytes``, default 20 MB, estimated from the uncompressed payload before
-writing): everything is logged at the run-table rate when it fits (a 1.4 s fixture with 4
+writing): everything is logged at each source's own rate when it fits (a 1.4 s fixture with 4
 sources, 30 pairs and 15 primitives is a few MB). Otherwise the 3D data (transforms, human
 points, arrows) is decimated to ``DECIMATED_RATE_HZ`` (50 Hz); if that still does not fit, the
-per-pair scalar series are kept (at the run-table rate) only for the ``TOP_PAIRS`` (8) pairs of
+per-pair scalar series are kept (at the source's rate) only for the ``TOP_PAIRS`` (8) pairs of
 each source with the largest max ``E_j / Ē_j``, the global series always. The blueprint's
 time-series views show those top pairs of each source in any case (all pairs stay in the file
 and can be added in the viewer).
@@ -44,7 +48,8 @@ and can be added in the viewer).
 The blueprint (sent as the default blueprint of the file): a row of 3D views, one per source
 (``world/S/**`` and ``world/human/**``), over tabs of time-series views with one view per source
 side by side: energy ``E_j`` and bound ``Ē_j``; forces (``f_imp_n`` and ``contact_force_n``);
-Danger Index; damping (``d_dsec_nspm`` and ``d_bec_nspm``).
+Danger Index; power (``p_ext_w``, ``p_damp_w`` and ``p_ext_total_w``); damping (``d_dsec_nspm``
+and BEC's damping column).
 """
 
 from __future__ import annotations
@@ -74,8 +79,10 @@ FloatArray = NDArray[np.float64]
 APPLICATION_ID = "dsec_replay"
 TIMELINE = "time"
 SOURCES = ("recorded", "fi", "bec", "dsec")
-PAIR_QUANTITIES = ("energy_j", "energy_bound_j", "d_dsec_nspm", "f_imp_n", "danger_index")
-GLOBAL_QUANTITIES = ("kinetic_energy_j", "d_bec_nspm", "contact_force_n")
+PAIR_QUANTITIES = ("energy_j", "energy_bound_j", "d_dsec_nspm", "p_ext_w", "p_damp_w", "f_imp_n", "danger_index_j")
+#: BEC's damping column, by weighting (``recompute.bec_damping_column``): one of them is present.
+BEC_DAMPING_COLUMNS = ("d_bec_per_s", "d_bec_nspm_or_nmsprad")
+GLOBAL_QUANTITIES = ("kinetic_energy_j", *BEC_DAMPING_COLUMNS, "p_ext_total_w", "contact_force_n")
 #: Rate (Hz) of the 3D data when the full-rate file would exceed the size budget.
 DECIMATED_RATE_HZ = 50.0
 #: Pairs per source kept (and shown in the blueprint) when the budget forces a cut.
@@ -168,7 +175,7 @@ def _stride(time_ns: NDArray[np.int64], rate_hz: float | None) -> NDArray[np.int
     if rate_hz is None or n < 2:
         return np.arange(n)
     period_ns = float(np.median(np.diff(time_ns)))
-    step = max(1, int(round(1e9 / rate_hz / max(period_ns, 1.0))))
+    step = max(1, round(float(1e9 / rate_hz / max(period_ns, 1.0))))
     return np.arange(0, n, step)
 
 
@@ -230,7 +237,8 @@ def _estimate_bytes(
         if top_only:
             n_pairs = min(n_pairs, TOP_PAIRS)
         total += len(_stride(t, rate_3d_hz)) * (per_3d_row + n_parts * _POINT_BYTES)
-        n_series = len(PAIR_QUANTITIES) * n_pairs + len(GLOBAL_QUANTITIES) + 1
+        n_globals = sum(q in robot for q in GLOBAL_QUANTITIES)
+        n_series = len(PAIR_QUANTITIES) * n_pairs + n_globals + 1
         total += len(t) * _SCALAR_ROW_BYTES * n_series
     return total
 
@@ -294,7 +302,7 @@ def _send_scalars(
 ) -> None:  # fmt: skip
     t = robot["time_ns"].to_numpy(dtype=np.int64)
     for q in GLOBAL_QUANTITIES:
-        if q in robot:
+        if q in robot and robot[q].notna().any():
             columns = rr.Scalars.columns(scalars=robot[q].to_numpy(dtype=float))
             entity = f"plots/{source}/{q}"
             rec.send_columns(entity, indexes=_index(rr, t), columns=columns, strict=True)
@@ -312,6 +320,8 @@ def _send_scalars(
         idx = _index(rr, grp["time_ns"].to_numpy(dtype=np.int64))
         base = f"plots/{source}/{rr.escape_entity_path_part(str(pair))}"
         for q in PAIR_QUANTITIES:
+            if q not in grp:
+                continue
             columns = rr.Scalars.columns(scalars=grp[q].to_numpy(dtype=float))
             rec.send_columns(f"{base}/{q}", indexes=idx, columns=columns, strict=True)
 
@@ -352,14 +362,15 @@ def build_blueprint(sources: Sequence[str], top_pairs: dict[str, list[str]]) -> 
 
     views3d = [
         rrb.Spatial3DView(origin="/world", contents=[f"+ /world/{s}/**", "+ /world/human/**"],
-                          name=f"{s}: robot and human")  # fmt: skip
+                          name=f"{s}: robot and human")
         for s in sources
     ]
     tabs = rrb.Tabs(
         row(("energy_j", "energy_bound_j"), ("energy_ratio_max",), "E_j, Ē_j (J), ratio", "energy"),
         row(("f_imp_n",), ("contact_force_n",), "F_imp, contact force (N)", "forces"),
-        row(("danger_index",), (), "Danger Index (J)", "Danger Index"),
-        row(("d_dsec_nspm",), ("d_bec_nspm",), "damping (N·s/m)", "damping"),
+        row(("danger_index_j",), (), "Danger Index (J)", "Danger Index"),
+        row(("p_ext_w", "p_damp_w"), ("p_ext_total_w",), "P_ext, P_damp (W)", "power"),
+        row(("d_dsec_nspm",), BEC_DAMPING_COLUMNS, "damping (d_DSEC N·s/m, d_BEC 1/s or N·s/m)", "damping"),
     )
     return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*views3d), tabs, row_shares=[3, 2]))
 

@@ -3,7 +3,7 @@
 One campaign = one scenario x controllers x trials, written under ``out_dir`` as
 ``<scenario>_<controller>_t<trial>.bag`` / ``.mcap`` / ``_ros2/`` (a ROS 2 bag folder). Each
 recording carries its run-info record (scenario, controller, trial, seed, the drawn parameters,
-the law parameters, model and tool version) so that reports can group by it.
+the law parameters, the body model, model and tool version) so that reports can group by it.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.engine import CONTROLLERS, Controller
 from dsec_replay.sim.evaluate import TrialSummary, summarize
-from dsec_replay.sim.recorder import FORMATS, write_run
+from dsec_replay.sim.recorder import FORMATS, body_info, write_run
 from dsec_replay.sim.runner import TrialRun, run_trials
 from dsec_replay.sim.scenarios import scenario_ids
 
@@ -44,8 +44,17 @@ def recording_path(out_dir: Path, scenario: str, controller: str, trial: int, fm
 
 
 def run_info(run: TrialRun, law: LawParams, model: RobotModel) -> dict[str, object]:
-    """The run-info record of one trial (JSON-able), with the simulator's own summary of it."""
+    """The run-info record of one trial (JSON-able), with the simulator's own summary of it.
+
+    ``humans`` carries the body model the trial was simulated with: body part name ->
+    ``{"region": ISO/TS 15066 region id, "radius_m": contact radius (m), "capsule": False}``
+    (the simulator's bodies are spheres); ``objects`` the bodies without a region (the guidance
+    dummy): name -> ``{"radius_m": m}``. Ingestion takes a part's radius and region from here
+    over the profile's (docs/ingestion.md).
+    """
+    bodies = [(b.name, b.region, b.radius_m) for b in run.trial.inputs.bodies]
     return {
+        **body_info(bodies),
         "summary": asdict(summarize(run.result)),
         "scenario": run.trial.scenario,
         "controller": run.controller,

@@ -288,7 +288,7 @@ def replay(
     inputs = inputs_from_run_table(rt, model, body_model, primitives)
     out = []
     for controller in controllers:
-        sim = Simulator(model, primitives, SimConfig(controller=controller, law=law), region_table(body_model, law))
+        sim = Simulator(model, primitives, SimConfig(controller=controller, law=law), region_table(body_model, law, model.total_mass_kg))
         result = sim.run(inputs)
         out.append(Counterfactual(controller, result, sim_frame_to_run_frame(result, int(rt.frame.index[0]))))
     return out

@@ -40,7 +40,7 @@ closest points.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -272,6 +272,9 @@ class _Layout:
         self.half_len = np.array([0.5 * p.shape.length_m if isinstance(p.shape, Capsule) else 0.0 for p in self.prims])
         self.radius = np.array([0.0 if isinstance(p.shape, Box) else p.shape.radius_m for p in self.prims])  # type: ignore[union-attr]
         self.masks = np.stack([model.support_mask(p.link) for p in self.prims]).astype(float)
+        base = model.base_dof_mask()
+        # primitives that only the planar base moves (or nothing moves): their height never changes
+        self.planar_only = np.array([not np.any(m[~base]) for m in self.masks.astype(bool)], dtype=bool)
         nb = len(bodies)
         self.pair_prim = np.repeat(np.arange(len(self.prims)), nb)
         self.pair_body = np.tile(np.arange(nb), len(self.prims))
@@ -283,6 +286,7 @@ class _Layout:
         )
         self.body_radius = np.array([b.radius_m for b in bodies])
         self.monitored = np.array([bodies[b].region is not None for b in self.pair_body], dtype=bool)
+        self.body_names = [b.name for b in bodies]
         self.contact = np.array([bodies[b].contact is not None for b in self.pair_body], dtype=bool)
         # groups of pairs sharing (link, body): the law acts at the closest pair of each group
         keys = [(self.prims[p].link, int(b)) for p, b in zip(self.pair_prim, self.pair_body, strict=True)]
@@ -335,7 +339,8 @@ class Simulator:
         """
         self.model = model
         self.primitives = list(primitives)
-        self.config = config
+        # the derived defaults (E_max, E_BEC) follow the robot's total mass (physics/params.py)
+        self.config = replace(config, law=config.law.resolve(model.total_mass_kg))
         self.bound_of_region = bound_of_region
         self._names = model.coordinate_names
         self._base = model.base_dof_mask()
@@ -392,6 +397,12 @@ class Simulator:
         lay = _Layout(model, self.primitives, bodies)
         n_pairs = len(lay.names)
         mon = np.where(lay.monitored)[0]
+        # pairs DSEC-Aware may damp: monitored and allowed by the law's exclude/include patterns
+        damped = np.array(
+            [bool(lay.monitored[i]) and law.monitors(lay.prims[lay.pair_prim[i]].name, lay.prims[lay.pair_prim[i]].link,
+                                                     lay.body_names[lay.pair_body[i]]) for i in range(n_pairs)],
+            dtype=bool,
+        )  # fmt: skip
         # per pair: bound parameters and region constants (monitored pairs only)
         e_max = np.zeros(n_pairs)
         e_min = np.ones(n_pairs)
@@ -432,6 +443,8 @@ class Simulator:
         body_vel = np.zeros((n_runs, nb, 3))
         kin0, _, _ = model.dynamics_batch(q, v)
         r_ee0, p_ee0, _, _ = self._ee(kin0)
+        # heights (m) of the primitives only the planar base moves: constant over the run
+        prim_z = self._primitive_heights(lay, kin0)  # (T, Pp, 2) low/high
         base_r0 = self._base_rotation_batch(q)
         r_des_base = np.einsum("tji,tjk->tik", base_r0, r_ee0)
         attach = [(i, np.asarray(b.follow_axes), np.asarray(b.attach_to_ee_m)) for i, b in enumerate(bodies)
@@ -519,39 +532,44 @@ class Simulator:
             v_proj = np.einsum("tpv,tv->tp", ju, v)
             v_body = body_vel[:, lay.pair_body]
             v_rel = np.einsum("tpk,tpk->tp", v_pt - v_body, geo.direction)
-            e_j = energy.directional_energy_j(v_proj, inv)
+            # the robot mass used for E_j, P_ext and the clip is capped at the robot's total mass:
+            # E_j -> 0 as v_proj -> 0 in every direction (physics/energy.py)
+            inv_c = impact.capped_inverse_mass_per_kg(inv, model.total_mass_kg)
+            m_eff = 1.0 / inv_c
+            e_j = energy.directional_energy_j(v_proj, inv_c)
             e_bar = energy.bound_from_arrays_j(geo.distance, e_max, e_min, lam)
             d_rate = -v_rel
             e_bar_rate = energy.bound_rate_from_arrays_jps(geo.distance, d_rate, e_max, lam)
+            # a pair the robot cannot close (a primitive only the planar base moves, at a height
+            # that does not overlap the body part's) is never damped
+            closable = self._closable(lay, prim_z, body_pos)
             d_dsec = np.zeros((n_runs, n_pairs))
             feasible = np.ones((n_runs, mon.size))
             tau_law = np.zeros((n_runs, nv))
             ke = 0.5 * np.einsum("ti,tij,tj->t", v, m, v)
             d_bec = np.zeros(n_runs)
+            # P_ext of every pair: the power into E_j of everything but the added damping, from
+            # the controller's own prediction of the acceleration (known torques, wrist wrench)
+            p_ext_model = m_eff * np.maximum(v_proj, 0.0) * np.einsum("tpv,tv->tp", ju, a_free)
+            p_ext = p_ext_model.copy()
             if cfg.controller == "dsec" and mon.size:
-                m_eff = np.where(inv > energy.INVERSE_MASS_EPS_PER_KG, 1.0 / np.maximum(inv, 1e-300), 0.0)
-                p_ext = m_eff * np.maximum(v_proj, 0.0) * np.einsum("tpv,tv->tp", ju, a_free)
-                p_ext_model = p_ext.copy()
                 # one-step observer of what the rigid prediction leaves out (m_eff and r_hj change
                 # with the configuration, Jdot qdot): last step's actual energy change minus the
                 # change predicted from all the torques applied then, added to P_ext
                 if prev_energy is not None:
                     p_ext = p_ext + np.where((e_j > 0.0) & (prev_energy > 0.0), (e_j - prev_energy) / dt - prev_rate, 0.0)
-                d_max = damping.stable_dsec_d_max_nspm(inv, dt) if law.dsec_d_max_nspm is None else law.dsec_d_max_nspm
+                d_max = damping.stable_dsec_d_max_nspm(inv_c, dt) if law.dsec_d_max_nspm is None else law.dsec_d_max_nspm
                 res = damping.dsec_damping(
                     p_ext[:, mon], e_j[:, mon], e_bar[:, mon], e_bar_rate[:, mon], v_proj[:, mon], dt,
                     trigger=law.trigger, d_max_nspm=np.broadcast_to(d_max, inv.shape)[:, mon], v_eps_mps=law.v_eps_mps,
                 )  # fmt: skip
                 # the paper's critical point is the closest boundary point of each LINK to a body
                 # part: of a link's primitives only the closest one per body part applies damping
-                d_dsec[:, mon] = res.damping * lay.closest_of_link(geo.distance)[:, mon]
+                applies = lay.closest_of_link(geo.distance)[:, mon] * damped[mon] * closable[:, mon]
+                d_dsec[:, mon] = res.damping * applies
                 feasible = res.feasible.astype(float)
                 tau_law = -np.einsum("tpv,tp->tv", ju, d_dsec * v_proj)
-                # predicted rate of each pair's energy under ALL the damping applied this step
-                p_law = m_eff * np.maximum(v_proj, 0.0) * np.einsum("tvp,tv->tp", minv_ju, tau_law)
-                prev_energy = e_j.copy()
-                prev_rate = p_ext_model + p_law
-            bound = np.full(n_runs, law.bec_bound_j)
+            bound = np.full(n_runs, law.bec_bound_value_j)
             if law.bec_bound == "distance" and mon.size:
                 bound = np.min(e_bar[:, mon], axis=1)
             if cfg.controller == "bec":
@@ -565,6 +583,15 @@ class Simulator:
                 d_bec = res.damping
                 tau_law = damping.bec_joint_torque(d_bec, v, m if law.bec_weighting == "mass" else None)
             prev_bec_bound = bound
+            # rate of each pair's energy under ALL the added damping applied this step (W)
+            p_law = m_eff * np.maximum(v_proj, 0.0) * np.einsum("tvp,tv->tp", minv_ju, tau_law)
+            if cfg.controller == "dsec":
+                prev_energy = e_j.copy()
+                prev_rate = p_ext_model + p_law
+                p_damp = d_dsec * v_proj**2  # eq. 16, the pair's own dissipated power
+            else:
+                p_damp = -p_law  # BEC: what the global damping removes from E_j; FI: 0
+            controlled = (damped[None, :] & closable).astype(float)
             # actuator limits: arm efforts from the URDF, base drive limits; a law whose torque
             # is clipped could not be applied, and the step is reported as infeasible
             tau_cmd = np.clip(tau + tau_law, -self._limits, self._limits)
@@ -644,7 +671,8 @@ class Simulator:
                         np.full((n_runs, 1), t), q_log, v_log, tau_cmd, cmd, ee_p, ee_v, x_d, wrench, f_h,
                         snap_pos.reshape(n_runs, -1), peak, peak.sum(axis=1, keepdims=True),
                         e_j[:, mon], e_bar[:, mon], d_dsec[:, mon], geo.distance[:, mon], v_proj[:, mon], f_imp, di,
-                        feasible, ke[:, None], d_bec[:, None], bound[:, None],
+                        feasible, p_ext[:, mon], p_damp[:, mon], (d_dsec[:, mon] > 0.0).astype(float),
+                        e_bar_rate[:, mon], controlled[:, mon], ke[:, None], d_bec[:, None], bound[:, None],
                     ],
                     axis=1,
                 )  # fmt: skip
@@ -756,6 +784,28 @@ class Simulator:
         )
         return _Geometry(rp, hp, dist, dirs, j_lin + cross)
 
+    def _primitive_heights(self, lay: _Layout, kin: Kinematics) -> FloatArray:
+        """(T, Pp, 2) lowest and highest world z (m) of every primitive at ``kin``."""
+        link_r = kin.joint_rotation[:, lay.prim_joint]
+        link_t = kin.joint_translation_m[:, lay.prim_joint]
+        rot = link_r @ lay.prim_rot[None]
+        centre_z = (link_t + np.einsum("tpij,pj->tpi", link_r, lay.prim_off))[..., 2]
+        # box: sum_k |R_zk| h_k; capsule: |axis_z| L/2 + r; sphere: r
+        box_half = np.einsum("tpk,pk->tp", np.abs(rot[:, :, 2, :]), lay.half_extents)
+        round_half = np.abs(rot[:, :, 2, 2]) * lay.half_len[None] + lay.radius[None]
+        half = np.where(lay.is_box[None], box_half, round_half)
+        return np.stack([centre_z - half, centre_z + half], axis=-1)
+
+    def _closable(self, lay: _Layout, prim_z: FloatArray, body_pos: FloatArray) -> NDArray[np.bool_]:
+        """(T, P) whether the robot can close the pair: always for primitives the arm moves; for
+        one only the planar base moves (constant height), when its height range overlaps the
+        body part's (z +- radius)."""
+        bz = body_pos[:, lay.pair_body, 2]
+        br = lay.body_radius[lay.pair_body][None, :]
+        pz = prim_z[:, lay.pair_prim]
+        gap = np.maximum(bz - br - pz[..., 1], pz[..., 0] - (bz + br))
+        return ~lay.planar_only[lay.pair_prim][None, :] | (gap <= 0.0)
+
     def _log_columns(self, bodies: Sequence[Body], lay: _Layout, mon: NDArray[np.int64]) -> list[str]:
         cols = ["time_ns"]
         cols += [f"q_{nm}" for nm in self._names] + [f"v_{nm}" for nm in self._names] + [f"tau_{nm}" for nm in self._names]
@@ -763,7 +813,7 @@ class Simulator:
         cols += ["ee_goal_x", "ee_goal_y", "ee_goal_z", *WRENCH_COLUMNS, "intent_fx_n", "intent_fy_n", "intent_fz_n"]
         cols += [f"{b.name}_{ax}" for b in bodies for ax in ("x", "y", "z")]
         cols += [f"fc~{name}" for name in lay.names] + ["contact_force_n"]
-        for key in ("E", "Ebar", "d", "dist", "vproj", "fimp", "di", "feasible"):
+        for key in ("E", "Ebar", "d", "dist", "vproj", "fimp", "di", "feasible", "pext", "pdamp", "bind", "ebrate", "ctl"):
             cols += [f"{key}~{lay.names[i]}" for i in mon]
         cols += ["kinetic_energy_j", "d_bec", "bec_bound_j"]
         return cols

@@ -9,6 +9,8 @@ start of each step with the Jacobians, mass matrix and directions held; its pred
 at most the change of E and Ē over that one step, which is the tolerance. A value <= 0 means the
 bound held within it at every such step. Contacts are excluded because the contact force is
 not known to the controller (it acts through the robot's dynamics, not through its P_ext).
+Only steps where DSEC-Aware may act on the pair count (``ctl~<pair>``: monitored, not excluded
+by the law's patterns, closable by the robot); ``max_energy_ratio`` is taken over those too.
 """
 
 from __future__ import annotations
@@ -51,12 +53,15 @@ def summarize(result: SimResult) -> TrialSummary:
         e = frame[f"E~{pair}"].to_numpy()
         b = frame[f"Ebar~{pair}"].to_numpy()
         feas = frame[f"feasible~{pair}"].to_numpy() > 0.5
-        ratio = max(ratio, float(np.max(e / b)))
+        # steps where DSEC-Aware may act on the pair (monitored, not excluded, closable)
+        ctl = frame[f"ctl~{pair}"].to_numpy() > 0.5 if f"ctl~{pair}" in frame else np.ones(e.size, dtype=bool)
+        if ctl.any():
+            ratio = max(ratio, float(np.max(e[ctl] / b[ctl])))
         if e.size < 2:
             continue
         tol = np.abs(np.diff(e)) + np.abs(np.diff(b))
         excess = (e[1:] - b[1:]) - tol
-        use = pre[1:] & feas[:-1]
+        use = pre[1:] & feas[:-1] & ctl[:-1]
         if use.any():
             worst = max(worst, float(np.max(excess[use])))
             over += int(np.sum(excess[use] > 0.0))

@@ -130,7 +130,7 @@ def sample_times_ns(last_ns: int, rate_hz: float) -> IntArray:
         raise UsageError(msg)
     if last_ns < 0:
         return np.zeros(0, dtype=np.int64)
-    n = int(math.floor(last_ns * rate_hz / 1e9 + 1e-9)) + 1
+    n = math.floor(last_ns * rate_hz / 1e9 + 1e-9) + 1
     k = np.arange(n, dtype=np.float64)
     t = np.rint(k * (1e9 / rate_hz)).astype(np.int64)
     return t[t <= last_ns]
@@ -294,6 +294,64 @@ def static_transforms(urdf_text: str) -> list[tuple[str, str, tuple[float, float
         rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
         out.append((str(parent.get("link")), str(child.get("link")), (xyz[0], xyz[1], xyz[2]), _rpy_to_quat(*rpy)))
     return out
+
+
+#: ControllerState per-pair array field -> prefix of its frame columns ``<prefix>~<pair>``.
+CONTROLLER_ARRAYS: dict[str, str] = {
+    "energy_j": "E",
+    "energy_bound_j": "Ebar",
+    "damping_nspm": "d",
+    "distance_m": "dist",
+    "v_proj_mps": "vproj",
+    "f_imp_n": "fimp",
+    "danger_index": "di",
+    "p_ext_w": "pext",
+    "p_damp_w": "pdamp",
+    "binding": "bind",
+    "energy_bound_rate_jps": "ebrate",
+}
+
+#: Array fields a frame may lack (frames of simulators that predate them): written as zeros and
+#: listed in the run info's ``recorder.zero_filled``.
+OPTIONAL_CONTROLLER_ARRAYS = ("p_ext_w", "p_damp_w", "binding", "energy_bound_rate_jps")
+
+
+def _missing_controller_fields(frame: pd.DataFrame, pairs: Sequence[str]) -> list[str]:
+    """The optional controller-state fields the frame has no column for (any pair).
+
+    Raises:
+        UsageError: a field's columns exist for some pairs but not for others.
+    """
+    missing: list[str] = []
+    if not pairs:
+        return missing
+    for fld in OPTIONAL_CONTROLLER_ARRAYS:
+        pre = CONTROLLER_ARRAYS[fld]
+        have = [p for p in pairs if f"{pre}~{p}" in frame.columns]
+        if not have:
+            missing.append(fld)
+        elif len(have) != len(pairs):
+            lacking = [p for p in pairs if f"{pre}~{p}" not in frame.columns]
+            msg = f"simulated frame has {pre}~ columns for some monitored pairs but not for: {', '.join(lacking)}"
+            raise UsageError(msg)
+    return missing
+
+
+def body_info(bodies: Sequence[tuple[str, str | None, float]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """The run-info entries ``humans`` and ``objects`` of a run's tracked bodies.
+
+    ``humans``: body part name -> ``{"region": ISO region id, "radius_m": m, "capsule": False}``
+    for every body with a region (the recorder writes one point per part: a sphere);
+    ``objects``: name -> ``{"radius_m": m}`` for bodies without a region (e.g. the guidance dummy).
+    """
+    humans: dict[str, dict[str, Any]] = {}
+    objects: dict[str, dict[str, Any]] = {}
+    for name, region, radius in bodies:
+        if region:
+            humans[str(name)] = {"region": str(region), "radius_m": float(radius), "capsule": False}
+        else:
+            objects[str(name)] = {"radius_m": float(radius)}
+    return {"humans": humans, "objects": objects}
 
 
 def _column(frame: pd.DataFrame, name: str) -> FloatArray:
@@ -477,7 +535,7 @@ def plan_run(
     # ---- latched: /tf_static, /robot_description, /run_info.
     first = np.array([t0], dtype=np.int64)
 
-    def b_static(f: _Factory, i: int) -> Any:  # noqa: ARG001
+    def b_static(f: _Factory, i: int) -> Any:
         T = f.types
         trs = [
             T["geometry_msgs/msg/TransformStamped"](
@@ -491,19 +549,28 @@ def plan_run(
 
     topics.append(TopicPlan("/tf_static", "tf2_msgs/msg/TFMessage", first, b_static, latched=True))
 
-    def b_urdf(f: _Factory, i: int) -> Any:  # noqa: ARG001
+    def b_urdf(f: _Factory, i: int) -> Any:
         return f.types["std_msgs/msg/String"](data=urdf_text)
 
     topics.append(TopicPlan("/robot_description", "std_msgs/msg/String", first, b_urdf, latched=True))
 
     from dsec_replay import __version__
 
+    # ---- /dsec_controller/state arrays (written below): which fields the frame lacks.
+    pairs = list(result.pairs)
+    zero_filled = _missing_controller_fields(frame, pairs)
+
     info: dict[str, Any] = dict(run_info)
     info.setdefault("tool_version", __version__)
     info.setdefault("recorder", {"noise_seed": int(seed), "start_ns": t0, "duration_s": last / 1e9})
+    if zero_filled and isinstance(info["recorder"], dict):
+        # placeholder zeros are always declared, also in a caller's own recorder entry
+        info["recorder"] = {**info["recorder"], "zero_filled": zero_filled}
+    for key, val in body_info(bodies).items():
+        info.setdefault(key, val)
     info_text = json.dumps(info, sort_keys=True, default=_json_default)
 
-    def b_info(f: _Factory, i: int) -> Any:  # noqa: ARG001
+    def b_info(f: _Factory, i: int) -> Any:
         return f.types["std_msgs/msg/String"](data=info_text)
 
     topics.append(TopicPlan("/run_info", "std_msgs/msg/String", first, b_info, latched=True))
@@ -536,12 +603,12 @@ def plan_run(
     # ---- /dsec_controller/state (100 Hz), exact controller values (no noise).
     ts = sample_times_ns(last, RATES_HZ["/dsec_controller/state"])
     cs_abs = ts + t0
-    pairs = list(result.pairs)
     arrays = {
         fld: (np.stack([at(f"{pre}~{p}", ts) for p in pairs], axis=1) if pairs else np.zeros((len(ts), 0)))
-        for fld, pre in (("energy_j", "E"), ("energy_bound_j", "Ebar"), ("damping_nspm", "d"), ("distance_m", "dist"),
-                         ("v_proj_mps", "vproj"), ("f_imp_n", "fimp"), ("danger_index", "di"))  # fmt: skip
+        for fld, pre in CONTROLLER_ARRAYS.items()
+        if fld not in zero_filled
     }
+    arrays.update({fld: np.zeros((len(ts), len(pairs))) for fld in zero_filled})
     scalars = {fld: at(c, ts) for fld, c in (("kinetic_energy_j", "kinetic_energy_j"), ("bec_damping", "d_bec"), ("bec_bound_j", "bec_bound_j"))}
     controller = str(run_info.get("controller", ""))
 
@@ -608,7 +675,14 @@ def _messages(plan: RunPlan, f: _Factory) -> Iterator[tuple[int, int, bytes]]:
 
 
 def _qos(latched: bool) -> Any:
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
 
     zero = QosTime(0, 0)
     return Qos(
@@ -786,7 +860,8 @@ def write_run(
         fmt: ``bag`` (ROS 1 Noetic), ``ros2`` (ROS 2 bag folder, mcap storage, version 9) or
             ``mcap`` (plain MCAP, ros2 profile, cdr).
         run_info: JSON-able facts about the run (scenario, controller, trial, seed, drawn
-            parameters, model); ``tool_version`` and a ``recorder`` entry are added when absent.
+            parameters, model); ``tool_version``, a ``recorder`` entry and the body model
+            (``humans``, ``objects``: :func:`body_info` of ``bodies``) are added when absent.
         urdf_text: the model's URDF (``/robot_description``; its fixed joints give ``/tf_static``).
         bodies: (name, ISO region id or None, radius (m)) of every tracked body: human parts
             (region set) go to ``/human/<name>``, objects (region None) to ``/objects/<name>``.

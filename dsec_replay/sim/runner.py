@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from dsec_replay.model.primitives import Primitive
@@ -23,12 +23,16 @@ class TrialRun:
     result: SimResult
 
 
-def region_table(body_model: BodyModel, law: LawParams):  # type: ignore[no-untyped-def]
-    """region id -> (DSEC bound, k_c (N/m), m_h (kg)) for the engine."""
+def region_table(
+    body_model: BodyModel, law: LawParams, total_mass_kg: float
+) -> Callable[[str], tuple[BoundParams, float, float]]:
+    """region id -> (DSEC bound, k_c (N/m), m_h (kg)) for the engine, the law resolved against
+    the robot's total mass (kg)."""
+    resolved = law.resolve(total_mass_kg)
 
     def lookup(region_id: str) -> tuple[BoundParams, float, float]:
         region = body_model.region(region_id)
-        return law.bound_for(region.id, region.f_qs_n, region.k_n_per_m), region.k_n_per_m, region.m_h_kg
+        return resolved.bound_for(region), region.k_n_per_m, region.m_h_kg
 
     return lookup
 
@@ -50,7 +54,7 @@ def run_trial(
     law = law or LawParams()
     drawn = build_inputs(scenario, model, body_model, trial=trial, seed=seed)
     config = SimConfig(controller=controller, dt_s=dt_s, substeps=substeps, law=law)
-    sim = Simulator(model, primitives, config, region_table(body_model, law))
+    sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
     return TrialRun(drawn, controller, sim.run(drawn.inputs))
 
 
@@ -84,7 +88,7 @@ def run_trials(
         min_substeps=integration_refinement,
         law=law,
     )
-    sim = Simulator(model, primitives, config, region_table(body_model, law))
+    sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
     drawn = [build_inputs(scenario, model, body_model, trial=t, seed=seed) for t in trials]
     out: list[TrialRun] = []
     for start in range(0, len(drawn), batch_size):

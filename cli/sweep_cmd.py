@@ -1,0 +1,95 @@
+"""``dsec-replay sweep``: the counterfactual replay of one recording over a grid of law parameters."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from dsec_replay.analysis import AnalyzeOptions, load_config
+from dsec_replay.errors import UsageError
+from dsec_replay.sweep import Progress as ProgressCallback
+from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
+
+
+@contextmanager
+def _progress(console: Console) -> Iterator[ProgressCallback]:
+    """One stderr line per finished replay; with a Rich progress bar when stderr is a terminal."""
+    if not console.is_terminal:
+
+        def plain(done: int, total: int, message: str) -> None:
+            console.print(f"sweep {done}/{total}: {message}", markup=False, highlight=False, soft_wrap=True)
+
+        yield plain
+        return
+    with Progress(
+        TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console, transient=True,
+    ) as bar:  # fmt: skip
+        task = bar.add_task("sweep", total=None)
+
+        def step(done: int, total: int, message: str) -> None:
+            bar.console.print(f"sweep {done}/{total}: {message}", markup=False, highlight=False, soft_wrap=True)
+            bar.update(task, completed=done, total=total)
+
+        yield step
+
+
+def sweep(
+    path: Annotated[Path, typer.Argument(help="A recording: .bag, ROS 2 bag folder, .db3 or .mcap.")],
+    param: Annotated[
+        list[str] | None,
+        typer.Option(help="A LawParams field and its values: NAME=v1,v2,... (repeatable; derived/none for optional fields)."),
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder (default reports/<recording name>_sweep/).")] = None,
+    profile: Annotated[str, typer.Option(help="Profile name or TOML file mapping roles to topics.")] = "ridgeback-6dof",
+    config: Annotated[Path | None, typer.Option(help="TOML file of analysis parameters (see docs/analyze.md).")] = None,
+    urdf: Annotated[Path | None, typer.Option(help="URDF overriding the recording's /robot_description.")] = None,
+    base: Annotated[str, typer.Option(help="planar (mobile base) or fixed.")] = "planar",
+    controllers: Annotated[str, typer.Option(help="Counterfactual controllers, comma separated.")] = "fi,bec,dsec",
+    jobs: Annotated[int, typer.Option(help="Worker processes for the replays.")] = 1,
+    force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
+) -> None:
+    """Replay the run under fixed impedance, BEC and DSEC-Aware for every combination of the given
+    law parameters, and write sweep.csv/json/md and sweep.png (see docs/sweep.md)."""
+    if base not in ("planar", "fixed"):
+        raise UsageError(f"--base must be planar or fixed, got {base!r}")
+    options = AnalyzeOptions(
+        profile=profile, urdf=urdf, base=base, controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()),
+        rerun=False,
+    )  # fmt: skip
+    if config is not None:
+        options = load_config(config, options)
+    grid = parse_grid(param or [], options.law)
+    name = path.name.removesuffix(".bag").removesuffix(".mcap")
+    target = out if out is not None else Path("reports") / f"{name}_sweep"
+    check_output(target, force)
+    console = Console(stderr=True)
+    with _progress(console) as progress:
+        result = run_sweep(path, options, grid, jobs=jobs, progress=progress)
+    write_sweep(result, target, force=force)
+    header, cells = display_rows(result)
+    short = {
+        "peak_impact_force_n": "peak F (N)", "first_contact_s": "contact (s)", "impact_speed_mps": "v impact (m/s)",
+        "completion_time_s": "done (s)", "time_at_bound_s": "at bound (s)", "max_energy_ratio": "max E/Ē",
+        "steps_over_bound": "steps over", "contact_part": "part", "contact_region": "region",
+    }  # fmt: skip
+    table = Table(title=f"dsec-replay sweep {path.name} -> {target} ({len(cells)} replays, {result.wall_s:.0f} s)")
+    titles = [short.get(col, col) for col in header]
+    for col, title in zip(header, titles, strict=True):
+        left = col in ("controller", "contact_part", "contact_region")
+        table.add_column(title, justify="left" if left else "right", no_wrap=True)
+    for line in cells:
+        table.add_row(*line)
+    needed = sum(max(len(t), *(len(c[i]) for c in cells)) + 3 for i, t in enumerate(titles)) + 1 if cells else 80
+    Console(width=max(Console().width, needed)).print(table)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the command to the application."""
+    app.command("sweep")(sweep)

@@ -1,0 +1,216 @@
+"""Contact windows per pair and one record per contact (docs/metrics.md, "Contacts").
+
+A contact is a spell of samples at which a pair touches, by the best evidence available for
+that pair:
+
+* ``measured``: the pair's link is seen by a force/torque sensor and the recording has its
+  wrench: the pair is within :data:`CONTACT_GAP_M` (the tracking noise) of the body part and the
+  measured force exceeds the sensor's own level away from contacts by :data:`FORCE_RISE_N`;
+* ``simulated``: a counterfactual, where the simulator knows the pair's contact force (> 0);
+* ``predicted``: anything else touches when the recomputed distance is <= 0; the only force
+  there is the prediction F_imp = v_rel sqrt(k mu) (eq. 23) at the instant of impact.
+
+Spells of one pair less than :data:`MERGE_GAP_S` apart are one contact (its bounces are
+counted). The impact instant is the last sample at or before the contact's start with a
+positive distance (the approach): the impact speed, predicted F_imp and Danger Index are read
+there, and compared with the peak of the first bounce (``impact_peak_force_n``: the transient
+impact the closed form describes; the contact's ``peak_force_n`` also covers the push that may
+follow). Each contact carries its body region's ISO/TS 15066 limits; the worst contact of a source
+is the one with the largest peak force relative to its region's transient limit F_T.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from dsec_replay.physics import impact
+from dsec_replay.physics.iso15066 import BodyModel
+
+#: A pair on a sensed link within this distance (m) of the body part may be in contact.
+CONTACT_GAP_M = 0.005
+#: The measured force must exceed its level away from contacts by this much (N) to be a contact.
+FORCE_RISE_N = 5.0
+#: Spells of one pair closer together than this (s) are one contact (its bounces).
+MERGE_GAP_S = 0.1
+#: "Away from contacts" for the sensor's own level: every sensed pair farther than this (m).
+SENSOR_QUIET_DISTANCE_M = 0.05
+
+FORCE_KINDS = ("measured", "simulated", "estimated", "predicted")
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Per pair: where it touches and, where known, the contact force on the source's grid.
+
+    Attributes:
+        touching: pair -> (N,) bool.
+        force_n: pair -> (N,) force magnitude (N) for measured/simulated pairs.
+        kind: pair -> ``measured``, ``simulated`` or ``predicted``.
+        note: a sentence saying how the windows were found (recorded in metrics.json).
+    """
+
+    touching: dict[str, NDArray[np.bool_]]
+    force_n: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    kind: dict[str, str] = field(default_factory=dict)
+    note: str = ""
+
+
+def _by_pair(pairs: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    return {str(k): g for k, g in pairs.groupby("pair", sort=False)}
+
+
+def recorded_evidence(
+    pairs: pd.DataFrame, wrench_force_n: NDArray[np.float64] | None, sensed_links: set[str]
+) -> Evidence:
+    """Contact windows of a recorded source (one source's pairs table, pair blocks on one grid).
+
+    Args:
+        pairs: the recorded source's rows.
+        wrench_force_n: (N,) measured force magnitude |F| (N) on the grid, or None.
+        sensed_links: links whose contacts the force sensor measures.
+    """
+    groups = _by_pair(pairs)
+    touching: dict[str, NDArray[np.bool_]] = {}
+    force: dict[str, NDArray[np.float64]] = {}
+    kind: dict[str, str] = {}
+    sensed = [p for p, g in groups.items() if str(g["robot_link"].iloc[0]) in sensed_links]
+    level = None
+    if wrench_force_n is not None and sensed and np.isfinite(wrench_force_n).any():
+        far = np.ones(len(wrench_force_n), dtype=bool)
+        for p in sensed:
+            far &= groups[p]["distance_m"].to_numpy() > SENSOR_QUIET_DISTANCE_M
+        quiet = wrench_force_n[far & np.isfinite(wrench_force_n)]
+        level = float(np.median(quiet)) if quiet.size else 0.0
+    for p, g in groups.items():
+        d = g["distance_m"].to_numpy()
+        if p in sensed and level is not None and wrench_force_n is not None:
+            f = np.nan_to_num(wrench_force_n, nan=0.0)
+            touching[p] = (d <= CONTACT_GAP_M) & (f >= level + FORCE_RISE_N)
+            force[p] = f
+            kind[p] = "measured"
+        else:
+            touching[p] = d <= 0.0
+            kind[p] = "predicted"
+    note = (
+        f"sensed links ({', '.join(sorted(sensed_links)) or 'none'}): within {CONTACT_GAP_M * 1e3:.0f} mm and "
+        f"measured |F| >= {FORCE_RISE_N:.0f} N above its level away from contacts"
+        + (f" ({level:.1f} N)" if level is not None else " (no wrench: not used)")
+        + "; other pairs: recomputed distance <= 0"
+    )
+    return Evidence(touching, force, kind, note)
+
+
+def simulated_evidence(pairs: pd.DataFrame, contact_force_n: Mapping[str, NDArray[np.float64]]) -> Evidence:
+    """Contact windows of a counterfactual: the simulator's contact force per pair (> 0)."""
+    touching: dict[str, NDArray[np.bool_]] = {}
+    force: dict[str, NDArray[np.float64]] = {}
+    kind: dict[str, str] = {}
+    for p, g in _by_pair(pairs).items():
+        f = contact_force_n.get(p)
+        if f is None or len(f) != len(g):
+            touching[p] = g["distance_m"].to_numpy() <= 0.0
+            kind[p] = "predicted"
+            continue
+        f = np.nan_to_num(np.asarray(f, dtype=float), nan=0.0)
+        touching[p] = f > 0.0
+        force[p] = f
+        kind[p] = "simulated"
+    return Evidence(touching, force, kind, "simulated contact force of the pair > 0")
+
+
+def _spells(mask: NDArray[np.bool_], t_ns: NDArray[np.int64]) -> list[tuple[int, int, int, int]]:
+    """(first, last, bounces, end of the first bounce) index ranges where ``mask`` holds, spells
+    less than MERGE_GAP_S apart merged into one contact."""
+    if not mask.any():
+        return []
+    starts = np.flatnonzero(mask & ~np.r_[False, mask[:-1]])
+    ends = np.flatnonzero(mask & ~np.r_[mask[1:], False])
+    out: list[tuple[int, int, int, int]] = []
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        if out and (t_ns[a] - t_ns[out[-1][1]]) * 1e-9 < MERGE_GAP_S:
+            out[-1] = (out[-1][0], b, out[-1][2] + 1, out[-1][3])
+        else:
+            out.append((a, b, 1, b))
+    return out
+
+
+def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int) -> list[dict[str, Any]]:
+    """One record per contact of one source, ordered by start time (docs/metrics.md)."""
+    events: list[dict[str, Any]] = []
+    for p, g in _by_pair(pairs).items():
+        mask = evidence.touching.get(p)
+        if mask is None or not mask.any():
+            continue
+        t = g["time_ns"].to_numpy(dtype=np.int64)
+        d = g["distance_m"].to_numpy()
+        region = body_model.region(str(g["body_region"].iloc[0]))
+        f_t = region.transient_force_limit_n()
+        kind = evidence.kind.get(p, "predicted")
+        for a, b, bounces, b1 in _spells(mask, t):
+            approach = np.flatnonzero(d[: a + 1] > 0.0)
+            i = int(approach[-1]) if approach.size else a
+            row = g.iloc[i]
+            v_rel = max(float(row["v_rel_mps"]), 0.0)
+            f_pred = float(row["f_imp_n"])
+            if kind in ("measured", "simulated"):
+                peak = float(np.max(evidence.force_n[p][a : b + 1]))
+                first_peak = float(np.max(evidence.force_n[p][a : b1 + 1]))
+            else:
+                peak = first_peak = f_pred
+            inv = 1.0 / float(row["m_eff_kg"])
+            mu = float(impact.reduced_mass_from_inverse_kg(region.m_h_kg, inv))
+            events.append(
+                {
+                    "pair": p,
+                    "robot_link": str(g["robot_link"].iloc[0]),
+                    "body_part": str(g["body_part"].iloc[0]),
+                    "body_region": region.id,
+                    "start_s": (int(t[a]) - t0_ns) * 1e-9,
+                    "start_ns": int(t[a]),
+                    "end_s": (int(t[b]) - t0_ns) * 1e-9,
+                    "duration_s": (int(t[b]) - int(t[a])) * 1e-9,
+                    "bounces": bounces,
+                    "impact_time_s": (int(t[i]) - t0_ns) * 1e-9,
+                    "impact_speed_mps": v_rel,
+                    "m_eff_kg": float(row["m_eff_kg"]),
+                    "predicted_impact_force_n": f_pred,
+                    "danger_index": float(row["danger_index_j"]),
+                    "transferred_energy_j": 0.5 * mu * v_rel**2,
+                    "peak_force_n": peak,
+                    "impact_peak_force_n": first_peak,
+                    "force_kind": kind,
+                    "limits": {
+                        "f_qs_n": region.f_qs_n,
+                        "f_t_n": f_t,
+                        "energy_limit_j": region.energy_limit_j(),
+                        "energy_limit_source": region.energy_limit_source(),
+                        "transient_permissible": region.transient_applicable,
+                    },
+                    "peak_over_f_t": peak / f_t,
+                    "within_transient_limit": bool(peak <= f_t),
+                }
+            )
+    events.sort(key=lambda e: (e["start_ns"], e["pair"]))
+    return events
+
+
+def worst_contact(events: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The contact with the largest peak force relative to its region's F_T (first on ties)."""
+    if not events:
+        return None
+    best = max(events, key=lambda e: (e["peak_over_f_t"], -e["start_ns"]))
+    return dict(best)
+
+
+def contact_mask(time_ns: NDArray[np.int64], events: list[dict[str, Any]], t0_ns: int) -> NDArray[np.bool_]:
+    """(N,) True where any contact of the list is on (start to end, inclusive)."""
+    out = np.zeros(len(time_ns), dtype=bool)
+    for e in events:
+        out |= (time_ns >= e["start_ns"]) & (time_ns <= t0_ns + round(e["end_s"] * 1e9))
+    return out

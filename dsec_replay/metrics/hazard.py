@@ -1,0 +1,45 @@
+"""The far-field hazard view: predicted impact force and Danger Index over a horizon.
+
+Not a contact metric: what *would* happen if the approach in progress ended in a contact now.
+A sample counts when the pair is apart (distance > 0) and within ``hazard_distance_m`` (default
+0.3 m) or its time to contact distance / v_rel is at most ``hazard_time_s`` (default 0.5 s,
+closing pairs only). Each peak names its pair, time and distance.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+HAZARD_DISTANCE_M = 0.3
+HAZARD_TIME_S = 0.5
+
+
+def hazard(
+    pairs: pd.DataFrame, t0_ns: int, *, distance_m: float = HAZARD_DISTANCE_M, time_s: float = HAZARD_TIME_S
+) -> dict[str, Any]:
+    """Peaks of predicted F_imp (N) and Danger Index (J) over the horizon, with where/when."""
+    d = pairs["distance_m"].to_numpy()
+    v = pairs["v_rel_mps"].to_numpy()
+    closing = v > 0.0
+    ttc = np.full(len(d), np.inf)
+    np.divide(d, v, out=ttc, where=closing & (d > 0.0))
+    inside = (d > 0.0) & ((d <= distance_m) | (ttc <= time_s))
+    rows = pairs[inside]
+    out: dict[str, Any] = {"horizon": {"distance_m": distance_m, "time_to_contact_s": time_s}, "samples": int(inside.sum())}
+    for key, col in (("peak_predicted_impact_force_n", "f_imp_n"), ("peak_danger_index", "danger_index_j")):
+        if not len(rows):
+            out[key] = None
+            out[f"{key}_at"] = None
+            continue
+        k = int(np.argmax(rows[col].to_numpy()))
+        r = rows.iloc[k]
+        out[key] = float(r[col])
+        out[f"{key}_at"] = {
+            "pair": str(r["pair"]),
+            "time_s": (int(r["time_ns"]) - t0_ns) * 1e-9,
+            "distance_m": float(r["distance_m"]),
+        }
+    return out

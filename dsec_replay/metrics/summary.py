@@ -1,0 +1,64 @@
+"""The per-source block of ``metrics.json`` (schema 2, docs/metrics.md), from one source's tables.
+
+Every number names what it is about: contacts name their pair, body part, region, time and the
+kind of force (``measured``, ``simulated``, ``estimated``, ``predicted``); the energy-bound
+figures are split by phase and name the pair and time of their maximum; the far-field hazard
+view is separate and names pair, time and distance of its peaks.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from dsec_replay.metrics.contacts import Evidence, contact_events, contact_mask, worst_contact
+from dsec_replay.metrics.hazard import hazard
+from dsec_replay.metrics.phases import BOUND_TOLERANCE, binding_pair, braking_by_pair, energy_by_phase
+from dsec_replay.physics.iso15066 import BodyModel
+
+
+def source_metrics(
+    pairs: pd.DataFrame,
+    robot: pd.DataFrame,
+    evidence: Evidence,
+    body_model: BodyModel,
+    *,
+    t0_ns: int,
+    dt_s: float,
+    bec_column: str,
+    tolerance: float = BOUND_TOLERANCE,
+) -> dict[str, Any]:
+    """Contacts, worst contact, phase-split bound, hazard horizon and braking of one source."""
+    events = contact_events(pairs, evidence, body_model, t0_ns)
+    worst = worst_contact(events)
+    times = np.unique(pairs["time_ns"].to_numpy())
+    in_contact = contact_mask(times, events, t0_ns)
+    first = min((e["start_ns"] for e in events), default=None)
+    phases = energy_by_phase(pairs, in_contact, first, dt_s, t0_ns, tolerance=tolerance)
+    braking = braking_by_pair(pairs, dt_s, {e["pair"] for e in events})
+    peak = max(events, key=lambda e: e["peak_force_n"]) if events else None
+    bec_on = robot[bec_column].to_numpy() > 0.0 if bec_column in robot else np.zeros(len(robot), dtype=bool)
+    return {
+        "contacts": events,
+        "contact_evidence": evidence.note,
+        "worst_contact": worst,
+        "peak_impact_force_n": peak["peak_force_n"] if peak else 0.0,
+        "peak_impact_force_kind": peak["force_kind"] if peak else None,
+        "peak_impact_force_pair": peak["pair"] if peak else None,
+        "predicted_impact_force_n": worst["predicted_impact_force_n"] if worst else None,
+        "danger_index_at_impact": worst["danger_index"] if worst else None,
+        "first_contact_s": (first - t0_ns) * 1e-9 if first is not None else None,
+        "max_energy_ratio_before_contact": phases["before_contact"]["max_energy_ratio"],
+        "time_over_bound_before_contact_s": phases["before_contact"]["time_over_bound_s"],
+        "max_energy_ratio_in_contact": phases["in_contact"]["max_energy_ratio"],
+        "time_over_bound_in_contact_s": phases["in_contact"]["time_over_bound_s"],
+        "energy_bound": phases,
+        "hazard": hazard(pairs, t0_ns),
+        "braking": braking,
+        "binding_pair": binding_pair(braking),
+        "bec_braking_time_s": float(bec_on.sum()) * dt_s,
+        "max_kinetic_energy_j": float(robot["kinetic_energy_j"].max()) if len(robot) else None,
+        "sample_period_s": dt_s,
+    }
