@@ -244,19 +244,21 @@ def render(results: dict[tuple[str, str, float | None], list[TrialSummary]], pro
     out.append(f"### Peak impact force (N), {args.trials} trials per cell, mean ± std (sample std)")
     out.append("")
     out.append("A trial without human contact counts as 0 N (as in the tests); such cells also give the mean over the "
-               "trials with contact. DSEC vs BEC = (BEC − DSEC)/BEC of the all-trial means.")  # fmt: skip
+               "trials with contact. DSEC vs BEC = (BEC − DSEC)/BEC and DSEC vs FI = (FI − DSEC)/FI of the all-trial "
+               "means; the paper's DSEC vs FI is computed the same way from its Table II means.")  # fmt: skip
     out.append("")
-    out.append("| Scenario | FI | BEC | BEC-distance (ablation) | DSEC | DSEC vs BEC | "
-               "Paper FI | Paper BEC | Paper DSEC | Paper DSEC vs BEC |")  # fmt: skip
-    out.append("|---|---|---|---|---|---|---|---|---|---|")
+    out.append("| Scenario | FI | BEC | BEC-distance (ablation) | DSEC | DSEC vs BEC | DSEC vs FI | "
+               "Paper FI | Paper BEC | Paper DSEC | Paper DSEC vs BEC | Paper DSEC vs FI |")  # fmt: skip
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for sc in COLLISION_SCENARIOS:
         cells = {v: results[(sc, v, None)] for v in COLLISION_VARIANTS}
         pf, pb, pd_, pg = PAPER_TABLE2[sc]
+        dsec = _mean(_peaks(cells["dsec"]))
         out.append(
             f"| {sc} | " + " | ".join(_peak_cell(cells[v]) for v in COLLISION_VARIANTS)
-            + f" | {_gain(_mean(_peaks(cells['bec'])), _mean(_peaks(cells['dsec'])))} % "
-            + f"| {pf[0]} ± {pf[1]} | {pb[0]} ± {pb[1]} | {pd_[0]} ± {pd_[1]} | {pg} % |"
-        )
+            + f" | {_gain(_mean(_peaks(cells['bec'])), dsec)} % | {_gain(_mean(_peaks(cells['fi'])), dsec)} % "
+            + f"| {pf[0]} ± {pf[1]} | {pb[0]} ± {pb[1]} | {pd_[0]} ± {pd_[1]} | {pg} % | {_gain(pf[0], pd_[0])} % |"
+        )  # fmt: skip
     out.append("")
     out.append("### Decomposition of the gain over BEC (mean peak force)")
     out.append("")

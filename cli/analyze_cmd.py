@@ -72,7 +72,7 @@ def analyze(
         table.add_row(source, str(worst.get("pair") or "none"), fmt(worst.get("start_s"), ".3f"),
                       fmt(worst.get("impact_speed_mps"), ".3f"), fmt(worst.get("predicted_impact_force_n")),
                       peak_cell, fmt(s.get("max_energy_ratio_before_contact"), ".2f"))  # fmt: skip
-    Console(width=max(Console().width, 110)).print(table)
+    Console(width=max(Console().width, 140)).print(table)
 
 
 def register(app: typer.Typer) -> None:

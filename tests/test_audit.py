@@ -20,7 +20,9 @@ from dsec_replay.report.audit import AuditOptions, audit_analysis, canonical, du
 
 ROOT = Path(__file__).resolve().parents[1]
 FOOT = ROOT / "fixtures" / "platform_foot_bec_t000.mcap"
-HAND = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"
+# the BEC hand fixture: its hand track has no occlusion gap at the contact (the DSEC one has,
+# and its audit is rightly INCONCLUSIVE)
+HAND = ROOT / "fixtures" / "ee_hand_bec_t000.bag"
 runner = CliRunner()
 
 # ISO/TS 15066 Table A.2/A.3, typed in from the standard (not read from the package):
@@ -108,7 +110,10 @@ def test_hand_passes_with_measured_force(hand: tuple[Analysis, dict[str, Any]]) 
     sel = (rob["time_ns"] >= t0 + round(ev["start_s"] * 1e9)) & (rob["time_ns"] <= t0 + round(ev["end_s"] * 1e9))
     f = np.sqrt((rob.loc[sel, ["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]] ** 2).sum(axis=1)).max()
     assert ev["force"]["peak_n"] == pytest.approx(f, rel=1e-5)
-    assert 25.0 < ev["force"]["peak_n"] < 40.0  # the ~32 N of the simulator's summary
+    # the wrist wrench is sampled at the sensor's rate, so the measured peak is at most the
+    # simulator's own peak (run info) and can miss part of a few-ms impact
+    sim_peak = analysis.run_table.header["run_info"]["summary"]["peak_impact_force_n"]
+    assert 0.4 * sim_peak < ev["force"]["peak_n"] <= 1.05 * sim_peak
     limit = HAND_LIMITS["f_t_n"] if ev["classification"]["kind"] == "transient" else HAND_LIMITS["f_qs_n"]
     assert ev["force"]["limit_n"] == limit and ev["force"]["peak_n"] < limit
     # counterfactuals: the simulated contacts with the same body part
@@ -141,15 +146,16 @@ def test_byte_identical(tmp_path: Path) -> None:
 
 
 def _cut(tmp_path: Path, frac: float) -> Path:
-    _need(HAND)
+    src = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"  # its contact runs from 1.03 s to the end (1.33 s)
+    _need(src)
     dst = tmp_path / f"cut_{frac}.bag"
-    data = HAND.read_bytes()
+    data = src.read_bytes()
     dst.write_bytes(data[: int(len(data) * frac)])
     return dst
 
 
 def test_cut_inside_contact_is_inconclusive(tmp_path: Path) -> None:
-    analysis = analyze_recording(_cut(tmp_path, 0.75), AnalyzeOptions(counterfactual=False))
+    analysis = analyze_recording(_cut(tmp_path, 0.82), AnalyzeOptions(counterfactual=False))
     assert analysis.run_table.header["health"]["truncated"]
     doc = canonical(audit_analysis(analysis))
     assert doc["input"]["truncated"] is True

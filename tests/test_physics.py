@@ -63,13 +63,15 @@ def test_bound_params_validated() -> None:
 
 
 def test_region_default_bound_from_tolerance() -> None:
-    # hand: F_QS 140 N, K 75 N/mm, f = 0.4 -> E_min = 56^2 / (2 * 75000) = 0.0209067 J
-    p = region_bound_params(140.0, 75_000.0)
-    assert p.e_min_j == pytest.approx(56.0**2 / 150e3, rel=1e-12)
-    # the peak force such an energy can put into the spring is f F_QS = 56 N
-    assert impact.force_bound_from_energy_n(75_000.0, p.e_min_j) == pytest.approx(56.0)
-    full = region_bound_params(140.0, 75_000.0, force_fraction=1.0)
-    assert impact.force_bound_from_energy_n(75_000.0, full.e_min_j) == pytest.approx(140.0)
+    # hand: F_T 280 N, K 75 N/mm, f = 0.5 -> E_min = 140^2 / (2 * 75000) = 0.130667 J
+    p = region_bound_params(280.0, 75_000.0, e_max_j=27.0)
+    assert p.e_min_j == pytest.approx(140.0**2 / 150e3, rel=1e-12)
+    # the peak force such an energy can put into the spring is f F_T = 140 N (= F_QS)
+    assert impact.force_bound_from_energy_n(75_000.0, p.e_min_j) == pytest.approx(140.0)
+    full = region_bound_params(280.0, 75_000.0, e_max_j=27.0, force_fraction=1.0)
+    assert impact.force_bound_from_energy_n(75_000.0, full.e_min_j) == pytest.approx(280.0)
+    # lambda: the bound reaches E_T = F_T^2/(2k) at the tracking error (1 cm)
+    assert energy.energy_bound_j(0.01, p) == pytest.approx(280.0**2 / 150e3, rel=1e-9)
 
 
 def test_time_derivative() -> None:
@@ -279,6 +281,12 @@ def test_danger_index_guards_and_threshold() -> None:
 def test_law_params_validation() -> None:
     with pytest.raises(PhysicsError):
         LawParams(bec_bound="sometimes")  # type: ignore[arg-type]
-    lp = LawParams()
-    assert lp.bound_for("hand", 140.0, 75e3).e_min_j == pytest.approx(56.0**2 / 150e3)
-    assert lp.as_dict()["bec_bound_j"] == 6.0
+    with pytest.raises(PhysicsError):
+        LawParams(contact_force_fraction=0.0)
+    with pytest.raises(PhysicsError):
+        LawParams(e_max_j=float("inf"))
+    lp = LawParams().resolve(200.0)
+    from dsec_replay.physics.iso15066 import load_body_model
+
+    assert lp.bound_for(load_body_model().region("hand")).e_min_j == pytest.approx(140.0**2 / 150e3)
+    assert lp.as_dict()["bec_bound_j"] == pytest.approx(0.5 * 200.0 * 0.25**2)

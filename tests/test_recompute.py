@@ -47,21 +47,23 @@ def test_bec_damps_receding_motion_dsec_does_not(model: RobotModel) -> None:
     assert (res.pairs["v_proj_mps"] < 0).all(), "every robot point moves away from the hand"
     assert (res.pairs["d_dsec_nspm"] == 0).all()
     assert (res.pairs["energy_j"] == 0).all()
-    # BEC: 1/2 * m * 0.25 ~ 24 J > E_BEC = 6 J -> damping on, opposing the motion
+    # BEC: 1/2 * m * 0.25 ~ 27 J > E_BEC = 6.8 J -> damping on, opposing the motion
     ke = res.robot["kinetic_energy_j"].to_numpy()
     assert ke[5] == pytest.approx(0.5 * 0.25 * model.total_mass_kg, rel=0.02)
-    d_bec = res.robot["d_bec_nspm"].to_numpy()
+    d_bec = res.robot["d_bec_per_s"].to_numpy()
     assert (d_bec[1:] > 0).all()
-    tau = damping.bec_joint_torque(d_bec, vel)
+    tau = damping.bec_joint_torque(d_bec, vel, np.asarray(model.kinematics(coords).mass_matrix))
     assert (np.einsum("nv,nv->n", tau, vel)[1:] < 0).all()
 
 
 def test_dsec_damps_approach_near_the_person(model: RobotModel) -> None:
     time_ns, coords, vel = _straight_run(model, vx_mps=0.5, x0_m=0.0)
-    humans = _hand(len(time_ns), (0.8, 0.0, 0.4))
+    # a hand at the bumper's height (the bumper spans z 0.004-0.280 m): the base can close the gap
+    humans = _hand(len(time_ns), (0.8, 0.0, 0.25))
     res = recompute(model, time_ns, coords, vel, default_primitives(), humans, load_body_model(), LawParams())
     bumper = res.pairs[res.pairs["primitive"] == "base_bumper"]
-    assert (bumper["v_proj_mps"].iloc[1:] > 0.3).all()  # r_hj tilts up towards the hand
+    assert bumper["closable"].all()
+    assert (bumper["v_proj_mps"].iloc[1:] > 0.3).all()
     assert (bumper["energy_j"] > bumper["energy_bound_j"]).all()
     assert (bumper["d_dsec_nspm"].iloc[1:] > 0).all()
 

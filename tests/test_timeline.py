@@ -32,6 +32,9 @@ rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
+#: A size budget the full-rate file of the fixture fits in (the counterfactual sources on the
+#: simulator's 1 kHz grid make it larger than the default 20 MB budget).
+FULL_BUDGET_BYTES = 200_000_000
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +57,7 @@ def primitives(analysis: Any) -> list[Any]:
 @pytest.fixture(scope="module")
 def rrd(analysis: Any, primitives: list[Any], tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("timeline") / "timeline.rrd"
-    return write_timeline(analysis, out, primitives)
+    return write_timeline(analysis, out, primitives, max_bytes=FULL_BUDGET_BYTES)
 
 
 def _read(path: Path) -> dict[str, dict[str, list[Any]]]:
@@ -107,7 +110,7 @@ def test_entities_of_every_source(
         n_pairs = analysis.pairs.loc[analysis.pairs["source"] == s, "pair"].nunique()
         assert n_pairs == 30
         logged = _logged_pairs(content, s)
-        assert len(logged) == n_pairs  # the full-rate file fits the budget: every pair
+        assert len(logged) == n_pairs  # the full-rate file fits FULL_BUDGET_BYTES: every pair
         some = min(logged)
         for q in ("energy_bound_j", "d_dsec_nspm", "p_ext_w", "p_damp_w", "f_imp_n", "danger_index_j"):
             assert "Scalars:scalars" in content[f"/plots/{s}/{some}/{q}"], (s, q)
@@ -220,7 +223,7 @@ def test_blueprint_is_saved(rrd: Path) -> None:
     paths = {c.entity_path for c in reader.stream(store=bps[0]).to_chunks()}
     assert "/viewport" in paths
     views = sum(p.startswith("/view/") and p.count("/") == 2 for p in paths)
-    assert views == 4 + 4 * 4  # a 3D view per source + 4 tabs x 4 sources
+    assert views == 4 + 5 * 4  # a 3D view per source + 5 tabs (energy, forces, DI, power, damping) x 4 sources
 
 
 def test_budget_decimates_and_keeps_top_pairs(

@@ -38,7 +38,8 @@ counterfactual replays move the same body parts along the same track.
 
 Size policy (``max_bytes``, default 20 MB, estimated from the uncompressed payload before
 writing): everything is logged at each source's own rate when it fits (a 1.4 s fixture with 4
-sources, 30 pairs and 15 primitives is a few MB). Otherwise the 3D data (transforms, human
+sources, 30 pairs and 15 primitives, the counterfactuals at 1 kHz, is about 28 MB at full rate,
+so the default budget cuts it). Otherwise the 3D data (transforms, human
 points, arrows) is decimated to ``DECIMATED_RATE_HZ`` (50 Hz); if that still does not fit, the
 per-pair scalar series are kept (at the source's rate) only for the ``TOP_PAIRS`` (8) pairs of
 each source with the largest max ``E_j / Ē_j``, the global series always. The blueprint's
