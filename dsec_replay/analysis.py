@@ -53,10 +53,10 @@ from dsec_replay.physics.params import LawParams
 from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
 from dsec_replay.report.interaction import controllable_force_n
 from dsec_replay.report.smoothness import ee_kinematics, ldlj, sparc
-from dsec_replay.sim.counterfactual import _smooth as _smooth_track
 from dsec_replay.sim.counterfactual import replay
 from dsec_replay.sim.engine import CONTROLLERS
 from dsec_replay.sim.evaluate import summarize
+from dsec_replay.tracks import causal_linear_fit
 
 SCHEMA_VERSION = 2
 #: A body part this close to the robot (m) is "near" for the controllable-force mask.
@@ -208,8 +208,9 @@ def _coordinates(frame: pd.DataFrame, model: RobotModel) -> tuple[np.ndarray, np
 def _humans(
     frame: pd.DataFrame, rt: RunTable, options: AnalyzeOptions, body_model: BodyModel, *, smooth: bool = True
 ) -> dict[str, HumanTrack]:
-    """Body-part tracks on ``frame``'s grid: the run table's parts (smoothed over
-    TRACK_SMOOTHING_S against tracking noise when ``smooth``) and the ``--human`` fixed parts."""
+    """Body-part tracks on ``frame``'s grid: the run table's parts (a causal line fit over the
+    last TRACK_SMOOTHING_S against tracking noise when ``smooth``, :mod:`dsec_replay.tracks`)
+    and the ``--human`` fixed parts."""
     out: dict[str, HumanTrack] = {}
     n = len(frame)
     for name, p in rt.human_parts().items():
@@ -224,9 +225,9 @@ def _humans(
         if b is not None and not np.isfinite(b).all():
             b = None
         if smooth:
-            window = max(1, int(round(TRACK_SMOOTHING_S / _period_s(frame))))
-            pts = _smooth_track(pts, window)
-            b = None if b is None else _smooth_track(b, window)
+            t = (frame.index.to_numpy() - frame.index[0]) * 1e-9
+            pts = causal_linear_fit(pts, t, TRACK_SMOOTHING_S)
+            b = None if b is None else causal_linear_fit(b, t, TRACK_SMOOTHING_S)
         out[name] = HumanTrack(BodyPart(name, p.region, p.radius_m), pts, b)
     for name, xyz in options.humans.items():
         region = body_model.region(name).id

@@ -4,8 +4,10 @@ A contact is a spell of samples at which a pair touches, by the best evidence av
 that pair:
 
 * ``measured``: the pair's link is seen by a force/torque sensor and the recording has its
-  wrench: the pair is within :data:`CONTACT_GAP_M` (the tracking noise) of the body part and the
-  measured force exceeds the sensor's own level away from contacts by :data:`FORCE_RISE_N`;
+  wrench: the measured force exceeds the sensor's own level away from contacts by
+  :data:`FORCE_RISE_N` while the pair is the body part's closest sensed pair and within
+  :data:`SENSED_CONTACT_GAP_M` (twice the 1 cm tracking error: a tracked hand lags the real one
+  while it is being pushed, so a tighter gap would miss the impact peak);
 * ``simulated``: a counterfactual, where the simulator knows the pair's contact force (> 0);
 * ``predicted``: anything else touches when the recomputed distance is <= 0; the only force
   there is the prediction F_imp = v_rel sqrt(k mu) (eq. 23) at the instant of impact.
@@ -33,7 +35,7 @@ from dsec_replay.physics import impact
 from dsec_replay.physics.iso15066 import BodyModel
 
 #: A pair on a sensed link within this distance (m) of the body part may be in contact.
-CONTACT_GAP_M = 0.005
+SENSED_CONTACT_GAP_M = 0.02
 #: The measured force must exceed its level away from contacts by this much (N) to be a contact.
 FORCE_RISE_N = 5.0
 #: Spells of one pair closer together than this (s) are one contact (its bounces).
@@ -87,19 +89,29 @@ def recorded_evidence(
             far &= groups[p]["distance_m"].to_numpy() > SENSOR_QUIET_DISTANCE_M
         quiet = wrench_force_n[far & np.isfinite(wrench_force_n)]
         level = float(np.median(quiet)) if quiet.size else 0.0
+    # per body part and sample, its closest sensed pair: one measured force, one contact
+    closest: dict[str, NDArray[np.bool_]] = {}
+    parts: dict[str, list[str]] = {}
+    for p in sensed:
+        parts.setdefault(str(groups[p]["body_part"].iloc[0]), []).append(p)
+    for plist in parts.values():
+        dist = np.stack([groups[p]["distance_m"].to_numpy() for p in plist])
+        best = np.argmin(dist, axis=0)
+        for k, p in enumerate(plist):
+            closest[p] = best == k
     for p, g in groups.items():
         d = g["distance_m"].to_numpy()
         if p in sensed and level is not None and wrench_force_n is not None:
             f = np.nan_to_num(wrench_force_n, nan=0.0)
-            touching[p] = (d <= CONTACT_GAP_M) & (f >= level + FORCE_RISE_N)
+            touching[p] = closest[p] & (d <= SENSED_CONTACT_GAP_M) & (f >= level + FORCE_RISE_N)
             force[p] = f
             kind[p] = "measured"
         else:
             touching[p] = d <= 0.0
             kind[p] = "predicted"
     note = (
-        f"sensed links ({', '.join(sorted(sensed_links)) or 'none'}): within {CONTACT_GAP_M * 1e3:.0f} mm and "
-        f"measured |F| >= {FORCE_RISE_N:.0f} N above its level away from contacts"
+        f"sensed links ({', '.join(sorted(sensed_links)) or 'none'}): the body part's closest sensed pair, within "
+        f"{SENSED_CONTACT_GAP_M * 1e3:.0f} mm, and measured |F| >= {FORCE_RISE_N:.0f} N above its level away from contacts"
         + (f" ({level:.1f} N)" if level is not None else " (no wrench: not used)")
         + "; other pairs: recomputed distance <= 0"
     )

@@ -3,7 +3,8 @@
 Not a contact metric: what *would* happen if the approach in progress ended in a contact now.
 A sample counts when the pair is apart (distance > 0) and within ``hazard_distance_m`` (default
 0.3 m) or its time to contact distance / v_rel is at most ``hazard_time_s`` (default 0.5 s,
-closing pairs only). Each peak names its pair, time and distance.
+closing pairs only), and only pairs the robot can close (a bumper far below a hand never hits
+it). Each peak names its pair, time and distance.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ def hazard(
     closing = v > 0.0
     ttc = np.full(len(d), np.inf)
     np.divide(d, v, out=ttc, where=closing & (d > 0.0))
-    inside = (d > 0.0) & ((d <= distance_m) | (ttc <= time_s))
+    closable = pairs["closable"].to_numpy(dtype=bool) if "closable" in pairs else np.ones(len(d), dtype=bool)
+    inside = (d > 0.0) & closable & ((d <= distance_m) | (ttc <= time_s))
     rows = pairs[inside]
     out: dict[str, Any] = {"horizon": {"distance_m": distance_m, "time_to_contact_s": time_s}, "samples": int(inside.sum())}
     for key, col in (("peak_predicted_impact_force_n", "f_imp_n"), ("peak_danger_index", "danger_index_j")):
