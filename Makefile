@@ -1,6 +1,6 @@
 # Two entry points for a fresh machine (Python 3.11+, make, pip):
 #   make demo   set up .venv, then analyze a bundled recording (reports/ee_hand_dsec_t000/)
-#   make test   set up .venv, then run the whole test suite
+#   make test   set up .venv, then lint (ruff), type-check (mypy) and run the whole test suite
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -22,7 +22,10 @@ DEMO_RECORDING := fixtures/ee_hand_dsec_t000.bag
 demo: $(STAMP)
 	$(VENV)/bin/dsec-replay analyze $(DEMO_RECORDING) --out reports/ee_hand_dsec_t000 --force
 
+# ruff and mypy first (their versions pinned in pyproject.toml's test extra), then the suite.
 test: $(STAMP)
+	$(VENV)/bin/ruff check dsec_replay cli tests bench
+	$(VENV)/bin/mypy
 	$(PY) -m pytest
 
 bench: $(STAMP)

@@ -56,7 +56,7 @@ def ours(model: RobotModel, coords: np.ndarray, vel: np.ndarray, dirs: np.ndarra
 
 
 def baseline(model: RobotModel, coords: np.ndarray, vel: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    pm = model._model  # noqa: SLF001 - the benchmark deliberately uses raw Pinocchio
+    pm = model._model
     data = pm.createData()
     qs = model.to_pinocchio_q(coords)
     frames = [pm.getFrameId(link) for link, _ in PAIRS]

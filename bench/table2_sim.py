@@ -21,7 +21,7 @@ The Markdown header lists the derived parameter values: E_max and E_BEC from
 ``LawParams().resolve(M)``, and ``LawParams.derivation(region)`` of every body region the
 scenarios contain (read from the scenario data).
 
-Jobs are (scenario, variant[, f]) batches spread over a ProcessPoolExecutor with 2 workers. The
+Jobs are (scenario, variant[, f]) batches spread over a ProcessPoolExecutor (``--workers``, default 2). The
 result is a Markdown document printed to stdout and, with ``--out PATH``, written to PATH.
 
 Usage: ``python bench/table2_sim.py [--trials 30] [--guidance-trials 30] [--sens-trials 10]

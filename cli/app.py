@@ -64,7 +64,15 @@ def map_errors(func: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _register_commands() -> None:
-    from dsec_replay_cli import analyze_cmd, audit_cmd, demo_cmd, inspect_cmd, report_cmd, simulate_cmd, sweep_cmd
+    from dsec_replay_cli import (
+        analyze_cmd,
+        audit_cmd,
+        demo_cmd,
+        inspect_cmd,
+        report_cmd,
+        simulate_cmd,
+        sweep_cmd,
+    )
 
     analyze_cmd.register(app)
     audit_cmd.register(app)
@@ -91,6 +99,6 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("dsec-replay: interrupted", err=True)
         sys.exit(130)
-    except Exception as err:  # noqa: BLE001 - last resort: one line, never a traceback
+    except Exception as err:
         typer.echo(f"dsec-replay: internal error: {type(err).__name__}: {err}", err=True)
         sys.exit(EXIT_INTERNAL)

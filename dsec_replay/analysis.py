@@ -563,7 +563,7 @@ def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
             "coordinates": list(model.coordinate_names), "primitives_source": prim_source,
             "primitives": [_primitive_info(p) for p in primitives],
             "sensed_links": sorted(_sensed_links(model)),
-        },  # fmt: skip
+        },
         "human_model": _human_model(rt, options, body_model),
         "body_model": {"profile": body_model.profile, "attribution": body_model.attribution},
         "config": {
@@ -572,7 +572,7 @@ def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
             "law": law.as_dict(), "law_as_given": options.law.as_dict(),
             "bounds": {r: law.derivation(body_model.region(r)) for r in regions},
             "humans": {k: list(v_) for k, v_ in options.humans.items()},
-        },  # fmt: skip
+        },
         "controller_state": ctrl_info,
         "run_info": rt.header.get("run_info"),
         "warnings": list(rt.header.get("warnings", [])),

@@ -224,7 +224,7 @@ def _log_times(ts: TopicSpec, spec: SynthSpec) -> list[int]:
     if ts.rate_hz <= 0:
         return [spec.start_ns]
     period_ns = round(1e9 / ts.rate_hz)
-    n = int(round(spec.duration_s * ts.rate_hz))
+    n = round(spec.duration_s * ts.rate_hz)
     out = []
     for i in range(n):
         t_ns = spec.start_ns + i * period_ns
@@ -304,7 +304,7 @@ def assert_close(got: Any, want: Any, path: str = "msg", tol: float = 1e-9) -> N
             assert_close(got[k], v, f"{path}.{k}", tol)
     elif isinstance(want, list):
         assert isinstance(got, list) and len(got) == len(want), f"{path}: {got!r} != {want!r}"
-        for i, (g, w) in enumerate(zip(got, want)):
+        for i, (g, w) in enumerate(zip(got, want, strict=False)):
             assert_close(g, w, f"{path}[{i}]", tol)
     elif isinstance(want, float):
         assert isinstance(got, (int, float)) and abs(got - want) <= tol * max(1.0, abs(want)), (

@@ -65,7 +65,7 @@ def _check(
     direction_loc: list[float] | None = None,
 ) -> None:
     """Assert a hand-computed result, in the shape frame and in a rotated/translated frame."""
-    for res, rot, trans in zip(_local(shape, a_loc, b_loc, radius), (EYE, ROT), (np.zeros(3), TRANS)):
+    for res, rot, trans in zip(_local(shape, a_loc, b_loc, radius), (EYE, ROT), (np.zeros(3), TRANS), strict=False):
         assert res.distance_m[0] == pytest.approx(distance, abs=1e-12)
         assert not res.degenerate[0]
         if robot_loc is not None:
@@ -97,7 +97,7 @@ def test_capsule_point_middle_and_beyond_each_end() -> None:
 
 def test_capsule_segment_parallel_overlapping() -> None:
     cap = Capsule(0.1, 1.0)
-    for res, rot, trans in zip(_local(cap, [0.5, 0, -0.2], [0.5, 0, 2.0], 0.05), (EYE, ROT), (np.zeros(3), TRANS)):
+    for res, rot, trans in zip(_local(cap, [0.5, 0, -0.2], [0.5, 0, 2.0], 0.05), (EYE, ROT), (np.zeros(3), TRANS), strict=False):
         assert res.distance_m[0] == pytest.approx(0.35, abs=1e-12)
         np.testing.assert_allclose(res.direction[0], rot @ [1.0, 0.0, 0.0], atol=1e-12)
         # Not unique: any height in the overlap [-0.2, 0.5]; both points at the same height.
@@ -146,7 +146,7 @@ def test_box_point_inside_uses_nearest_face() -> None:
 def test_box_point_distance_is_continuous_across_the_surface() -> None:
     box = Box((0.1, 0.2, 0.3))
     for offset in (1e-7, 1e-10, 0.0, -1e-10, -1e-7):
-        for res, _rot, _trans in zip(_local(box, [0.1 + offset, 0.05, 0.0]), (EYE, ROT), (0, 0)):
+        for res, _rot, _trans in zip(_local(box, [0.1 + offset, 0.05, 0.0]), (EYE, ROT), (0, 0), strict=False):
             assert res.distance_m[0] == pytest.approx(offset, abs=1e-12)
             assert not res.degenerate[0]
 

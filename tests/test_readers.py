@@ -62,7 +62,7 @@ def test_round_trip_counts_and_values(recordings: dict[str, Path], fmt: str) -> 
 
     for topic, exp in want.items():
         assert len(got[topic]) == len(exp), topic
-        for g, e in zip(got[topic], exp):
+        for g, e in zip(got[topic], exp, strict=False):
             assert g.log_time_ns == e.log_time_ns
             assert_close(plain(g.msg), e.values, path=f"{fmt}{topic}")
     # attribute access on the custom message
@@ -238,6 +238,6 @@ def test_msg_path_idl(tmp_path: Path) -> None:
         got = [m.msg for m in rec.messages(["/controller_state"])]
     want = expected_messages(spec)["/controller_state"]
     assert len(got) == len(want) == 10
-    for g, e in zip(got, want):
+    for g, e in zip(got, want, strict=False):
         assert list(g.damping) == pytest.approx(e.values["damping"])
         assert list(g.pair_names) == e.values["pair_names"]

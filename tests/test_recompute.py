@@ -79,7 +79,7 @@ def test_pair_columns_against_independent_pinocchio(model: RobotModel) -> None:
     res = recompute(model, time_ns, coords, vel, default_primitives(), humans, load_body_model(), LawParams())
     assert list(res.pairs.columns) == PAIR_COLUMNS
     assert len(res.pairs) == n * len(default_primitives())
-    pm = model._model  # noqa: SLF001 - independent check with raw Pinocchio
+    pm = model._model
     data = pm.createData()
     qs = model.to_pinocchio_q(coords)
     for _, row in res.pairs.sample(12, random_state=1).iterrows():

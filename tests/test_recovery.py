@@ -128,7 +128,7 @@ def test_truncated_copies(tmp_path: Path, fmt: str, compression: str) -> None:
 def test_ros2_folder_with_torn_mcap(tmp_path: Path) -> None:
     folder = write_recording(tmp_path / "rec", "ros2-mcap", SPEC)
     f = next(folder.glob("*.mcap"))
-    ends, size = mcap_message_ends(f)
+    ends, _size = mcap_message_ends(f)
     cut = sorted(ends)[len(ends) // 2] + 1
     f.write_bytes(f.read_bytes()[:cut])  # our own temporary copy
     with open_recording(folder) as rec:

@@ -20,7 +20,7 @@ def test_prismatic_point_mass_effective_mass_equals_mass() -> None:
     model = RobotModel.from_urdf_string(prismatic_point_mass(3.7), base="fixed")
     coords = np.array([0.25])
     kin = model.kinematics(coords)
-    rot, pos = model.link_placement(kin, "slider")
+    _rot, pos = model.link_placement(kin, "slider")
     np.testing.assert_allclose(pos[0], [0.25, 0.0, 0.0], atol=1e-12)
     assert _m_eff(model, coords, "slider", pos[0], np.array([1.0, 0.0, 0.0])) == pytest.approx(3.7, rel=1e-9)
     # Along y the slider cannot move: the inverse directional mass is 0 (m_eff -> infinity).

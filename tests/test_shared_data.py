@@ -42,7 +42,7 @@ def _reference_counts(path: Path) -> dict[str, int] | None:
     try:
         with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
             return {t: int(i.msgcount) for t, i in reader.topics.items()}
-    except Exception:  # noqa: BLE001 - AnyReader refuses some files: use another reference
+    except Exception:
         pass
     if path.suffix == ".mcap":
         from mcap.reader import make_reader
@@ -134,10 +134,10 @@ def test_prismax_lead_arm_decoded_with_mcap_ros2() -> None:
         ref = [m for _s, _c, _m, m in reader.iter_decoded_messages(topics=[topic])][:5]
     with open_recording(path) as rec:
         assert rec.topics[topic].decodable and not rec.health.undecodable
-        ours = [m.msg for _, m in zip(range(5), rec.messages([topic]))]
+        ours = [m.msg for _, m in zip(range(5), rec.messages([topic]), strict=False)]
         assert any("mcap_ros2" in w for w in rec.health.warnings)
         follow = next(iter(rec.messages(["/robot/arm_left_follow/joint_states"]))).msg
-    for a, b in zip(ours, ref):
+    for a, b in zip(ours, ref, strict=False):
         assert list(a.name) == list(b.name) and len(a.name) == 7
         assert list(a.position) == pytest.approx(list(b.position))
     assert len(follow.position) == 7 and len(follow.effort) == 7  # rosbags path, numpy arrays

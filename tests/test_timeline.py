@@ -29,7 +29,7 @@ from dsec_replay.report.timeline import (
 )
 
 rr = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader
+from rerun.chunk import RrdReader  # noqa: E402 (after the importorskip)
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 #: A size budget the full-rate file of the fixture fits in (the counterfactual sources on the
@@ -188,7 +188,7 @@ def test_placed_primitives_hold_the_closest_points(
                 assert length == pytest.approx(prim.shape.length_m)
                 assert radius == pytest.approx(prim.shape.radius_m)
                 a = t + rot @ np.asarray(offset)
-                b = t + rot @ (np.asarray(offset) + [0.0, 0.0, length])
+                b = t + rot @ (np.asarray(offset) + np.array([0.0, 0.0, length]))
                 s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
                 gap = np.linalg.norm(p - (a + s * (b - a)))
             assert gap == pytest.approx(prim.shape.radius_m, abs=2e-5), (name, row["time_ns"])

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +39,7 @@ def _need(path: Path) -> Path:
     return path
 
 
-@lru_cache(maxsize=None)
+@cache
 def _analysis(name: str, counterfactual: bool = True, sensitivity: bool = False) -> Analysis:
     opts = AnalyzeOptions(counterfactual=counterfactual, rerun=False, sensitivity=sensitivity)
     return analyze_recording(_need(FIXTURES / name), opts)
@@ -205,7 +205,7 @@ def test_phases_separate_the_approach_from_the_contact() -> None:
 
 def test_counterfactual_rows_carry_the_simulated_controller_and_satisfy_its_law() -> None:
     a = _analysis("ee_hand_dsec_t000.bag")
-    law = LawParams().resolve(a.model.total_mass_kg)
+    LawParams().resolve(a.model.total_mass_kg)
     p = a.pairs[a.pairs["source"] == "dsec"]
     mon = p[p["monitored"] & p["closable"]]
     assert (mon["controller_state"] == "simulated").all()

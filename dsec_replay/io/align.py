@@ -340,7 +340,7 @@ def uniform_grid(start_ns: int, stop_ns: int, rate_hz: float) -> IntArray:
     if not rate_hz > 0:
         msg = f"--rate must be positive (Hz), got {rate_hz}"
         raise UsageError(msg)
-    period = int(round(1e9 / rate_hz))
+    period = round(1e9 / rate_hz)
     if period <= 0:
         msg = f"--rate {rate_hz} Hz is above 1 GHz"
         raise UsageError(msg)

@@ -25,7 +25,6 @@ from dsec_replay.errors import RecordingError
 from dsec_replay.io.recording import Health
 from dsec_replay.io.recovery import (
     MCAP_MAGIC,
-    ChunkError,
     McapSegment,
     McapTables,
     mcap_load_segment,
@@ -40,7 +39,7 @@ def _definition(channel: Any, schema: Any) -> Definition:
     if schema is None:
         return Definition("", str(channel.message_encoding))
     data = schema.data
-    text = data.decode("utf-8", "replace") if isinstance(data, (bytes, bytearray, memoryview)) else str(data)
+    text = bytes(data).decode("utf-8", "replace") if isinstance(data, (bytes, bytearray, memoryview)) else str(data)
     name = str(schema.name)
     enc = str(channel.message_encoding)
     if enc in ("ros1", "cdr"):
@@ -99,7 +98,7 @@ class McapSource(Source):
             reader = make_reader(self._fh)
             header = reader.get_header()
             summary = reader.get_summary()
-        except Exception as err:  # noqa: BLE001 - mcap raises many kinds on damaged files
+        except Exception as err:
             self.health.warnings.append(f"{self.path.name}: summary not readable ({type(err).__name__})")
             return None, []
         if summary is None:
@@ -142,7 +141,7 @@ class McapSource(Source):
                 self._fh.seek(0)
                 for md in make_reader(self._fh).iter_metadata():
                     tables.metadata[str(md.name)] = dict(md.metadata)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 self.health.warnings.append(f"{self.path.name}: metadata records not readable")
         return tables, segments
 

@@ -94,12 +94,12 @@ class FileRecording:
                 except UndecodableError as err:
                     if str(err) not in g["errors"]:
                         g["errors"].append(str(err))
-                except Exception as err:  # noqa: BLE001 - never fatal for the other topics
+                except Exception as err:
                     g["errors"].append(f"{type(err).__name__}: {err}"[:160])
         self.topics: dict[str, TopicInfo] = {}
         for topic in sorted(grouped):
             g = grouped[topic]
-            err = "; ".join(g["errors"]) or None
+            problem = "; ".join(g["errors"]) or None
             if len(g["types"]) > 1:
                 self.health.warnings.append(f"topic {topic} is recorded with several types: {', '.join(g['types'])}")
             self.topics[topic] = TopicInfo(
@@ -107,11 +107,11 @@ class FileRecording:
                 msgtype=g["types"][0],
                 count=int(g["count"]),
                 connections=int(g["conns"]),
-                decodable=err is None,
-                error=err,
+                decodable=problem is None,
+                error=problem,
             )
-            if err is not None:
-                self.health.undecodable[topic] = err
+            if problem is not None:
+                self.health.undecodable[topic] = problem
 
     def messages(
         self,
@@ -138,7 +138,7 @@ class FileRecording:
             topic = self._sources[si].channels[cid].topic
             try:
                 msg = self._decoders[(si, cid)](data)
-            except Exception as err:  # noqa: BLE001 - one bad message is not fatal
+            except Exception as err:
                 n = self.decode_failures.get(topic, 0)
                 self.decode_failures[topic] = n + 1
                 if n == 0:
@@ -313,5 +313,5 @@ def open_recording(
         raise RecordingError(f"{path}: permission denied") from err
     except OSError as err:
         raise RecordingError(f"{path}: cannot be read ({err.strerror or err})") from err
-    except Exception as err:  # noqa: BLE001 - any other parse failure is an unreadable input
+    except Exception as err:
         raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {str(err)[:120]})") from err

@@ -27,7 +27,7 @@ import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, TypeVar
+from typing import Any, BinaryIO, TypeVar, cast
 
 from dsec_replay.io.recording import Health
 
@@ -94,7 +94,7 @@ def decompress(compression: str, data: bytes | memoryview, declared: int | None,
             raise ChunkError(f"compression {compression!r} is not supported")
     except ChunkError:
         raise
-    except Exception as err:  # noqa: BLE001 - each codec has its own error classes
+    except Exception as err:
         raise ChunkError(f"{comp} data is corrupt ({type(err).__name__})") from err
     if len(out) > limit:
         raise ChunkError(f"decompressed size exceeds the limit of {limit} B (decompression bomb?)")
@@ -152,12 +152,13 @@ def stream_messages(
             return []
         out: list[tuple[int, int, object]] = []
         for t, cid, data in msgs:
-            out.append((t, seq, (cid, data)))
+            item: object = (cid, data)
+            out.append((t, seq, item))
             seq += 1
         return out
 
     for t, _s, item in merge_chunks(chunks, start_of, load):
-        cid, data = item  # type: ignore[misc]
+        cid, data = cast(tuple[int, bytes], item)
         yield t, cid, bytes(data)
 
 
@@ -602,7 +603,7 @@ def _mcap_parse(opcode: int, body: bytes | memoryview) -> Any:
     from mcap.records import Channel, Header, Metadata, Schema
 
     stream = ReadDataStream(io.BytesIO(bytes(body)))
-    cls = {OP_SCHEMA: Schema, OP_CHANNEL: Channel, OP_HEADER: Header, OP_METADATA: Metadata}[opcode]
+    cls: Any = {OP_SCHEMA: Schema, OP_CHANNEL: Channel, OP_HEADER: Header, OP_METADATA: Metadata}[opcode]
     return cls.read(stream)
 
 
@@ -650,7 +651,7 @@ def mcap_records(
         elif opcode in (OP_SCHEMA, OP_CHANNEL, OP_METADATA) and tables is not None:
             try:
                 rec = _mcap_parse(opcode, view[body:end])
-            except Exception as err:  # noqa: BLE001 - mcap raises struct / EOF errors
+            except Exception as err:
                 raise ChunkError(f"malformed record at offset {pos}") from err
             if opcode == OP_SCHEMA:
                 tables.schemas.setdefault(rec.id, rec)
@@ -781,7 +782,7 @@ def scan_mcap(fh: BinaryIO, file_size: int, limit: int) -> tuple[ScanResult, Mca
             if opcode == OP_HEADER:
                 try:
                     tables.profile = str(_mcap_parse(OP_HEADER, body).profile)
-                except Exception:  # noqa: BLE001
+                except Exception:
                     res.warnings.append("unreadable MCAP header record")
             elif opcode == OP_MESSAGE:
                 if loose is None:

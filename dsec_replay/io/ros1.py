@@ -20,8 +20,8 @@ from typing import BinaryIO
 from dsec_replay.errors import RecordingError
 from dsec_replay.io.recording import Health
 from dsec_replay.io.recovery import (
-    ChunkError,
     ROS1_MAGIC,
+    ChunkError,
     Ros1Chunk,
     Ros1Conn,
     TornRecord,

@@ -143,7 +143,7 @@ def read_metadata(folder: Path) -> dict[str, Any]:
         info = doc["rosbag2_bagfile_information"]
         if not isinstance(info, dict):
             raise TypeError("not a mapping")
-    except Exception as err:  # noqa: BLE001 - yaml / key / type errors
+    except Exception as err:
         raise RecordingError(f"{folder}/metadata.yaml is not a rosbag2 metadata file ({type(err).__name__})") from err
     return info
 

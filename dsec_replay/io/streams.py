@@ -42,7 +42,13 @@ from dsec_replay.io.align import normalize_quaternions, quat_to_yaw
 from dsec_replay.io.profile import RoleMatch, map_joint_columns, normalize_msgtype
 from dsec_replay.io.recording import Message, Recording
 from dsec_replay.io.tf import TfBuffer
-from dsec_replay.io.timebase import TimeChoice, check_time_base, choose_times, header_stamp_ns, time_to_ns
+from dsec_replay.io.timebase import (
+    TimeChoice,
+    check_time_base,
+    choose_times,
+    header_stamp_ns,
+    time_to_ns,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

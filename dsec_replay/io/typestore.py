@@ -80,7 +80,7 @@ def parse_definition(msgtype: str, fmt: str, text: str) -> dict[str, Any]:
             else:
                 types.update(get_types_from_idl(text))
             return types
-    except Exception as err:  # noqa: BLE001 - rosbags raises several parser errors
+    except Exception as err:
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise UndecodableError(f"definition of {msgtype} cannot be parsed: {first[:120]}") from err
     raise UndecodableError(f"definition format {fmt!r} of {msgtype} is not supported")
@@ -107,7 +107,7 @@ def load_msg_paths(paths: Iterable[Path]) -> dict[str, Any]:
                     parent = f.parent.name
                     pkg = f.parent.parent.name if parent == "msg" else parent
                     types.update(get_types_from_msg(text, f"{pkg}/msg/{f.stem}"))
-            except Exception:  # noqa: BLE001, S112 - a broken extra file must not stop reading
+            except Exception:
                 continue
     return types
 
@@ -127,11 +127,11 @@ def missing_types(store: Typestore, msgtype: str) -> list[str]:
             continue
         for _fname, (ntype, desc) in store.fielddefs[name][1]:
             if ntype == Nodetype.NAME:
-                todo.append(desc)
+                todo.append(desc)  # type: ignore[arg-type,misc]  # rosbags field-descriptor union
             elif ntype in (Nodetype.ARRAY, Nodetype.SEQUENCE):
-                (etype, edesc), _len = desc
+                (etype, edesc), _len = desc  # type: ignore[str-unpack]  # rosbags field-descriptor union
                 if etype == Nodetype.NAME:
-                    todo.append(edesc)
+                    todo.append(edesc)  # type: ignore[arg-type,misc]  # rosbags field-descriptor union
     return missing
 
 
@@ -140,12 +140,12 @@ def _register_each(store: Typestore, types: dict[str, Any]) -> None:
     try:
         store.register(types)
         return
-    except Exception:  # noqa: BLE001 - conflicts: fall back to one by one
+    except Exception:
         pass
     for name, tree in types.items():
         try:
             store.register({name: tree})
-        except Exception:  # noqa: BLE001, S112 - keep the store's own definition
+        except Exception:
             continue
 
 
@@ -196,7 +196,7 @@ class TypeResolver:
             self._embedded[d.encoding] = store
         try:
             store.register(types)
-        except Exception:  # noqa: BLE001 - a second, different definition of a shared type
+        except Exception:
             store = get_typestore(Stores.EMPTY)
             store.register(types)
         missing = missing_types(store, msgtype)
@@ -264,7 +264,7 @@ def _cdr_decoder(store: Typestore, msgtype: str, d: Definition, notes: list[str]
     def dec_cdr(data: bytes | memoryview) -> Any:
         try:
             return store.deserialize_cdr(data, msgtype)
-        except Exception as err:  # noqa: BLE001 - SerdeError and friends
+        except Exception as err:
             if "size mismatch" not in str(err):
                 raise
             out = fallback(data)

@@ -15,7 +15,12 @@ import pandas as pd
 
 from dsec_replay.metrics.contacts import Evidence, contact_events, contact_mask, worst_contact
 from dsec_replay.metrics.hazard import hazard
-from dsec_replay.metrics.phases import BOUND_TOLERANCE, binding_pair, braking_by_pair, energy_by_phase
+from dsec_replay.metrics.phases import (
+    BOUND_TOLERANCE,
+    binding_pair,
+    braking_by_pair,
+    energy_by_phase,
+)
 from dsec_replay.physics.iso15066 import BodyModel
 
 

@@ -268,7 +268,7 @@ def stable_bec_d_max(mass_matrix: ArrayLike, dt_s: float, weighting: BecWeightin
     m = _arr(mass_matrix)
     if weighting == "mass":
         return np.full(m.shape[0], STABILITY_FRACTION / dt_s)
-    return STABILITY_FRACTION * np.linalg.eigvalsh(m)[:, 0] / dt_s
+    return np.asarray(STABILITY_FRACTION * np.linalg.eigvalsh(m)[:, 0] / dt_s, dtype=np.float64)
 
 
 def estimate_p_ext_w(energy_rate_jps: ArrayLike, p_damp_w: ArrayLike | None = None) -> FloatArray:

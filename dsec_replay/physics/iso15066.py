@@ -328,7 +328,7 @@ def load_body_model(profile: str | os.PathLike[str] = "iso15066") -> BodyModel:
     raise InputError(msg)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load_builtin(name: str) -> BodyModel:
     resource = resources.files("dsec_replay.physics").joinpath("data", BUILTIN_PROFILES[name])
     try:

@@ -609,7 +609,7 @@ def _source_value(result: RunResult, source: str, metric: str) -> float | None:
     if not isinstance(src, dict):
         return None
     v = flat_source(src).get(metric)
-    return float(v) if _numeric(v) else None
+    return float(v) if v is not None and _numeric(v) else None
 
 
 def aggregate(

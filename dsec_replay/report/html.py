@@ -116,7 +116,8 @@ CONTACT_HEADERS: tuple[str, ...] = (
 
 
 def _contact_row(ev: Mapping[str, Any]) -> str:
-    limits = ev.get("limits") if isinstance(ev.get("limits"), Mapping) else {}
+    raw_limits = ev.get("limits")
+    limits: Mapping[str, Any] = raw_limits if isinstance(raw_limits, Mapping) else {}
     peak = _fmt(ev.get("peak_force_n"))
     if ev.get("force_kind") is not None:
         peak += f" ({_esc(ev['force_kind'])})"

@@ -73,7 +73,7 @@ def sparc(
     v = _speed_array(speed_mps, fs_hz)
     if v is None:
         return None
-    n_fft = 1 << (int(math.ceil(math.log2(v.size))) + padlevel)
+    n_fft = 1 << (math.ceil(math.log2(v.size)) + padlevel)
     magnitude = np.abs(np.fft.rfft(v, n_fft))
     peak = float(magnitude.max())
     if peak <= 0.0:
@@ -159,7 +159,7 @@ def ee_speed(
     if not math.isfinite(fs_hz) or fs_hz <= 0.0:
         msg = f"sampling frequency must be a positive number of Hz, got {fs_hz!r}"
         raise InputError(msg)
-    n = int(math.floor((t_ok[-1] - t_ok[0]) * fs_hz + 1e-9)) + 1
+    n = math.floor((t_ok[-1] - t_ok[0]) * fs_hz + 1e-9) + 1
     grid_s = t_ok[0] + np.arange(n) / fs_hz
     uniform = np.column_stack([np.interp(grid_s, t_ok, p_ok[:, k]) for k in range(p_ok.shape[1])])
     if n < 2:

@@ -30,7 +30,7 @@ class LinearSpring:
             msg = f"contact stiffness must be > 0 N/m, got {self.k_npm}"
             raise PhysicsError(msg)
 
-    def force_n(self, penetration_m: float, penetration_rate_mps: float) -> float:  # noqa: ARG002
+    def force_n(self, penetration_m: float, penetration_rate_mps: float) -> float:
         """Normal force (N) for penetration (m) and its rate (m/s, > 0 while compressing)."""
         return self.k_npm * penetration_m if penetration_m > 0.0 else 0.0
 

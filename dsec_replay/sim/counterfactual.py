@@ -47,7 +47,15 @@ from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.contact import LinearSpring
-from dsec_replay.sim.engine import Body, Controller, SimConfig, SimInputs, SimResult, Simulator, SimState
+from dsec_replay.sim.engine import (
+    Body,
+    Controller,
+    SimConfig,
+    SimInputs,
+    SimResult,
+    SimState,
+    Simulator,
+)
 from dsec_replay.sim.runner import region_table
 
 FloatArray = NDArray[np.float64]
@@ -170,7 +178,7 @@ def inputs_from_run_table(
     parts = rt.human_parts()
     bodies: list[Body] = []
     near_any = np.zeros(len(t), dtype=bool)
-    window = max(1, int(round(SMOOTHING_S / max(float(np.median(np.diff(t))), 1e-6))))
+    window = max(1, round(SMOOTHING_S / max(float(np.median(np.diff(t))), 1e-6)))
     for name, part in parts.items():
         raw = part.point_m
         if not np.isfinite(raw).any():
@@ -225,7 +233,7 @@ def inputs_from_run_table(
         # base's accelerations, not a commanded motion; the goal is the initial pose
         goal[:] = ee_base[0]
     else:
-        goal = _smooth(goal, max(1, int(round(GOAL_SMOOTHING_S / max(float(np.median(np.diff(t))), 1e-6)))))
+        goal = _smooth(goal, max(1, round(GOAL_SMOOTHING_S / max(float(np.median(np.diff(t))), 1e-6))))
     cmd_cols = ["cmd_vx_mps", "cmd_vy_mps", "cmd_wz_radps"]
     if all(cname in frame for cname in cmd_cols) and np.isfinite(frame[cmd_cols].to_numpy()).any():
         _, cmd = _interp(t, frame[cmd_cols].to_numpy(dtype=float))
@@ -245,10 +253,10 @@ def inputs_from_run_table(
         i = int(np.clip(np.searchsorted(t, tt, side="right") - 1, 0, len(t) - 1))
         return series[i].copy()
 
-    def base_cmd(tt: float, state: SimState) -> FloatArray:  # noqa: ARG001
+    def base_cmd(tt: float, state: SimState) -> FloatArray:
         return at(cmd, tt)
 
-    def intent_force(tt: float, state: SimState) -> FloatArray:  # noqa: ARG001
+    def intent_force(tt: float, state: SimState) -> FloatArray:
         return at(intent, tt)
 
     def ee_goal(tt: float) -> FloatArray:

@@ -298,7 +298,7 @@ class _Layout:
         """(T, P) 1.0 where the pair is its (link, body) group's closest one at this step, else 0.0."""
         n_runs = distance.shape[0]
         best = np.full((n_runs, self.n_groups), np.inf)
-        np.minimum.at(best, (slice(None), self.group), distance)
+        np.minimum.at(best, (slice(None), self.group), distance)  # type: ignore[arg-type]  # numpy stubs: tuple index
         winner = distance <= best[:, self.group]
         # ties: keep the first pair of the group only
         out = np.zeros_like(distance)
@@ -369,7 +369,7 @@ class Simulator:
         """Simulate one run (see :meth:`run_batch`)."""
         return self.run_batch([inputs])[0]
 
-    def run_batch(self, batch: Sequence[SimInputs]) -> list[SimResult]:  # noqa: C901, PLR0912, PLR0915
+    def run_batch(self, batch: Sequence[SimInputs]) -> list[SimResult]:
         """Simulate several runs of the same body layout in lockstep; each result is its own run.
 
         The runs share one loop so that numpy works on arrays of all runs at once; every
@@ -391,8 +391,8 @@ class Simulator:
             if [b.name for b in inp.bodies] != [b.name for b in bodies]:
                 msg = "runs in one batch must have the same bodies"
                 raise PhysicsError(msg)
-        n_steps = int(round(max(inp.duration_s for inp in batch) / dt))
-        last_step = np.array([int(round(inp.duration_s / dt)) for inp in batch])
+        n_steps = round(max(inp.duration_s for inp in batch) / dt)
+        last_step = np.array([round(inp.duration_s / dt) for inp in batch])
         nb = len(bodies)
         lay = _Layout(model, self.primitives, bodies)
         n_pairs = len(lay.names)
@@ -469,7 +469,7 @@ class Simulator:
         first_contact: list[float | None] = [None] * n_runs
         done_at: list[float | None] = [None] * n_runs
         running = np.ones(n_runs, dtype=bool)
-        rows = np.arange(n_runs)
+        np.arange(n_runs)
 
         for step in range(n_steps + 1):
             t = step * dt
@@ -633,7 +633,7 @@ class Simulator:
                 mean_f += f / n_sub[:, None] * act
                 v = v + hh[:, None] * (acc_const - np.einsum("tvp,tp->tv", minv_ju, f))
                 f_body = np.zeros((n_runs, nb, 3))
-                np.add.at(f_body, (slice(None), lay.pair_body), normals * f[..., None])
+                np.add.at(f_body, (slice(None), lay.pair_body), normals * f[..., None])  # type: ignore[arg-type]  # numpy stubs: tuple index
                 dyn_rb = ~kin_rb
                 if dyn_rb.any():
                     f_tot = f_body + coupling_k[None, :, None] * (path_pos - body_pos) + coupling_d[None, :, None] * (path_vel - body_vel)
@@ -654,7 +654,7 @@ class Simulator:
             # replayed people move on their own once the robot touches them
             if until_contact.any():
                 touched = np.zeros((n_runs, nb), dtype=bool)
-                np.logical_or.at(touched, (slice(None), lay.pair_body), peak > 0.0)
+                np.logical_or.at(touched, (slice(None), lay.pair_body), peak > 0.0)  # type: ignore[arg-type]  # numpy stubs: tuple index
                 release = touched & until_contact[None, :] & ~released
                 if release.any():
                     hold_pos[release] = body_pos[release]

@@ -60,6 +60,7 @@ class _Draw:
         self.drawn: dict[str, Any] = {}
 
     def value(self, key: str, spec: Any) -> Any:
+        val: Any
         if isinstance(spec, list) and len(spec) == 2 and all(isinstance(x, int | float) for x in spec):
             val = float(self.rng.uniform(spec[0], spec[1]))
         elif isinstance(spec, list) and spec and all(isinstance(x, list) for x in spec):
@@ -112,7 +113,9 @@ def _body(spec: dict[str, Any], draw: _Draw, body_model: BodyModel) -> Body:
             return final + offset * (1.0 - smooth), -offset * dsmooth
     else:
 
-        def path(t: float, final: FloatArray = final) -> tuple[FloatArray, FloatArray]:  # noqa: ARG001
+        def path(  # type: ignore[misc]  # the other variant only adds defaulted parameters
+            t: float, final: FloatArray = final
+        ) -> tuple[FloatArray, FloatArray]:
             return final.copy(), np.zeros(3)
 
     return Body(
@@ -145,7 +148,7 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
     bodies = [_body(b, draw, body_model) for b in spec.get("body", [])]
     duration = float(spec["duration_s"])
 
-    def ee_goal_base(t: float) -> FloatArray:  # noqa: ARG001
+    def ee_goal_base(t: float) -> FloatArray:
         return goal
 
     if scenario == "guidance":
@@ -158,7 +161,7 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
 
     moving = bool(spec.get("start_moving", False))
 
-    def base_cmd(t: float, state: SimState) -> FloatArray:  # noqa: ARG001
+    def base_cmd(t: float, state: SimState) -> FloatArray:
         level = speed * (1.0 if moving else min(t / ramp, 1.0)) * (1.0 if t < stop else 0.0)
         return np.array([0.0, level, 0.0]) if lateral else np.array([level, 0.0, 0.0])
 
@@ -179,7 +182,7 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
     return Trial(scenario, trial, seed, inputs, draw.drawn)
 
 
-def _guidance(  # noqa: PLR0913
+def _guidance(
     spec: dict[str, Any],
     draw: _Draw,
     coords0: FloatArray,
@@ -204,7 +207,7 @@ def _guidance(  # noqa: PLR0913
         # the operator slows down over the last 0.6 m (a comfortable stop, not a crash stop)
         return max(0.0, min(v_pref, v_pref * remaining / 0.6))
 
-    def intent_force(t: float, state: SimState) -> FloatArray:  # noqa: ARG001
+    def intent_force(t: float, state: SimState) -> FloatArray:
         v_ee = float(state.ee_vel_mps[0])
         f = min(max(gain * (wanted_speed(state) - v_ee), -f_max), f_max)
         return np.array([f, 0.0, 0.0])
@@ -216,7 +219,7 @@ def _guidance(  # noqa: PLR0913
         fy = -math.sin(yaw) * f[0] + math.cos(yaw) * f[1]
         return np.array([fx / adm, fy / adm, 0.0])
 
-    def done(t: float, state: SimState) -> bool:  # noqa: ARG001
+    def done(t: float, state: SimState) -> bool:
         x = float(state.body_pos_m["dummy"][0])
         speed = float(np.linalg.norm(state.body_vel_mps["dummy"]))
         return abs(target_x - x) < tol and speed < 0.05
