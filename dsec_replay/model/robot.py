@@ -545,3 +545,75 @@ class RobotModel:
         out[:, ix] = coords[:, ix] + c * dx_local - s * dy_local
         out[:, iy] = coords[:, iy] + s * dx_local + c * dy_local
         return out
+
+    # ------------------------------------------------- momentum-observer terms
+    def _state_batch(self, coords: FloatArray, velocities: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+        """Validated Pinocchio configurations (N, nq) and velocities (N, nv) of a batch."""
+        coords = np.atleast_2d(np.asarray(coords, dtype=float))
+        v = np.zeros_like(coords) if velocities is None else np.atleast_2d(np.asarray(velocities, dtype=float))
+        if v.shape != coords.shape:
+            msg = f"velocities must have the coordinates' shape {coords.shape}, got {v.shape}"
+            raise ModelError(msg)
+        if not (np.all(np.isfinite(coords)) and np.all(np.isfinite(v))):
+            msg = "coordinates or velocities contain NaN or infinite values"
+            raise ModelError(msg)
+        return self.to_pinocchio_q(coords), v
+
+    def coriolis_matrix_batch(self, coords: FloatArray, velocities: FloatArray) -> FloatArray:
+        """Coriolis/centrifugal matrices C(q, v) (N, nv, nv) of Pinocchio's ``computeCoriolisMatrix``.
+
+        C is the Christoffel-symbol factorization: ``C v`` is the velocity part of the bias
+        b = C v + g of :meth:`dynamics_batch`, and ``Mdot = C + C^T`` (the property the
+        momentum observer needs: p_dot = tau + C^T v - g + tau_ext). Velocities are in the
+        same convention as :meth:`dynamics_batch` (planar base: linear velocity in the base
+        frame, yaw rate). Units: N s (per m/s or rad/s of velocity), by block.
+        """
+        qs, v = self._state_batch(coords, velocities)
+        model, data = self._model, self._data
+        out = np.empty((qs.shape[0], self.nv, self.nv))
+        for i in range(qs.shape[0]):
+            out[i] = np.reshape(pin.computeCoriolisMatrix(model, data, qs[i], v[i]), (self.nv, self.nv))
+        return out
+
+    def gravity_batch(self, coords: FloatArray) -> FloatArray:
+        """Generalized gravity torques g(q) (N, nv) in N (base x, y) and N m (yaw, joints)."""
+        qs, _ = self._state_batch(coords, None)
+        model, data = self._model, self._data
+        out = np.empty((qs.shape[0], self.nv))
+        for i in range(qs.shape[0]):
+            out[i] = pin.computeGeneralizedGravity(model, data, qs[i])
+        return out
+
+    def momentum_terms_batch(
+        self, coords: FloatArray, velocities: FloatArray
+    ) -> tuple[Kinematics, FloatArray, FloatArray]:
+        """Everything the momentum observer needs for N samples, in one pass over the batch.
+
+        Returns:
+            ``(kin, coriolis, gravity)``: a :class:`Kinematics` batch (placements, world
+            Jacobian, symmetrized mass matrix with the armature, as :meth:`dynamics_batch`),
+            C(q, v) (N, nv, nv) as :meth:`coriolis_matrix_batch` and g(q) (N, nv).
+        """
+        qs, v = self._state_batch(coords, velocities)
+        model, data = self._model, self._data
+        n = qs.shape[0]
+        nj = model.njoints
+        rot = np.empty((n, nj, 3, 3))
+        pos = np.empty((n, nj, 3))
+        mass = np.empty((n, self.nv, self.nv))
+        jac = np.empty((n, 6, self.nv))
+        cor = np.empty((n, self.nv, self.nv))
+        grav = np.empty((n, self.nv))
+        for i in range(n):
+            pin.computeAllTerms(model, data, qs[i], v[i])
+            for jid in range(nj):
+                placement = data.oMi[jid]
+                rot[i, jid] = placement.rotation
+                pos[i, jid] = placement.translation
+            # np.reshape: with nv = 1 the bindings return 1-D arrays
+            mass[i] = np.reshape(data.M, (self.nv, self.nv))
+            jac[i] = np.reshape(data.J, (6, self.nv))
+            cor[i] = np.reshape(pin.computeCoriolisMatrix(model, data, qs[i], v[i]), (self.nv, self.nv))
+            grav[i] = pin.computeGeneralizedGravity(model, data, qs[i])
+        mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), -1, -2)
+        return Kinematics(rot, pos, jac, mass), cor, grav

@@ -57,9 +57,11 @@ def _force(analysis: Analysis, out: Path, plt: Any, t0: int) -> str:
     for region, lim in sorted(limits.items()):
         ax.axhline(lim["f_t_n"], color="k", ls="--", lw=0.9, label=f"F_T {region} ({lim['f_t_n']:.0f} N, transient)")
         ax.axhline(lim["f_qs_n"], color="k", ls=":", lw=0.9, label=f"F_QS {region} ({lim['f_qs_n']:.0f} N, quasi-static)")
-    ax.set_xlabel("time (s)")
+    end = analysis.metrics["input"]["duration_s"]
+    ax.axvline(end, color="gray", lw=0.8, ls="-.", label=f"end of the recording ({end:.2f} s)")
+    ax.set_xlabel("time (s); shaded: contacts")
     ax.set_ylabel("contact force (N)")
-    ax.set_title("Contact force per source (recorded: wrist sensor |F|; replays: simulated); contacts shaded")
+    ax.set_title("Contact force (recorded: wrist sensor |F|; replays: simulated)")
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(alpha=0.3)
     return _save(fig, out, "force_time.png")
@@ -80,9 +82,11 @@ def _energy_ratio(analysis: Analysis, out: Path, plt: Any, t0: int) -> str:
             ax.axvline(first, color=COLORS.get(str(source)), lw=0.7, ls="-.")
     ax.axhline(1.0, color="k", lw=0.9, ls="--", label="E_j = Ē_j (the bound)")
     ax.axhline(1.0 + tol, color="k", lw=0.6, ls=":", label="1 % tolerance")
-    ax.set_yscale("symlog", linthresh=1.0)
+    top = float(ratio["ratio"].max()) if len(ratio) else 1.0
+    cap = 3.0
+    ax.set_ylim(0.0, min(max(1.2, 1.05 * top), cap))
     ax.set_xlabel("time (s); dash-dot: first contact of each source")
-    ax.set_ylabel("max over controllable pairs of E_j / Ē_j (-)")
+    ax.set_ylabel("max over controllable pairs of E_j / Ē_j (-)" + (f", clipped at {cap:g}" if top > cap else ""))
     ax.set_title("Directional energy against its distance-dependent bound")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
