@@ -60,6 +60,7 @@ def map_errors(func: Callable[..., Any]) -> Callable[..., Any]:
             typer.echo(f"dsec-replay: error: {err}", err=True)
             raise typer.Exit(err.exit_code) from None
 
+    wrapper.__dsec_errors_mapped__ = True  # type: ignore[attr-defined]
     return wrapper
 
 
@@ -82,7 +83,7 @@ def _register_commands() -> None:
     simulate_cmd.register(app)
     sweep_cmd.register(app)
     for info in app.registered_commands:
-        if info.callback is not None and not hasattr(info.callback, "__wrapped__"):
+        if info.callback is not None and not getattr(info.callback, "__dsec_errors_mapped__", False):
             info.callback = map_errors(info.callback)
 
 

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from dsec_replay_cli.options import run_options
 from rich.console import Console
 from rich.table import Table
 
@@ -17,7 +19,7 @@ from dsec_replay.report.audit import FAIL, AuditOptions, audit_analysis, canonic
 
 
 def _command_line(path: Path, out: Path | None, body_region: str | None, fail_on_violation: bool, force: bool,
-                  no_counterfactual: bool) -> str:  # fmt: skip
+                  no_counterfactual: bool, run: AnalyzeOptions | None = None) -> str:  # fmt: skip
     """The command as typed when run as ``dsec-replay``; otherwise (tests, embedding) the
     equivalent canonical command rebuilt from the parsed options."""
     argv0 = Path(sys.argv[0]) if sys.argv else Path()
@@ -31,6 +33,16 @@ def _command_line(path: Path, out: Path | None, body_region: str | None, fail_on
         args += ["--out", str(out)]
     if no_counterfactual:
         args.append("--no-counterfactual")
+    if run is not None:
+        defaults = AnalyzeOptions().run_dict()
+        for key, flag in (("profile", "--profile"), ("urdf", "--urdf"), ("base", "--base"), ("primitives", "--primitives"),
+                          ("time_base", "--time-base"), ("config", "--config")):  # fmt: skip
+            value = run.run_dict()[key]
+            if value != defaults[key] and value is not None:
+                args += [flag, str(value)]
+        args += [a for m in run.maps for a in ("--map", m)]
+        args += [a for m in run.msg_paths for a in ("--msg-path", str(m))]
+        args += [a for k, v in run.humans.items() for a in ("--human", f"{k}={v[0]:g},{v[1]:g},{v[2]:g}")]
     if fail_on_violation:
         args.append("--fail-on-violation")
     if force:
@@ -38,8 +50,10 @@ def _command_line(path: Path, out: Path | None, body_region: str | None, fail_on
     return shlex.join(args)
 
 
+@run_options
 def audit(
     path: Annotated[Path, typer.Argument(help="A recording: .bag, ROS 2 bag folder, .db3 or .mcap.")],
+    run: AnalyzeOptions,
     body_region: Annotated[str | None, typer.Option(
         help="Judge every part as this ISO/TS 15066 region (e.g. hand), or PART=REGION[,PART=REGION].")] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder (default reports/<recording name>/audit/).")] = None,
@@ -55,10 +69,11 @@ def audit(
         Path("reports") / path.name.removesuffix(".bag").removesuffix(".mcap") / "audit")
     if not force and ((target / "audit.json").exists() or (target / "audit.md").exists()):
         raise OutputExistsError(f"{target} already holds an audit; use --force to replace it")
-    command = _command_line(path, out, body_region, fail_on_violation, force, no_counterfactual)
+    command = _command_line(path, out, body_region, fail_on_violation, force, no_counterfactual, run)
     console = Console(stderr=True)
     with console.status(f"auditing {path.name} ..."):
-        analysis = analyze_recording(path, AnalyzeOptions(counterfactual=not no_counterfactual))
+        analysis = analyze_recording(path, replace(run, counterfactual=run.counterfactual and not no_counterfactual,
+                                                   rerun=False))
         doc = audit_analysis(analysis, AuditOptions(body_region=body_region, command=command))
         write_audit(doc, target, force=force)
     shown = canonical(doc)

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from dsec_replay_cli.options import RecordingOptions, recording_options
 from rich.console import Console
 from rich.table import Table
 
@@ -90,27 +91,16 @@ def _render(console: Console, rep: dict[str, Any]) -> None:
     console.print()
 
 
+@recording_options
 def inspect(
     paths: Annotated[list[Path], typer.Argument(metavar="PATH", help="Recordings: .bag, .mcap, .db3 files or ROS 2 bag folders.")],
+    run: RecordingOptions,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document (schema_version 1).")] = False,
-    profile: Annotated[
-        str, typer.Option("--profile", metavar="P", help="Role profile: a packaged name or a TOML file.")
-    ] = "ridgeback-6dof",
-    mapping: Annotated[
-        list[str] | None,
-        typer.Option("--map", metavar="ROLE=TOPIC", help="Override a role: ROLE=TOPIC (repeatable; humans.<part>=TOPIC too)."),
-    ] = None,
-    msg_path: Annotated[
-        list[Path] | None,
-        typer.Option("--msg-path", metavar="DIR", help="Directory with extra .msg/.idl definitions (repeatable)."),
-    ] = None,
-    time_base: Annotated[
-        str, typer.Option("--time-base", metavar="header|log", help="header (default; log time where a topic has none) or log.")
-    ] = "header",
 ) -> None:
     """Show format, topics (count, rate, jitter, gaps), matched roles, time-base skew and health."""
     result = inspect_paths(
-        paths, profile=profile, overrides=mapping or [], msg_paths=msg_path or None, time_base=time_base
+        paths, profile=run.profile, overrides=list(run.maps), msg_paths=list(run.msg_paths) or None,
+        time_base=run.time_base,
     )
     if as_json:
         typer.echo(json.dumps(result.document, indent=2, allow_nan=False))

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from dsec_replay_cli.options import run_options
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from dsec_replay.analysis import AnalyzeOptions, load_config
-from dsec_replay.errors import UsageError
+from dsec_replay.analysis import AnalyzeOptions
 from dsec_replay.sweep import Progress as ProgressCallback
 from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
 
@@ -40,31 +41,25 @@ def _progress(console: Console) -> Iterator[ProgressCallback]:
         yield step
 
 
+@run_options
 def sweep(
     path: Annotated[Path, typer.Argument(help="A recording: .bag, ROS 2 bag folder, .db3 or .mcap.")],
+    run: AnalyzeOptions,
     param: Annotated[
         list[str] | None,
         typer.Option(help="A LawParams field and its values: NAME=v1,v2,... (repeatable; derived/none for optional fields)."),
     ] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder (default reports/<recording name>_sweep/).")] = None,
-    profile: Annotated[str, typer.Option(help="Profile name or TOML file mapping roles to topics.")] = "ridgeback-6dof",
-    config: Annotated[Path | None, typer.Option(help="TOML file of analysis parameters (see docs/analyze.md).")] = None,
-    urdf: Annotated[Path | None, typer.Option(help="URDF overriding the recording's /robot_description.")] = None,
-    base: Annotated[str, typer.Option(help="planar (mobile base) or fixed.")] = "planar",
-    controllers: Annotated[str, typer.Option(help="Counterfactual controllers, comma separated.")] = "fi,bec,dsec",
+    controllers: Annotated[str | None, typer.Option(help="Counterfactual controllers, comma separated "
+                                                         "(default fi,bec,dsec).")] = None,
     jobs: Annotated[int, typer.Option(help="Worker processes for the replays.")] = 1,
     force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
 ) -> None:
     """Replay the run under fixed impedance, BEC and DSEC-Aware for every combination of the given
     law parameters, and write sweep.csv/json/md and sweep.png (see docs/sweep.md)."""
-    if base not in ("planar", "fixed"):
-        raise UsageError(f"--base must be planar or fixed, got {base!r}")
-    options = AnalyzeOptions(
-        profile=profile, urdf=urdf, base=base, controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()),
-        rerun=False,
-    )  # fmt: skip
-    if config is not None:
-        options = load_config(config, options)
+    options = replace(run, rerun=False)
+    if controllers is not None:
+        options = replace(options, controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()))
     grid = parse_grid(param or [], options.law)
     name = path.name.removesuffix(".bag").removesuffix(".mcap")
     target = out if out is not None else Path("reports") / f"{name}_sweep"

@@ -30,6 +30,7 @@ import math
 import os
 import shutil
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -39,24 +40,27 @@ import pandas as pd
 
 from dsec_replay import __version__
 from dsec_replay.critical_points import HumanTrack
-from dsec_replay.errors import InputError, OutputExistsError, PhysicsError, UsageError
-from dsec_replay.io.profile import load_profile
-from dsec_replay.io.readers import open_recording
+from dsec_replay.errors import InputError, OutputExistsError, UsageError
+from dsec_replay.io.profile import apply_map, load_profile
+from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
 from dsec_replay.metrics.contacts import Evidence, recorded_evidence, simulated_evidence
 from dsec_replay.metrics.summary import source_metrics
 from dsec_replay.model.collision import resolve_primitives
 from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
+from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
 from dsec_replay.report.interaction import controllable_force_n
 from dsec_replay.report.smoothness import ee_kinematics, ldlj, sparc
 from dsec_replay.sim.counterfactual import replay
-from dsec_replay.sim.engine import CONTROLLERS
 from dsec_replay.sim.evaluate import summarize
 from dsec_replay.tracks import causal_linear_fit
+
+__all__ = ["Analysis", "AnalyzeOptions", "LoadedRun", "RunOptions", "analyze_recording", "load_config", "load_run",
+           "write_analysis"]  # fmt: skip
 
 SCHEMA_VERSION = 2
 #: A body part this close to the robot (m) is "near" for the controllable-force mask.
@@ -81,79 +85,6 @@ SENSITIVITY_AXES = (("+x", (1, 0, 0)), ("-x", (-1, 0, 0)), ("+y", (0, 1, 0)), ("
 
 def _period_s(frame: pd.DataFrame) -> float:
     return max(float(np.median(np.diff(frame.index.to_numpy()))) * 1e-9, 1e-6)
-
-
-@dataclass(frozen=True)
-class AnalyzeOptions:
-    """What ``dsec-replay analyze`` was asked for.
-
-    Attributes:
-        sensitivity: recompute the recorded headline with the human position shifted by
-            +-``law.tracking_error_m`` along each world axis (metrics.json ``sensitivity``).
-    """
-
-    profile: str = "ridgeback-6dof"
-    urdf: Path | None = None
-    base: str = "planar"
-    humans: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    controllers: tuple[str, ...] = CONTROLLERS
-    counterfactual: bool = True
-    rerun: bool = True
-    sensitivity: bool = True
-    law: LawParams = field(default_factory=LawParams)
-
-
-def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
-    """Options from a TOML file: top-level ``profile``, ``base``, ``controllers``, ``counterfactual``,
-    ``rerun``, ``sensitivity``, ``[humans]`` (PART = [x, y, z]) and ``[law]`` (any :class:`LawParams`
-    field; ``region_overrides`` as ``[law.region_overrides.<region>]`` with e_max_j, e_min_j,
-    decay_per_m; ``exclude_pairs`` / ``include_pairs`` as lists of patterns). Keys not given keep
-    the command line's values; an unknown key is an error."""
-    import tomllib
-    from dataclasses import fields
-
-    from dsec_replay.physics.energy import BoundParams
-
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        msg = f"cannot read config {path}: {err}"
-        raise InputError(msg) from err
-    allowed = {"profile", "base", "controllers", "counterfactual", "rerun", "sensitivity", "humans", "law"}
-    unknown = set(data) - allowed
-    if unknown:
-        msg = f"config {path}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}"
-        raise UsageError(msg)
-    law_data = dict(data.get("law", {}))
-    law_fields = {f.name for f in fields(LawParams)} - {"robot_mass_kg"}
-    bad = set(law_data) - law_fields
-    if bad:
-        msg = f"config {path}: unknown [law] keys {sorted(bad)}; allowed: {sorted(law_fields)}"
-        raise UsageError(msg)
-    try:
-        if "region_overrides" in law_data:
-            law_data["region_overrides"] = {k: BoundParams(**v) for k, v in law_data["region_overrides"].items()}
-        for key in ("exclude_pairs", "include_pairs"):
-            if key in law_data:
-                law_data[key] = tuple(law_data[key])
-        law = replace(base.law, **law_data)
-    except (TypeError, PhysicsError, AttributeError) as err:
-        msg = f"config {path}: [law]: {err}"
-        raise UsageError(msg) from err
-    humans = dict(base.humans)
-    for name, xyz in data.get("humans", {}).items():
-        humans[name] = (float(xyz[0]), float(xyz[1]), float(xyz[2]))
-    return replace(
-        base,
-        profile=str(data.get("profile", base.profile)),
-        base=str(data.get("base", base.base)),
-        controllers=tuple(data.get("controllers", base.controllers)),
-        counterfactual=bool(data.get("counterfactual", base.counterfactual)),
-        rerun=bool(data.get("rerun", base.rerun)),
-        sensitivity=bool(data.get("sensitivity", base.sensitivity)),
-        humans=humans,
-        law=law,
-    )
 
 
 @dataclass(frozen=True)
@@ -295,16 +226,24 @@ class LoadedRun:
     body_model: Any
 
 
-def load_run(path: Path, options: AnalyzeOptions) -> LoadedRun:
-    """Read a recording and resolve the robot model and collision primitives (no physics yet)."""
-    for c in options.controllers:
-        if c not in CONTROLLERS:
-            msg = f"unknown controller {c!r}; use fi, bec or dsec"
-            raise UsageError(msg)
-    recording = open_recording(path)
-    rt = build_run_table(recording, load_profile(options.profile), urdf_override=options.urdf)
+def load_run(path: Path | Sequence[Path], options: AnalyzeOptions) -> LoadedRun:
+    """Read a recording (or several files of one run) and resolve the robot model and collision
+    primitives with the run options (no physics yet)."""
+    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
+    if not paths:
+        msg = "no recording given"
+        raise UsageError(msg)
+    msg_paths = [Path(p) for p in options.msg_paths] or None
+    if len(paths) == 1:
+        recording = open_recording(paths[0], msg_paths=msg_paths)
+    else:
+        recording = open_recordings(paths, msg_paths=msg_paths)
+    profile = apply_map(load_profile(options.profile), list(options.maps))
+    rt = build_run_table(recording, profile, urdf_override=options.urdf, time_base=options.time_base)
     model, model_source = _model(rt, options)
-    primitives, prim_source = resolve_primitives(model.link_names, model.urdf_text, None)
+    if options.armature:
+        model.set_armature({**model.armature, **options.armature})
+    primitives, prim_source = resolve_primitives(model.link_names, model.urdf_text, options.primitives)
     return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model())
 
 
@@ -488,9 +427,10 @@ def _primitive_info(prim: Primitive) -> dict[str, Any]:
     return info
 
 
-def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
-    """Run the whole pipeline on one recording (no files written)."""
+def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> Analysis:
+    """Run the whole pipeline on one recording, or several files of one run (no files written)."""
     run = load_run(path, options)
+    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
     primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
     law = options.law.resolve(model.total_mass_kg)
@@ -549,8 +489,10 @@ def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
     metrics = {
         "schema_version": SCHEMA_VERSION,
         "input": {
-            "path": str(path),
-            "sha256": _sha256(path),
+            "path": str(paths[0]) if len(paths) == 1 else " + ".join(str(p) for p in paths),
+            "sha256": _sha256(paths[0]) if len(paths) == 1 else hashlib.sha256(
+                "".join(_sha256(p) for p in paths).encode()).hexdigest(),
+            "files": [{"path": str(p), "sha256": _sha256(p)} for p in paths],
             "format": recording.format,
             "duration_s": float((frame.index[-1] - frame.index[0]) * 1e-9),
             "start_ns": t0,
@@ -567,7 +509,7 @@ def analyze_recording(path: Path, options: AnalyzeOptions) -> Analysis:
         "human_model": _human_model(rt, options, body_model),
         "body_model": {"profile": body_model.profile, "attribution": body_model.attribution},
         "config": {
-            "profile": options.profile, "base": options.base, "controllers": list(options.controllers),
+            **options.run_dict(), "controllers": list(options.controllers),
             "counterfactual": options.counterfactual, "sensitivity": options.sensitivity,
             "law": law.as_dict(), "law_as_given": options.law.as_dict(),
             "bounds": {r: law.derivation(body_model.region(r)) for r in regions},

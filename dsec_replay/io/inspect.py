@@ -4,17 +4,23 @@ The report of one file (JSON keys stable, ``schema_version`` 1, documented in
 docs/ingestion.md "inspect")::
 
     {path, format, size_bytes, duration_s, start_ns, end_ns, start_iso, end_iso,
-     topics: [{topic, type, count, decoded, rate_hz, jitter_ms, max_gap_s, connections, decodable,
-               error}],
+     topics: [{topic, type, count, decoded, rate_hz, jitter_ms, max_gap_s, rate_source, connections,
+               decodable, error}],
      roles: {role: {topic, how, msgtype, overridden, note, frame}},
      skew: {topic: {requested, used, reason, skew_median_ns, skew_max_abs_ns, skew_n}},
      health: {indexed, truncated, recovered, recovered_messages, damage_offset, skipped_chunks,
               undecodable, metadata_mismatch, warnings},
      error: null}
 
-A file that cannot be read has only ``path`` and ``error`` (a one-line message).
-Rates come from log times: ``rate_hz`` = 1 / median period, ``jitter_ms`` = standard
-deviation of the periods, ``max_gap_s`` = the largest period.
+A file that cannot be read has only ``path`` and ``error`` (a one-line message). A multi-file
+run (several paths read as one, format ``multi``) also has ``parts``: ``[{path, format,
+size_bytes}]``.
+
+Rates come from the header stamps where every message has one (TF: every transform), else
+from the log (receive) times (``rate_source`` says which): ``rate_hz`` = 1 / median period,
+``jitter_ms`` = standard deviation of the periods, ``max_gap_s`` = the largest period. Zero
+periods (messages received in one burst, several transforms of one stamp) are ignored, so a
+bursty receiver does not distort the rate.
 """
 
 from __future__ import annotations
@@ -53,12 +59,17 @@ class _TopicTimes:
     has_header: bool = True
 
 
-def period_stats(log_ns: Sequence[int]) -> dict[str, float | None]:
-    """Median rate (Hz), jitter (std of periods, ms) and largest gap (s) of log times (ns)."""
-    t = np.sort(np.asarray(log_ns, dtype=np.int64))
-    if t.size < 2:
+def period_stats(times_ns: Sequence[int]) -> dict[str, float | None]:
+    """Median rate (Hz), jitter (std of periods, ms) and largest gap (s) of sample times (ns).
+
+    The times are sorted first; zero periods (equal times: a burst, or several transforms of
+    one stamp) are ignored. None everywhere with fewer than two distinct times.
+    """
+    t = np.sort(np.asarray(times_ns, dtype=np.int64))
+    d = np.diff(t).astype(np.float64) if t.size >= 2 else np.zeros(0)
+    d = d[d > 0]
+    if d.size == 0:
         return {"rate_hz": None, "jitter_ms": None, "max_gap_s": None}
-    d = np.diff(t).astype(np.float64)
     med = float(np.median(d))
     rate = 1e9 / med if med > 0 else None
     return {"rate_hz": rate, "jitter_ms": float(np.std(d)) / 1e6, "max_gap_s": float(d.max()) / 1e9}
@@ -97,7 +108,11 @@ def inspect_recording(recording: Recording, profile: Profile, *, time_base: str 
     for name in sorted(recording.topics):
         info = recording.topics[name]
         tt = times.get(name)
-        stats = period_stats(tt.log if tt else [])
+        has_stamps = tt is not None and tt.has_header and bool(tt.hdr) and min(tt.hdr) > 0
+        if tt is not None and has_stamps:
+            stats: dict[str, Any] = {**period_stats(tt.hdr), "rate_source": "header"}
+        else:
+            stats = {**period_stats(tt.log if tt else []), "rate_source": "log" if tt and tt.log else None}
         topics.append(
             {
                 "topic": name,
@@ -129,6 +144,10 @@ def inspect_recording(recording: Recording, profile: Profile, *, time_base: str 
     roles = {k: m.as_dict() for k, m in resolve_roles(profile, recording).items()}
     h = recording.health
     start, end = recording.start_ns, recording.end_ns
+    parts = getattr(recording, "parts", None)
+    extra: dict[str, Any] = {}
+    if parts:
+        extra["parts"] = [{"path": str(p.path), "format": p.format, "size_bytes": int(p.size_bytes)} for p in parts]
     return {
         "path": str(recording.path),
         "format": recording.format,
@@ -153,6 +172,7 @@ def inspect_recording(recording: Recording, profile: Profile, *, time_base: str 
             "warnings": [*h.warnings, *warnings],
         },
         "error": None,
+        **extra,
     }
 
 
@@ -176,8 +196,13 @@ def inspect_paths(
     overrides: Sequence[str] = (),
     msg_paths: Sequence[Path] | None = None,
     time_base: str = "header",
+    one_run: bool = False,
 ) -> InspectResult:
     """Inspect every path; an input that cannot be read is reported and the others go on.
+
+    With ``one_run`` the paths are read together as ONE multi-file run
+    (:func:`~dsec_replay.io.readers.open_recordings`) and reported as one entry. A folder of
+    recordings is always one run.
 
     Raises:
         UsageError: bad time base, profile name or ``--map`` item (before any file is read).
@@ -185,16 +210,18 @@ def inspect_paths(
     """
     check_time_base(time_base)
     prof = apply_overrides(load_profile(profile), list(overrides))
-    from dsec_replay.io.readers import open_recording
+    from dsec_replay.io.readers import open_recordings
 
     files: list[dict[str, Any]] = []
     failed: list[tuple[str, str]] = []
-    for p in paths:
+    groups: list[list[Path]] = [[Path(p) for p in paths]] if one_run and paths else [[Path(p)] for p in paths]
+    for group in groups:
+        p = group[0] if len(group) == 1 else ", ".join(str(g) for g in group)
         try:
             kwargs: dict[str, Any] = {}
             if msg_paths:
                 kwargs["msg_paths"] = [Path(m) for m in msg_paths]
-            with open_recording(Path(p), **kwargs) as rec:
+            with open_recordings(group, **kwargs) as rec:
                 files.append(inspect_recording(rec, prof, time_base=time_base))
         except DsecReplayError as err:
             if err.exit_code != 3:

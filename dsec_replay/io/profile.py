@@ -51,11 +51,37 @@ ROLES = (
     "run_info",
 )
 
+#: Message types each role's built-in readers understand (``--map ROLE=TOPIC`` accepts these
+#: even when the profile lists fewer; ``ROLE=TOPIC:FIELDS`` accepts any type).
+JOINT_TRAJECTORY_STATE = "control_msgs/msg/JointTrajectoryControllerState"
+ROLE_TYPES: dict[str, tuple[str, ...]] = {
+    "joint_states": ("sensor_msgs/msg/JointState", JOINT_TRAJECTORY_STATE),
+    "odometry": ("nav_msgs/msg/Odometry",),
+    "base_cmd": ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"),
+    "wrench": ("geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Wrench"),
+    "imu": ("sensor_msgs/msg/Imu",),
+    "tf": ("tf2_msgs/msg/TFMessage",),
+    "tf_static": ("tf2_msgs/msg/TFMessage",),
+    "robot_description": ("std_msgs/msg/String",),
+    "run_info": ("std_msgs/msg/String",),
+}
+
+#: Roles that take ``ROLE=TOPIC:FIELDS`` (a custom message read through named fields).
+FIELD_ROLES = ("joint_states", "wrench")
+
+#: The ``--map`` syntax, quoted in every error about a malformed item.
+MAP_SYNTAX = (
+    "ROLE=TOPIC, ROLE=TOPIC:FIELDS (joint_states=/t:POSITION[,VELOCITY[,EFFORT]], "
+    "wrench=/t:FORCE,TORQUE), joint_states.names=J1,J2,..., wrench.link=LINK, "
+    "humans.PART[.b]=TOPIC[#[NS/]ID] or humans.PART[.b]=FRAME"
+)
+
 #: Message types a human part's topic may carry.
 HUMAN_TYPES = (
     "geometry_msgs/msg/PoseStamped",
     "geometry_msgs/msg/PointStamped",
     "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "geometry_msgs/msg/TransformStamped",  # transform.translation, in header.frame_id
     "geometry_msgs/msg/PoseArray",  # with ``index``: poses[index]
     "visualization_msgs/msg/MarkerArray",  # with ``index``: the marker whose id is index
 )
@@ -86,7 +112,13 @@ class RoleSpec:
         topics: topic names in order of preference (first = own name, rest = fallbacks).
         types: accepted message types (``pkg/msg/Name``); empty = any type.
         by_type: whether a role not found by name may be matched by a unique message type.
-        overridden: set by :func:`apply_overrides` (``--map``).
+        overridden: set by :func:`apply_map` (``--map``).
+        fields: field paths of a custom message (``joint_states``: position, velocity,
+            effort arrays, "" = not recorded; ``wrench``: force, torque Vector3 fields or six
+            scalars fx..tz); for a ``JointTrajectoryControllerState`` one entry names the point
+            (``feedback``, ``actual``, ``desired``, ``reference``...). Empty = the type's own layout.
+        names: joint names of a custom joint message's arrays, in array order.
+        link: the link (URDF) whose frame the wrench sensor measures in (``wrench`` only).
     """
 
     role: str
@@ -94,6 +126,9 @@ class RoleSpec:
     types: tuple[str, ...] = ()
     by_type: bool = True
     overridden: bool = False
+    fields: tuple[str, ...] = ()
+    names: tuple[str, ...] = ()
+    link: str | None = None
 
 
 @dataclass(frozen=True)
@@ -111,6 +146,8 @@ class HumanPart:
         index_b: the same for ``topic_b``.
         frame_b: TF frame of the capsule's second point (optional).
         radius_m: sphere/capsule radius (m), > 0.
+        ns: MarkerArray namespace of the marker (with ``index`` = its id); None = any namespace.
+        ns_b: the same for ``topic_b``.
     """
 
     name: str
@@ -122,6 +159,8 @@ class HumanPart:
     radius_m: float = 0.05
     index: int | None = None
     index_b: int | None = None
+    ns: str | None = None
+    ns_b: str | None = None
 
     @property
     def is_capsule(self) -> bool:
@@ -167,6 +206,9 @@ class RoleMatch:
         overridden: the topic came from ``--map``.
         note: why a candidate was refused (wrong type, ambiguous type match...).
         frame: the TF frame for ``how="frame"``.
+        fields: the role's custom field paths (:attr:`RoleSpec.fields`).
+        names: joint names of a custom joint message (:attr:`RoleSpec.names`).
+        ns: MarkerArray namespace of a human part's marker.
     """
 
     role: str
@@ -176,10 +218,14 @@ class RoleMatch:
     overridden: bool = False
     note: str | None = None
     frame: str | None = None
+    fields: tuple[str, ...] = ()
+    names: tuple[str, ...] = ()
+    ns: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain data (for ``inspect --json`` and run-table headers)."""
-        return {
+        """Plain data (for ``inspect --json`` and run-table headers); ``fields`` / ``names``
+        only when set."""
+        out: dict[str, Any] = {
             "topic": self.topic,
             "how": self.how,
             "msgtype": self.msgtype,
@@ -187,6 +233,11 @@ class RoleMatch:
             "note": self.note,
             "frame": self.frame,
         }
+        if self.fields:
+            out["fields"] = list(self.fields)
+        if self.names:
+            out["names"] = list(self.names)
+        return out
 
 
 # ------------------------------------------------------------------------------- loading
@@ -240,7 +291,26 @@ def profile_from_dict(data: Mapping[str, Any], *, source: str = "") -> Profile:
         if not isinstance(by_type, bool):
             msg = f"profile {name}: roles.{role}.by_type must be true or false"
             raise InputError(msg)
-        roles[role] = RoleSpec(role, topics, types, by_type)
+        fields = _str_tuple(spec.get("fields"), f"roles.{role}.fields")
+        if fields and role not in FIELD_ROLES:
+            msg = f"profile {name}: roles.{role}.fields: only {', '.join(FIELD_ROLES)} read custom fields"
+            raise InputError(msg)
+        names = _str_tuple(spec.get("names"), f"roles.{role}.names")
+        if names and role != "joint_states":
+            msg = f"profile {name}: roles.{role}.names: only joint_states takes joint names"
+            raise InputError(msg)
+        link = _opt_str(spec.get("link"), f"roles.{role}.link")
+        if link is not None and role != "wrench":
+            msg = f"profile {name}: roles.{role}.link: only wrench takes a sensor link"
+            raise InputError(msg)
+        try:
+            _check_fields(role, fields)
+        except ValueError as err:
+            msg = f"profile {name}: roles.{role}.fields: {err}"
+            raise InputError(msg) from err
+        roles[role] = RoleSpec(
+            role, topics, types, by_type, fields=fields, names=names, link=link.lstrip("/") if link else None
+        )
     humans: list[HumanPart] = []
     seen: set[str] = set()
     for i, raw in enumerate(data.get("humans", [])):
@@ -285,8 +355,10 @@ def profile_from_dict(data: Mapping[str, Any], *, source: str = "") -> Profile:
         if not isinstance(radius, (int, float)) or isinstance(radius, bool) or not 0 < radius < float("inf"):
             msg = f"profile {name}: human part {pname!r}: radius_m must be a positive finite number (m)"
             raise InputError(msg)
+        ns = _opt_str(raw.get("ns"), f"humans.{pname}.ns")
+        ns_b = _opt_str(raw.get("ns_b"), f"humans.{pname}.ns_b")
         humans.append(
-            HumanPart(pname, str(region), topic, frame, topic_b, frame_b, float(radius), index, index_b)
+            HumanPart(pname, str(region), topic, frame, topic_b, frame_b, float(radius), index, index_b, ns, ns_b)
         )
     world = data.get("world_frame", "odom")
     base = data.get("base_frame", "base_link")
@@ -346,51 +418,156 @@ def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> Profile:
     return profile_from_dict(data, source=source)
 
 
-def apply_overrides(profile: Profile, overrides: Iterable[str]) -> Profile:
-    """Apply ``--map ROLE=TOPIC`` overrides; returns a new profile.
+def _check_fields(role: str, fields: Sequence[str]) -> None:
+    """Raise ValueError when ``fields`` does not fit ``role`` (see :data:`MAP_SYNTAX`)."""
+    if not fields:
+        return
+    if role == "joint_states" and not (1 <= len(fields) <= 3 and any(fields)):
+        msg = "joint_states takes POSITION[,VELOCITY[,EFFORT]] (1 to 3 array fields, empty to skip one)"
+        raise ValueError(msg)
+    if role == "wrench" and (len(fields) not in (2, 6) or not all(fields)):
+        msg = "wrench takes FORCE,TORQUE (two Vector3 fields) or FX,FY,FZ,TX,TY,TZ (six numbers)"
+        raise ValueError(msg)
+    for f in fields:
+        if f and not all(p.isidentifier() for p in f.split(".")):
+            msg = f"{f!r} is not a field path (name or dotted names)"
+            raise ValueError(msg)
 
-    ``ROLE`` is a role name (``odometry=/my_odom``) or a human part (``humans.right_hand=/t``,
-    ``humans.right_hand.b=/t2`` for the second point). A TOPIC that does not start with ``/``
-    is taken as a TF frame for human parts (``humans.chest=frame:chest_link`` also works).
+
+def _map_error(item: str, why: str) -> UsageError:
+    return UsageError(f"--map {item!r}: {why}; syntax: {MAP_SYNTAX}")
+
+
+def _human_target(item: str, value: str) -> tuple[str | None, str | None, int | None, str | None]:
+    """(topic, frame, index, ns) of a human part's ``--map`` value."""
+    if value.startswith("frame:") or not value.startswith("/"):
+        frame = value.removeprefix("frame:").strip()
+        if not frame:
+            raise _map_error(item, "empty frame")
+        return None, frame, None, None
+    topic, sep, sel = value.partition("#")
+    if not sep:
+        return topic, None, None, None
+    ns_part, slash, id_part = sel.rpartition("/")
+    if not id_part.isdigit():
+        raise _map_error(item, f"{sel!r} is not [NS/]ID with ID a non-negative integer")
+    return topic, None, int(id_part), (ns_part if slash and ns_part else None)
+
+
+def apply_map(profile: Profile, items: Sequence[str]) -> Profile:
+    """Apply ``--map`` items (a pure function: returns a new profile).
+
+    Syntax of one item (also :data:`MAP_SYNTAX`):
+
+    * ``ROLE=TOPIC``: the role is read from TOPIC only (``overridden``; any type the role's
+      readers understand, :data:`ROLE_TYPES`, is accepted).
+    * ``joint_states=TOPIC:POSITION[,VELOCITY[,EFFORT]]``: a custom message's float arrays
+      (e.g. ``/franka_state:q,dq,tau_J``; leave one empty to skip it: ``:q,,tau_J``); joint
+      names from ``joint_states.names``, else from a string-array field ``joint_names`` /
+      ``names`` / ``name`` of the message. For a ``JointTrajectoryControllerState`` topic
+      ``TOPIC:POINT`` picks the point (default ``feedback``, ROS 1 ``actual``).
+    * ``wrench=TOPIC:FORCE,TORQUE`` (two Vector3 fields) or ``:FX,FY,FZ,TX,TY,TZ`` (numbers).
+    * ``joint_states.names=J1,J2,...``: the joint names of the custom arrays, in order.
+    * ``wrench.link=LINK``: the link the wrench sensor measures at (run table header ``wrench``).
+    * ``humans.PART=TOPIC`` / ``humans.PART.b=TOPIC`` (the capsule's second point);
+      ``TOPIC#ID`` / ``TOPIC#NS/ID`` selects a PoseArray element (index) or a MarkerArray marker
+      (id, optionally namespace); a value not starting with ``/`` (or ``frame:NAME``) is a TF frame.
 
     Raises:
-        UsageError: malformed item or unknown role/part.
+        UsageError: a malformed item, an unknown role or part (one line naming the item and
+            the syntax).
     """
     roles = dict(profile.roles)
     humans = {h.name: h for h in profile.humans}
-    for item in overrides:
-        role, sep, topic = item.partition("=")
-        role, topic = role.strip(), topic.strip()
-        if not sep or not role or not topic:
-            msg = f"--map expects ROLE=TOPIC, got {item!r}"
-            raise UsageError(msg)
-        if role.startswith("humans."):
-            part, _, end = role.removeprefix("humans.").partition(".")
+    for item in items:
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not value:
+            raise _map_error(item, "expected KEY=VALUE")
+        if key.startswith("humans."):
+            part, _, end = key.removeprefix("humans.").partition(".")
             if part not in humans or end not in ("", "b"):
-                msg = f"--map {item!r}: unknown human part {part!r} (profile has: {', '.join(humans) or 'none'})"
-                raise UsageError(msg)
-            is_frame = topic.startswith("frame:") or not topic.startswith("/")
-            value = topic.removeprefix("frame:")
+                raise _map_error(item, f"unknown human part {part!r} (profile has: {', '.join(humans) or 'none'})")
+            topic, frame, index, ns = _human_target(item, value)
             h = humans[part]
             if end == "":
-                h = replace(h, topic=None if is_frame else value, frame=value if is_frame else None)
+                h = replace(h, topic=topic, frame=frame, index=index, ns=ns)
             else:
-                h = replace(h, topic_b=None if is_frame else value, frame_b=value if is_frame else None)
+                h = replace(h, topic_b=topic, frame_b=frame, index_b=index, ns_b=ns)
             humans[part] = h
             continue
+        role, dot, attr = key.partition(".")
         if role not in ROLES:
-            msg = f"--map {item!r}: unknown role {role!r} (known: {', '.join(ROLES)}, humans.<part>)"
-            raise UsageError(msg)
+            raise _map_error(item, f"unknown role {role!r} (known: {', '.join(ROLES)}, humans.<part>)")
         base = roles.get(role, RoleSpec(role, ()))
-        roles[role] = replace(base, topics=(topic,), overridden=True)
+        if dot:
+            if (role, attr) == ("joint_states", "names"):
+                names = tuple(n.strip() for n in value.split(","))
+                if not all(names):
+                    raise _map_error(item, "empty joint name")
+                roles[role] = replace(base, names=names)
+            elif (role, attr) == ("wrench", "link"):
+                roles[role] = replace(base, link=value.lstrip("/"))
+            else:
+                raise _map_error(item, f"unknown key {key!r}")
+            continue
+        topic, colon, spec = value.partition(":")
+        topic = topic.strip()
+        if not topic:
+            raise _map_error(item, "empty topic")
+        fields: tuple[str, ...] = ()
+        if colon:
+            if role not in FIELD_ROLES:
+                raise _map_error(item, f"role {role} takes no FIELDS (only {', '.join(FIELD_ROLES)} do)")
+            fields = tuple(f.strip() for f in spec.split(","))
+            try:
+                _check_fields(role, fields)
+            except ValueError as err:
+                raise _map_error(item, str(err)) from err
+        roles[role] = replace(base, topics=(topic,), overridden=True, fields=fields)
     return replace(profile, roles=roles, humans=tuple(humans[h.name] for h in profile.humans))
+
+
+def apply_overrides(profile: Profile, overrides: Iterable[str]) -> Profile:
+    """Alias of :func:`apply_map` (kept for existing callers)."""
+    return apply_map(profile, list(overrides))
 
 
 # ------------------------------------------------------------------------------- matching
 
 
 def _type_ok(spec: RoleSpec, msgtype: str) -> bool:
-    return not spec.types or normalize_msgtype(msgtype) in spec.types
+    mt = normalize_msgtype(msgtype)
+    if spec.fields and spec.overridden:
+        return True  # a custom message read through named fields
+    if spec.overridden and mt in ROLE_TYPES.get(spec.role, ()):
+        return True
+    return not spec.types or mt in spec.types
+
+
+def fitting_topics(role: str, recording: Recording, profile: Profile | None = None) -> list[str]:
+    """Topics of ``recording`` whose type can fill ``role`` (the profile's types and the
+    built-in readers' :data:`ROLE_TYPES`; human parts: :data:`HUMAN_TYPES`), sorted."""
+    if role.startswith("humans."):
+        types: tuple[str, ...] = HUMAN_TYPES
+    else:
+        spec = profile.roles.get(role) if profile is not None else None
+        types = tuple(dict.fromkeys([*(spec.types if spec else ()), *ROLE_TYPES.get(role, ())]))
+    if not types:
+        return []
+    return sorted(t for t, info in recording.topics.items() if normalize_msgtype(info.msgtype) in types)
+
+
+def role_hint(role: str, recording: Recording, profile: Profile | None = None) -> str:
+    """What to do when ``role`` cannot be filled: the topics of a fitting type that exist in
+    the recording and the ``--map`` option that would map them (one line, no trailing dot)."""
+    cands = fitting_topics(role, recording, profile)
+    if not cands:
+        extra = " (a custom message: --map joint_states=TOPIC:POSITION,VELOCITY,EFFORT)" if role == "joint_states" else ""
+        return f"the recording has no topic of a type that fits {role}{extra}"
+    shown = ", ".join(f"{t} ({normalize_msgtype(recording.topics[t].msgtype)})" for t in cands[:6])
+    more = f" and {len(cands) - 6} more" if len(cands) > 6 else ""
+    return f"topics of a fitting type: {shown}{more}; map one with --map {role}={cands[0]}"
 
 
 def resolve_roles(profile: Profile, recording: Recording) -> dict[str, RoleMatch]:
@@ -419,7 +596,9 @@ def resolve_roles(profile: Profile, recording: Recording) -> dict[str, RoleMatch
                 continue
             how = "name" if i == 0 or spec.overridden else "fallback"
             note = "; ".join(notes) or None
-            out[role] = RoleMatch(role, name, how, info.msgtype, spec.overridden, note)
+            out[role] = RoleMatch(
+                role, name, how, info.msgtype, spec.overridden, note, fields=spec.fields, names=spec.names
+            )
             claimed.add(name)
             break
         else:
@@ -431,9 +610,9 @@ def resolve_roles(profile: Profile, recording: Recording) -> dict[str, RoleMatch
                 pending.append(spec)
                 out[role] = RoleMatch(role, None, "missing", None, False, "; ".join(notes) or None)
     for part in profile.humans:
-        for key, topic, frame, index in (
-            (f"humans.{part.name}", part.topic, part.frame, part.index),
-            (f"humans.{part.name}.b", part.topic_b, part.frame_b, part.index_b),
+        for key, topic, frame, index, ns in (
+            (f"humans.{part.name}", part.topic, part.frame, part.index, part.ns),
+            (f"humans.{part.name}.b", part.topic_b, part.frame_b, part.index_b, part.ns_b),
         ):
             if topic is None and frame is None:
                 continue
@@ -450,7 +629,7 @@ def resolve_roles(profile: Profile, recording: Recording) -> dict[str, RoleMatch
                 note = f"{topic} is a {info.msgtype}: the profile must give 'index' for this part"
                 out[key] = RoleMatch(key, None, "missing", None, note=note)
             else:
-                out[key] = RoleMatch(key, topic, "name", info.msgtype)
+                out[key] = RoleMatch(key, topic, "name", info.msgtype, ns=ns)
                 claimed.add(topic)
     for spec in pending:
         if not spec.by_type or not spec.types:
@@ -468,6 +647,17 @@ def resolve_roles(profile: Profile, recording: Recording) -> dict[str, RoleMatch
         elif len(candidates) > 1:
             note = f"ambiguous by type: {', '.join(candidates)} (use --map {spec.role}=TOPIC)"
             out[spec.role] = RoleMatch(spec.role, None, "missing", None, note="; ".join(filter(None, [prior, note])))
+    for key, m in list(out.items()):
+        if m.how != "missing" or "ambiguous by type" in (m.note or ""):
+            continue
+        if key not in ROLE_TYPES and not key.startswith("humans."):
+            continue
+        if key in ("robot_description", "run_info"):
+            continue
+        cands = fitting_topics(key, recording, profile)
+        if cands:
+            hint = role_hint(key, recording, profile)
+            out[key] = replace(m, note="; ".join(filter(None, [m.note, hint])))
     return out
 
 

@@ -11,16 +11,21 @@ Detection (the extension is only a hint; a mismatch is reported in ``Health.warn
 
 Anything else (missing path, zero-length file, random bytes, a folder without a recording)
 raises :class:`~dsec_replay.errors.RecordingError` (exit code 3) with a one-line message.
+
+:func:`open_recordings` opens several recordings (any mix of formats, or a folder of
+recordings) as ONE run: a :class:`MultiRecording` (format ``multi``) whose messages are those
+of every file merged in log-time order. A topic recorded in more than one file is refused.
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterator
+import os
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from dsec_replay.errors import RecordingError
+from dsec_replay.errors import InputError, RecordingError
 from dsec_replay.io.mcap_reader import McapSource
 from dsec_replay.io.recording import FORMATS, Health, Message, TopicInfo
 from dsec_replay.io.recovery import DEFAULT_MAX_CHUNK_BYTES, MCAP_MAGIC, ROS1_MAGIC
@@ -264,11 +269,12 @@ def open_recording(
     *,
     msg_paths: list[Path] | None = None,
     max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES,
-) -> FileRecording:
+) -> FileRecording | MultiRecording:
     """Open a recording by content (see the module docstring).
 
     Args:
-        path: a file or a ROS 2 bag folder.
+        path: a file or a ROS 2 bag folder; a folder of recordings (ROS 1 bags or ROS 2 bag
+            sub-folders, no metadata.yaml) is opened with :func:`open_recordings` as one run.
         msg_paths: directories (or files) with extra ``.msg`` / ``.idl`` definitions, used for
             types whose definition the file does not embed (``--msg-path``).
         max_chunk_bytes: largest accepted decompressed chunk, bytes (larger chunks are
@@ -278,6 +284,11 @@ def open_recording(
         RecordingError: the path does not hold a readable recording (exit code 3).
     """
     path = Path(path)
+    try:
+        if is_folder_of_recordings(path):
+            return open_recordings([path], msg_paths=msg_paths, max_chunk_bytes=max_chunk_bytes)
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot be read ({err.strerror or err})") from err
     resolver = TypeResolver(msg_paths)
     try:
         if not path.exists():
@@ -315,3 +326,244 @@ def open_recording(
         raise RecordingError(f"{path}: cannot be read ({err.strerror or err})") from err
     except Exception as err:
         raise RecordingError(f"{path}: cannot be read ({type(err).__name__}: {str(err)[:120]})") from err
+
+
+
+# ----------------------------------------------------------------------------- several files
+
+
+def _is_recording_dir(path: Path) -> bool:
+    """A ROS 2 bag folder: metadata.yaml, or .db3 / .mcap storage files directly inside."""
+    return (path / "metadata.yaml").is_file() or bool(_storage_files(path))
+
+
+def _folder_entries(folder: Path) -> list[Path]:
+    """The recordings inside a folder of recordings, in natural name order: files whose content
+    is a ROS 1 bag, MCAP or sqlite3 file, and sub-folders that are ROS 2 bags."""
+    out: list[Path] = []
+    for f in sorted(folder.iterdir(), key=lambda p: _natural(p.name)):
+        if f.name.startswith("."):
+            continue
+        if f.is_dir():
+            if _is_recording_dir(f):
+                out.append(f)
+        elif f.is_file() and f.stat().st_size > 0 and sniff(f) is not None:
+            out.append(f)
+    return out
+
+
+def is_folder_of_recordings(path: Path) -> bool:
+    """A directory without ``metadata.yaml`` that holds ROS 1 bags or ROS 2 bag sub-folders.
+
+    A directory holding only ``.db3`` / ``.mcap`` files (no metadata.yaml) stays a ROS 2 bag
+    whose metadata.yaml is lost (docs/ingestion.md "Recordings cut short").
+    """
+    p = Path(path)
+    if not p.is_dir() or (p / "metadata.yaml").is_file():
+        return False
+    return any(e.is_dir() or sniff(e) == "ros1" for e in _folder_entries(p))
+
+
+def expand_paths(paths: Sequence[Path]) -> list[Path]:
+    """Every recording of ``paths``: files and ROS 2 bag folders as given, a folder of
+    recordings replaced by its recordings (natural order). Duplicates are dropped.
+
+    Raises:
+        RecordingError: a missing path, or a folder that holds no recording.
+    """
+    out: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if not p.exists():
+            raise RecordingError(f"{p}: no such file or directory")
+        if is_folder_of_recordings(p):
+            out.extend(_folder_entries(p))
+        elif p.is_dir() and not _is_recording_dir(p):
+            entries = _folder_entries(p)
+            if not entries:
+                raise RecordingError(f"{p}: directory holds no recording (no metadata.yaml, .bag, .db3 or .mcap files)")
+            out.extend(entries)
+        else:
+            out.append(p)
+    seen: set[Path] = set()
+    unique = []
+    for p in out:
+        key = p.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(p)
+    return unique
+
+
+class MultiRecording:
+    """Several recordings read as ONE run on one clock (format ``multi``).
+
+    Implements :class:`dsec_replay.io.recording.Recording`: ``topics`` is the union of the
+    parts' topics (each topic lives in exactly one file), ``messages()`` merges the parts'
+    messages in log-time order (ties: the order of the parts), ``health`` merges the parts'
+    health (warnings and metadata mismatches prefixed with the file's name; ``indexed`` only if
+    every file was; counts summed), ``start_ns`` / ``end_ns`` span all files.
+
+    Attributes:
+        parts: the opened recordings, in the order given.
+        path: the folder given, or the deepest folder holding every part.
+    """
+
+    format = "multi"
+
+    def __init__(self, parts: list[FileRecording], path: Path | None = None) -> None:
+        self.parts = parts
+        if path is None:
+            common = os.path.commonpath([str(p.path.resolve()) for p in parts])
+            path = Path(common)
+            if path.is_file():
+                path = path.parent
+        self.path = path
+        self.size_bytes = sum(p.size_bytes for p in parts)
+        starts = [p.start_ns for p in parts if p.start_ns is not None]
+        ends = [p.end_ns for p in parts if p.end_ns is not None]
+        self.start_ns: int | None = min(starts) if starts else None
+        self.end_ns: int | None = max(ends) if ends else None
+        owners: dict[str, list[str]] = {}
+        self.topics: dict[str, TopicInfo] = {}
+        self._owner: dict[str, int] = {}
+        for i, part in enumerate(parts):
+            for topic, info in part.topics.items():
+                owners.setdefault(topic, []).append(part.path.name)
+                self.topics.setdefault(topic, info)
+                self._owner.setdefault(topic, i)
+        dup = {t: fs for t, fs in owners.items() if len(fs) > 1}
+        if dup:
+            listed = "; ".join(f"{t} in {', '.join(fs)}" for t, fs in sorted(dup.items()))
+            msg = (
+                f"topics recorded in more than one file of a multi-file run: {listed} "
+                "(each topic must come from one file: leave the duplicate files out)"
+            )
+            raise InputError(msg)
+        self.topics = dict(sorted(self.topics.items()))
+        self.metadata: dict[str, dict[str, str]] = {}
+        for part in parts:
+            for key, val in part.metadata.items():
+                self.metadata.setdefault(key, val)
+                self.metadata[f"{part.path.name}:{key}"] = val
+        self.decode_failures: dict[str, int] = {}
+        self._extra_warnings: list[str] = []
+        spans = [(p.start_ns, p.end_ns, p.path.name) for p in parts if p.start_ns is not None and p.end_ns is not None]
+        for s0, e0, name in spans:
+            others = [(s, e) for s, e, n in spans if n != name]
+            if others and all(e0 < s or s0 > e for s, e in others):
+                self._extra_warnings.append(
+                    f"{name}: its time range overlaps no other file of the run (another clock, or another run?)"
+                )
+        self.health = Health()
+        self._merge_health()
+
+    def _merge_health(self) -> None:
+        h = self.health
+        parts = self.parts
+        h.indexed = all(p.health.indexed for p in parts)
+        h.truncated = any(p.health.truncated for p in parts)
+        h.recovered = any(p.health.recovered for p in parts)
+        rec = [p.health.recovered_messages for p in parts if p.health.recovered_messages is not None]
+        h.recovered_messages = sum(rec) if rec else None
+        offsets = [p.health.damage_offset for p in parts if p.health.damage_offset is not None]
+        h.damage_offset = offsets[0] if offsets else None
+        h.skipped_chunks = sum(p.health.skipped_chunks for p in parts)
+        h.undecodable = {t: why for p in parts for t, why in p.health.undecodable.items()}
+        h.metadata_mismatch = [f"{p.path.name}: {m}" for p in parts for m in p.health.metadata_mismatch]
+        h.warnings = [f"{p.path.name}: {w}" for p in parts for w in p.health.warnings] + list(self._extra_warnings)
+        self.decode_failures = {t: n for p in parts for t, n in p.decode_failures.items()}
+
+    def part_health(self) -> list[dict[str, Any]]:
+        """Per file: ``{path, format, indexed, truncated, recovered, recovered_messages,
+        damage_offset, skipped_chunks, warnings}``."""
+        return [
+            {
+                "path": str(p.path),
+                "format": p.format,
+                "indexed": p.health.indexed,
+                "truncated": p.health.truncated,
+                "recovered": p.health.recovered,
+                "recovered_messages": p.health.recovered_messages,
+                "damage_offset": p.health.damage_offset,
+                "skipped_chunks": p.health.skipped_chunks,
+                "warnings": list(p.health.warnings),
+            }
+            for p in self.parts
+        ]
+
+    def messages(
+        self,
+        topics: list[str] | None = None,
+        start_ns: int | None = None,
+        stop_ns: int | None = None,
+    ) -> Iterator[Message]:
+        """Decoded messages of ``topics`` (all decodable ones when None) of every file, merged
+        in log-time order, ``start_ns <= log_time_ns < stop_ns``."""
+        wanted = list(self.topics) if topics is None else [t for t in topics if t in self.topics]
+        per_part: dict[int, list[str]] = {}
+        for t in wanted:
+            per_part.setdefault(self._owner[t], []).append(t)
+        iters = [
+            ((m.log_time_ns, i, m) for m in self.parts[i].messages(ts, start_ns, stop_ns))
+            for i, ts in sorted(per_part.items())
+        ]
+        try:
+            for _t, _i, m in heapq.merge(*iters, key=lambda x: (x[0], x[1])):
+                yield m
+        finally:
+            self._merge_health()
+
+    def close(self) -> None:
+        for p in self.parts:
+            p.close()
+
+    def __enter__(self) -> MultiRecording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_recordings(
+    paths: Sequence[Path],
+    *,
+    msg_paths: list[Path] | None = None,
+    max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES,
+) -> FileRecording | MultiRecording:
+    """Open several recordings (any mix of formats) or a folder of recordings as ONE run.
+
+    Args:
+        paths: files, ROS 2 bag folders, and folders of recordings (every recording inside,
+            natural name order; see :func:`expand_paths`).
+        msg_paths: as :func:`open_recording`.
+        max_chunk_bytes: as :func:`open_recording`.
+
+    Returns:
+        the :class:`FileRecording` itself when the paths hold one recording, else a
+        :class:`MultiRecording` (``format == "multi"``, ``parts`` in order).
+
+    Raises:
+        RecordingError: a path does not hold a readable recording (exit code 3).
+        InputError: a topic is recorded in more than one file (one line naming the topics and
+            the files; exit code 3).
+    """
+    given = [Path(p) for p in paths]
+    if not given:
+        raise RecordingError("no recording given")
+    files = expand_paths(given)
+    opened: list[FileRecording] = []
+    try:
+        for f in files:
+            rec = open_recording(f, msg_paths=msg_paths, max_chunk_bytes=max_chunk_bytes)
+            assert isinstance(rec, FileRecording)  # expand_paths left no folder of recordings
+            opened.append(rec)
+        if len(opened) == 1:
+            return opened[0]
+        parts = opened
+        folder = given[0] if len(given) == 1 and given[0].is_dir() else None
+        return MultiRecording(parts, folder)
+    except BaseException:
+        for p in opened:
+            p.close()
+        raise

@@ -21,6 +21,7 @@ FORMATS = (
     "mcap-ros2",         # bare MCAP, ros2 profile (ros2msg / ros2idl schemas, cdr)
     "mcap-ros1",         # bare MCAP, ros1 profile (ros1msg schemas, ros1 encoding)
     "mcap-other",        # bare MCAP with another profile / encoding (json, protobuf...)
+    "multi",             # several recordings read as one run (readers.open_recordings)
 )
 
 

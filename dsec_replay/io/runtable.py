@@ -32,9 +32,16 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError, ModelError, RecordingError
 from dsec_replay.io.align import Aligned, Gap, align_columns, quat_to_yaw, uniform_grid
-from dsec_replay.io.profile import ISO_REGIONS, HumanPart, Profile, RoleMatch, resolve_roles
+from dsec_replay.io.profile import (
+    ISO_REGIONS,
+    HumanPart,
+    Profile,
+    RoleMatch,
+    resolve_roles,
+    role_hint,
+)
 from dsec_replay.io.recording import Recording
-from dsec_replay.io.streams import Stream, StreamSet, extract_streams
+from dsec_replay.io.streams import Stream, StreamSet, extract_streams, frame_id_counts
 from dsec_replay.io.tf import TfBuffer, quat_conjugate, quat_rotate
 from dsec_replay.io.timebase import check_time_base
 
@@ -102,7 +109,9 @@ class RunTable:
     def _columns(self, names: list[str], what: str) -> FloatArray:
         missing = [n for n in names if n not in self.frame.columns]
         if missing:
-            msg = f"run table has no {what} for: {', '.join(missing)} (joint names map by name; check the profile/model)"
+            hint = (self.header.get("role_hints") or {}).get("joint_states")
+            why = f"joint_states is missing: {hint}" if hint else "joint names map by name; check the profile/model"
+            msg = f"run table has no {what} for: {', '.join(missing)} ({why})"
             raise ModelError(msg)
         if not names:
             return np.zeros((len(self.frame), 0))
@@ -286,6 +295,32 @@ def sha256_of_path(path: Path) -> str:
     return h.hexdigest()
 
 
+def source_info(recording: Recording, source_sha256: str | None = None) -> dict[str, Any]:
+    """The run table header's ``source``: ``{path, sha256, format, size_bytes}``; for a
+    multi-file run (format ``multi``) also ``parts`` = the same per file, in order, and
+    ``sha256`` = SHA-256 of the parts' digests (hex, one per line, in order)."""
+    parts = getattr(recording, "parts", None)
+    if not parts:
+        return {
+            "path": str(recording.path),
+            "sha256": source_sha256 or sha256_of_path(recording.path),
+            "format": recording.format,
+            "size_bytes": recording.size_bytes,
+        }
+    files = [
+        {"path": str(p.path), "sha256": sha256_of_path(p.path), "format": p.format, "size_bytes": p.size_bytes}
+        for p in parts
+    ]
+    digest = hashlib.sha256("".join(f"{f['sha256']}\n" for f in files).encode()).hexdigest()
+    return {
+        "path": str(recording.path),
+        "sha256": source_sha256 or digest,
+        "format": recording.format,
+        "size_bytes": recording.size_bytes,
+        "parts": files,
+    }
+
+
 def _default_urdf_text() -> str | None:
     try:
         return files("dsec_replay.model").joinpath("data/ridgeback_6dof.urdf").read_text(encoding="utf-8")
@@ -310,7 +345,9 @@ def _choose_model(urdf_override: Path | None, texts: dict[str, str]) -> tuple[st
     return text, {"source": source, "where": where, "urdf_sha256": digest}
 
 
-def _grid(streams: StreamSet, rate_hz: float | None, profile: Profile) -> tuple[IntArray, dict[str, Any]]:
+def _grid(
+    streams: StreamSet, rate_hz: float | None, profile: Profile, hint: str | None = None
+) -> tuple[IntArray, dict[str, Any]]:
     js = streams.streams.get("joint_states")
     if js is not None and len(js):
         if rate_hz is None:
@@ -329,6 +366,8 @@ def _grid(streams: StreamSet, rate_hz: float | None, profile: Profile) -> tuple[
                 return tf_times, {"source": label, "rate_hz": None}
             return uniform_grid(int(tf_times[0]), int(tf_times[-1]), rate_hz), {"source": label, "rate_hz": rate_hz}
         msg = "recording has no joint states and no other stream to build a run table from"
+        if hint:
+            msg += f" (joint_states: {hint})"
         raise RecordingError(msg)
     if rate_hz is None:
         fastest = min(spans, key=lambda s: float(np.median(np.diff(s.times_ns))))
@@ -439,7 +478,14 @@ def build_run_table(
     urdf_text, model_info = _choose_model(urdf_override, ss.texts)
     warnings: list[str] = list(ss.notes)
     clock_offset = _align_log_fallbacks(ss, time_base, warnings)
-    grid, grid_info = _grid(ss, rate_hz, profile)
+    role_hints: dict[str, str] = {}
+    for role in ("joint_states", "odometry", "wrench"):
+        m = matches.get(role)
+        if role in profile.roles and (m is None or m.how == "missing" or role not in ss.streams):
+            role_hints[role] = role_hint(role, recording, profile)
+    if "joint_states" in role_hints:
+        warnings.append(f"role joint_states cannot be filled: {role_hints['joint_states']}")
+    grid, grid_info = _grid(ss, rate_hz, profile, role_hints.get("joint_states"))
     n = grid.size
     data: dict[str, Any] = {}
     flags: dict[str, NDArray[np.bool_]] = {}
@@ -528,6 +574,7 @@ def build_run_table(
     frame = frame.copy()
 
     health = recording.health
+    part_health = getattr(recording, "part_health", None)
     run_info: Any = None
     if "run_info" in ss.texts:
         try:
@@ -539,12 +586,7 @@ def build_run_table(
     ctrl = ss.streams.get("controller_state")
     header: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
-        "source": {
-            "path": str(recording.path),
-            "sha256": source_sha256 or sha256_of_path(recording.path),
-            "format": recording.format,
-            "size_bytes": recording.size_bytes,
-        },
+        "source": source_info(recording, source_sha256),
         "time_base": time_base,
         "time_bases": {topic: ch.as_dict() for topic, ch in sorted(ss.time_choices.items())},
         "profile": {"name": profile.name, "source": profile.source},
@@ -562,6 +604,8 @@ def build_run_table(
         },
         "humans": humans_info,
         "controller_labels": ctrl.labels if ctrl is not None else {},
+        "wrench": _wrench_info(profile, ss),
+        "role_hints": role_hints,
         "run_info": run_info,
         "recovered": bool(health.recovered),
         "health": {
@@ -571,10 +615,32 @@ def build_run_table(
             "recovered_messages": health.recovered_messages,
             "damage_offset": health.damage_offset,
             "skipped_chunks": health.skipped_chunks,
+            **({"files": part_health()} if callable(part_health) else {}),
         },
         "warnings": warnings,
     }
     return RunTable(frame, header, urdf_text)
+
+
+def _wrench_info(profile: Profile, ss: StreamSet) -> dict[str, Any] | None:
+    """The header's ``wrench``: ``{topic, msgtype, link, link_source, frame_id}``, None without a
+    wrench stream. ``link`` is the sensor link: the profile's ``roles.wrench.link`` (``--map
+    wrench.link=LINK``, ``link_source = "profile"``), else the messages' header frame
+    (``"frame_id"``), else None (``"none"``); ``frame_id`` is the most common header frame."""
+    s = ss.streams.get("wrench")
+    if s is None:
+        return None
+    counts = frame_id_counts(s)
+    frame_id = counts.most_common(1)[0][0] if counts else None
+    spec = profile.roles.get("wrench")
+    link = spec.link if spec is not None else None
+    if link:
+        source = "profile"
+    elif frame_id:
+        link, source = frame_id, "frame_id"
+    else:
+        link, source = None, "none"
+    return {"topic": s.topic, "msgtype": s.msgtype, "link": link, "link_source": source, "frame_id": frame_id or None}
 
 
 #: Radii closer than this (m) agree.

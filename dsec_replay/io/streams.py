@@ -38,8 +38,14 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from dsec_replay.errors import InputError
 from dsec_replay.io.align import normalize_quaternions, quat_to_yaw
-from dsec_replay.io.profile import RoleMatch, map_joint_columns, normalize_msgtype
+from dsec_replay.io.profile import (
+    JOINT_TRAJECTORY_STATE,
+    RoleMatch,
+    map_joint_columns,
+    normalize_msgtype,
+)
 from dsec_replay.io.recording import Message, Recording
 from dsec_replay.io.tf import TfBuffer
 from dsec_replay.io.timebase import (
@@ -267,10 +273,25 @@ class _Fields(_Collector):
 
 
 class _Wrench(_Fields):
-    def __init__(self, name: str, topic: str, msgtype: str) -> None:
-        pre = "wrench." if normalize_msgtype(msgtype) == "geometry_msgs/msg/WrenchStamped" else ""
-        paths = [f"{pre}force.x", f"{pre}force.y", f"{pre}force.z", f"{pre}torque.x", f"{pre}torque.y", f"{pre}torque.z"]
+    """WrenchStamped / Wrench, or a custom message through ``fields`` (FORCE,TORQUE Vector3
+    fields or six scalar paths)."""
+
+    def __init__(self, name: str, topic: str, msgtype: str, fields: Sequence[str] = ()) -> None:
+        if len(fields) == 2:
+            paths = [f"{fields[0]}.{a}" for a in "xyz"] + [f"{fields[1]}.{a}" for a in "xyz"]
+        elif len(fields) == 6:
+            paths = list(fields)
+        else:
+            pre = "wrench." if normalize_msgtype(msgtype) == "geometry_msgs/msg/WrenchStamped" else ""
+            paths = [f"{pre}force.{a}" for a in "xyz"] + [f"{pre}torque.{a}" for a in "xyz"]
         super().__init__(name, topic, msgtype, list(zip(WRENCH_COLUMNS, paths, strict=True)))
+
+    def take(self, msg: Any) -> None:
+        try:
+            super().take(msg)
+        except AttributeError as err:
+            msg_ = f"role wrench: topic {self.topic} ({self.msgtype}) has no field {err.name or err}"
+            raise InputError(msg_) from err
 
 
 class _Cmd(_Fields):
@@ -352,6 +373,7 @@ _POINT_PATHS = {
     "geometry_msgs/msg/PoseStamped": "pose.position",
     "geometry_msgs/msg/PointStamped": "point",
     "geometry_msgs/msg/PoseWithCovarianceStamped": "pose.pose.position",
+    "geometry_msgs/msg/TransformStamped": "transform.translation",
 }
 
 
@@ -369,10 +391,11 @@ class _IndexedPoint(_Collector):
     count is reported. A MarkerArray has no header of its own: the marker's header is used.
     """
 
-    def __init__(self, name: str, topic: str, msgtype: str, prefix: str, index: int) -> None:
+    def __init__(self, name: str, topic: str, msgtype: str, prefix: str, index: int, ns: str | None = None) -> None:
         super().__init__(name, topic, msgtype)
         self.prefix = prefix
         self.index = index
+        self.ns = ns
         self.rows: list[tuple[float, float, float]] = []
         self.skipped = 0
         self._xyz = attrgetter("position.x", "position.y", "position.z")
@@ -383,7 +406,14 @@ class _IndexedPoint(_Collector):
             holder = m.msg
             element = poses[self.index] if self.index < len(poses) else None
         else:
-            element = next((mk for mk in m.msg.markers if int(mk.id) == self.index), None)
+            element = next(
+                (
+                    mk
+                    for mk in m.msg.markers
+                    if int(mk.id) == self.index and (self.ns is None or str(mk.ns) == self.ns)
+                ),
+                None,
+            )
             holder = element
             element = getattr(element, "pose", None)
         if element is None or holder is None:
@@ -409,7 +439,8 @@ class _IndexedPoint(_Collector):
         stream = super().finish(time_base)
         if self.skipped:
             what = "poses" if self.msgtype.endswith("PoseArray") else "markers with id"
-            stream.notes.append(f"{self.topic}: {self.skipped} messages without {what} {self.index} (no sample)")
+            ns = f" in namespace {self.ns!r}" if self.ns is not None else ""
+            stream.notes.append(f"{self.topic}: {self.skipped} messages without {what} {self.index}{ns} (no sample)")
         return stream
 
 
@@ -458,6 +489,91 @@ class _JointStates(_Collector):
             if empty:
                 stream.notes.append(f"{self.topic}: {empty} of {len(values)} messages have no {what} (NaN)")
         return stream
+
+
+class _TrajectoryState(_JointStates):
+    """``control_msgs/JointTrajectoryControllerState``: one trajectory point (``feedback``, ROS 2;
+    ``actual``, ROS 1; or the point named in ``fields``) with ``joint_names``."""
+
+    def __init__(
+        self, name: str, topic: str, msgtype: str, joint_names: Sequence[str] | None, point: str | None
+    ) -> None:
+        super().__init__(name, topic, msgtype, joint_names)
+        self.point = point
+
+    def take(self, msg: Any) -> None:
+        if self.point is None:
+            fb = getattr(msg, "feedback", None)
+            self.point = "feedback" if fb is not None and len(fb.positions) else "actual"
+        pt = getattr(msg, self.point, None)
+        if pt is None:
+            err = f"role joint_states: topic {self.topic} ({self.msgtype}) has no point {self.point!r}"
+            raise InputError(err)
+        self.names.append(tuple(msg.joint_names))
+        self.pos.append(pt.positions)
+        self.vel.append(pt.velocities)
+        self.eff.append(pt.effort)
+
+
+_NAME_FIELDS = ("joint_names", "names", "name")
+
+
+class _FieldJoints(_JointStates):
+    """A custom message's float arrays (position, velocity, effort fields) as joint states.
+
+    Joint names: the role's ``names`` (profile / ``--map joint_states.names=``), else a
+    string-array field ``joint_names`` / ``names`` / ``name`` of the message.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        topic: str,
+        msgtype: str,
+        joint_names: Sequence[str] | None,
+        fields: Sequence[str],
+        names: Sequence[str],
+    ) -> None:
+        super().__init__(name, topic, msgtype, joint_names)
+        padded = [*fields, "", "", ""][:3]
+        self.getters: list[Callable[[Any], Any] | None] = [attrgetter(f) if f else None for f in padded]
+        self.fields = tuple(fields)
+        self.given = tuple(names)
+        self.name_field: str | None = None
+
+    def take(self, msg: Any) -> None:
+        if not self.given and self.name_field is None:
+            self.name_field = next(
+                (f for f in _NAME_FIELDS if _is_string_seq(getattr(msg, f, None))), ""
+            )
+            if not self.name_field:
+                err = (
+                    f"role joint_states: {self.topic}:{','.join(self.fields)} needs joint names: give them with "
+                    "--map joint_states.names=J1,J2,... or names = [...] under [roles.joint_states]"
+                )
+                raise InputError(err)
+        names = self.given or tuple(getattr(msg, self.name_field or "name"))
+        vals: list[Any] = []
+        for g in self.getters:
+            if g is None:
+                vals.append(np.zeros(0))
+                continue
+            try:
+                arr = _floats(g(msg))
+            except AttributeError as e:
+                err = f"role joint_states: topic {self.topic} ({self.msgtype}) has no field {e.name or e}"
+                raise InputError(err) from e
+            if arr.size and arr.size != len(names):
+                err = (
+                    f"role joint_states: {self.topic}: a field holds {arr.size} values for "
+                    f"{len(names)} joint names ({', '.join(names)})"
+                )
+                raise InputError(err)
+            vals.append(arr)
+        self.names.append(tuple(names))
+        self.pos.append(vals[0])
+        self.vel.append(vals[1])
+        self.eff.append(vals[2])
 
 
 class _Flatten(_Collector):
@@ -573,10 +689,14 @@ def _make_collector(
     assert match.topic is not None and match.msgtype is not None
     mt = normalize_msgtype(match.msgtype)
     topic = match.topic
+    if name == "joint_states" and mt == JOINT_TRAJECTORY_STATE:
+        return _TrajectoryState(name, topic, mt, joint_names, match.fields[0] if match.fields else None)
+    if name == "joint_states" and match.fields:
+        return _FieldJoints(name, topic, mt, joint_names, match.fields, match.names)
     if name == "joint_states" and mt == "sensor_msgs/msg/JointState":
         return _JointStates(name, topic, mt, joint_names)
-    if name == "wrench" and mt in ("geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Wrench"):
-        return _Wrench(name, topic, mt)
+    if name == "wrench" and (match.fields or mt in ("geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Wrench")):
+        return _Wrench(name, topic, mt, match.fields)
     if name == "odometry" and mt == "nav_msgs/msg/Odometry":
         return _Odom(name, topic, mt)
     if name == "base_cmd" and mt in ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"):
@@ -591,7 +711,7 @@ def _make_collector(
         if mt in _POINT_PATHS:
             return _Point(name, topic, mt, prefix)
         if mt in ("geometry_msgs/msg/PoseArray", "visualization_msgs/msg/MarkerArray") and index is not None:
-            return _IndexedPoint(name, topic, mt, prefix, index)
+            return _IndexedPoint(name, topic, mt, prefix, index, match.ns)
     return None
 
 

@@ -1,0 +1,177 @@
+"""The one run-options object: how to read a recording, which model, which human, which law.
+
+Every command that reads a recording (``analyze``, ``audit``, ``report``, ``sweep``) takes the same
+:class:`AnalyzeOptions`, built by the CLI from one shared parameter set (``cli/options.py``:
+``--profile``, ``--config``, ``--map``, ``--urdf``, ``--base``, ``--primitives``, ``--human``,
+``--msg-path``, ``--time-base``), so the options cannot drift apart between commands; ``inspect``
+takes the recording subset (profile, map, msg-path, time-base). A ``--config`` TOML file can set
+any of them (:func:`load_config`). The options are recorded in metrics.json (``config``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from dsec_replay.errors import InputError, PhysicsError, UsageError
+from dsec_replay.physics.params import LawParams
+from dsec_replay.sim.engine import CONTROLLERS
+
+BASES = ("planar", "fixed")
+TIME_BASES = ("header", "log")
+
+
+@dataclass(frozen=True)
+class AnalyzeOptions:
+    """How to read a run and what to compute on it.
+
+    Attributes:
+        profile: role profile, a packaged name or a TOML file.
+        maps: ``--map ROLE=TOPIC[:FIELDS]`` items applied to the profile (docs/ingestion.md).
+        urdf: a URDF file overriding the recording's ``/robot_description``.
+        base: ``planar`` (mobile base) or ``fixed``.
+        primitives: a primitives TOML sidecar overriding the URDF's collision geometry.
+        humans: body parts at fixed places, PART -> (x, y, z) m, world frame.
+        msg_paths: folders with extra .msg/.idl message definitions.
+        time_base: ``header`` (stamps, log time where a topic has none) or ``log``.
+        armature: reflected rotor inertia per joint (kg m^2) replacing the model's.
+        config: the ``--config`` file these options were read from (provenance only).
+        controllers, counterfactual, rerun, sensitivity: what to compute.
+        law: the damping-law parameters.
+    """
+
+    profile: str = "ridgeback-6dof"
+    urdf: Path | None = None
+    base: str = "planar"
+    humans: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    controllers: tuple[str, ...] = CONTROLLERS
+    counterfactual: bool = True
+    rerun: bool = True
+    sensitivity: bool = True
+    law: LawParams = field(default_factory=LawParams)
+    maps: tuple[str, ...] = ()
+    primitives: Path | None = None
+    msg_paths: tuple[Path, ...] = ()
+    time_base: str = "header"
+    armature: dict[str, float] = field(default_factory=dict)
+    config: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.base not in BASES:
+            msg = f"base must be planar or fixed, got {self.base!r}"
+            raise UsageError(msg)
+        if self.time_base not in TIME_BASES:
+            msg = f"time base must be header or log, got {self.time_base!r}"
+            raise UsageError(msg)
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                msg = f"unknown controller {c!r}; use fi, bec or dsec"
+                raise UsageError(msg)
+        for name, xyz in self.humans.items():
+            if len(xyz) != 3 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in xyz):
+                msg = f"human part {name!r} needs three finite coordinates (m), got {xyz!r}"
+                raise UsageError(msg)
+        for joint, value in self.armature.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                msg = f"armature of {joint!r} must be a finite number >= 0 kg m^2, got {value!r}"
+                raise UsageError(msg)
+
+    def run_dict(self) -> dict[str, Any]:
+        """The reading options as plain values (metrics.json ``config``)."""
+        return {
+            "profile": self.profile, "maps": list(self.maps), "urdf": None if self.urdf is None else str(self.urdf),
+            "base": self.base, "primitives": None if self.primitives is None else str(self.primitives),
+            "humans": {k: list(v) for k, v in self.humans.items()}, "msg_paths": [str(p) for p in self.msg_paths],
+            "time_base": self.time_base, "armature_kgm2": dict(self.armature),
+            "config": None if self.config is None else str(self.config),
+        }  # fmt: skip
+
+
+#: Option object used by every command that reads a recording (the same class).
+RunOptions = AnalyzeOptions
+
+_TOP_KEYS = {
+    "profile", "base", "controllers", "counterfactual", "rerun", "sensitivity", "humans", "law", "map", "urdf",
+    "primitives", "msg_path", "time_base", "armature",
+}  # fmt: skip
+
+
+def _typed(path: Path, key: str, value: Any, kind: type | tuple[type, ...], what: str) -> Any:
+    if isinstance(value, bool) and kind is not bool:
+        msg = f"config {path}: {key} must be {what}, got {value!r}"
+        raise UsageError(msg)
+    if not isinstance(value, kind):
+        msg = f"config {path}: {key} must be {what}, got {value!r}"
+        raise UsageError(msg)
+    return value
+
+
+def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
+    """Options from a TOML file (docs/analyze.md): top-level ``profile``, ``base``, ``urdf``,
+    ``primitives``, ``map`` (list of ROLE=TOPIC), ``msg_path`` (list), ``time_base``,
+    ``controllers``, ``counterfactual``, ``rerun``, ``sensitivity``, ``[humans]`` (PART = [x, y, z]),
+    ``[armature]`` (JOINT = kg m^2) and ``[law]`` (any :class:`LawParams` field;
+    ``region_overrides`` as ``[law.region_overrides.<region>]`` with e_max_j, e_min_j, decay_per_m;
+    ``exclude_pairs`` / ``include_pairs`` as lists of patterns). Keys not given keep the command
+    line's values; an unknown key or a wrong type is a usage error naming the key."""
+    import tomllib
+
+    from dsec_replay.physics.energy import BoundParams
+
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        msg = f"cannot read config {path}: {err}"
+        raise InputError(msg) from err
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        msg = f"config {path}: unknown keys {sorted(unknown)}; allowed: {sorted(_TOP_KEYS)}"
+        raise UsageError(msg)
+    law_data = dict(_typed(path, "[law]", data.get("law", {}), dict, "a table"))
+    law_fields = {f.name for f in fields(LawParams)} - {"robot_mass_kg"}
+    bad = set(law_data) - law_fields
+    if bad:
+        msg = f"config {path}: unknown [law] keys {sorted(bad)}; allowed: {sorted(law_fields)}"
+        raise UsageError(msg)
+    try:
+        if "region_overrides" in law_data:
+            ro = _typed(path, "[law.region_overrides]", law_data["region_overrides"], dict, "a table of regions")
+            law_data["region_overrides"] = {k: BoundParams(**_typed(path, f"[law.region_overrides.{k}]", v, dict,
+                                                                    "a table")) for k, v in ro.items()}  # fmt: skip
+        for key in ("exclude_pairs", "include_pairs"):
+            if key in law_data:
+                law_data[key] = tuple(_typed(path, f"[law] {key}", law_data[key], list, "a list of patterns"))
+        law = replace(base.law, **law_data)
+    except (TypeError, PhysicsError, AttributeError) as err:
+        msg = f"config {path}: [law]: {err}"
+        raise UsageError(msg) from err
+    humans = dict(base.humans)
+    for name, xyz in _typed(path, "[humans]", data.get("humans", {}), dict, "a table").items():
+        xyz = _typed(path, f"[humans] {name}", xyz, list, "a list [x, y, z] of numbers (m)")
+        if len(xyz) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xyz):
+            msg = f"config {path}: [humans] {name} must be a list [x, y, z] of numbers (m), got {xyz!r}"
+            raise UsageError(msg)
+        humans[name] = (float(xyz[0]), float(xyz[1]), float(xyz[2]))
+    armature = dict(base.armature)
+    for joint, value in _typed(path, "[armature]", data.get("armature", {}), dict, "a table").items():
+        armature[joint] = float(_typed(path, f"[armature] {joint}", value, (int, float), "a number (kg m^2)"))
+    changes: dict[str, Any] = {"humans": humans, "law": law, "armature": armature, "config": Path(path)}
+    for key, kind, what in (("profile", str, "a string"), ("base", str, "planar or fixed"),
+                            ("time_base", str, "header or log"), ("counterfactual", bool, "true or false"),
+                            ("rerun", bool, "true or false"), ("sensitivity", bool, "true or false")):  # fmt: skip
+        if key in data:
+            changes[key] = _typed(path, key, data[key], kind, what)
+    for key, attr in (("urdf", "urdf"), ("primitives", "primitives")):
+        if key in data:
+            changes[attr] = Path(_typed(path, key, data[key], str, "a file path"))
+    if "controllers" in data:
+        changes["controllers"] = tuple(_typed(path, "controllers", data["controllers"], list, "a list of fi/bec/dsec"))
+    if "map" in data:
+        changes["maps"] = tuple(base.maps) + tuple(_typed(path, "map", data["map"], list, "a list of ROLE=TOPIC"))
+    if "msg_path" in data:
+        changes["msg_paths"] = tuple(base.msg_paths) + tuple(
+            Path(p) for p in _typed(path, "msg_path", data["msg_path"], list, "a list of folders")
+        )
+    return replace(base, **changes)
