@@ -7,12 +7,12 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from dsec_replay_cli.options import run_options
 from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording, write_analysis
 from dsec_replay.errors import UsageError
+from dsec_replay_cli.options import run_options
 
 
 def _default_out(path: Path) -> Path:
@@ -64,6 +64,10 @@ def analyze(
                       fmt(worst.get("impact_speed_mps"), ".3f"), fmt(worst.get("predicted_impact_force_n")),
                       peak_cell, fmt(s.get("max_energy_ratio_before_contact"), ".2f"))  # fmt: skip
     Console(width=max(Console().width, 140)).print(table)
+    for note in analysis.metrics.get("notes", []):
+        typer.echo(f"dsec-replay: note: {note}", err=True)
+    for warning in analysis.metrics.get("warnings", []):
+        typer.echo(f"dsec-replay: warning: {warning}", err=True)
 
 
 def register(app: typer.Typer) -> None:

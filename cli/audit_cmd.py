@@ -9,13 +9,13 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from dsec_replay_cli.options import run_options
 from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.errors import OutputExistsError, ViolationError
 from dsec_replay.report.audit import FAIL, AuditOptions, audit_analysis, canonical, write_audit
+from dsec_replay_cli.options import run_options
 
 
 def _command_line(path: Path, out: Path | None, body_region: str | None, fail_on_violation: bool, force: bool,

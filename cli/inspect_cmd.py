@@ -11,12 +11,12 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from dsec_replay_cli.options import RecordingOptions, recording_options
 from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.errors import EXIT_INPUT
 from dsec_replay.io.inspect import inspect_paths
+from dsec_replay_cli.options import RecordingOptions, recording_options
 
 
 def _fmt(value: Any, spec: str) -> str:

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from dsec_replay_cli.options import run_options
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -20,6 +19,7 @@ from rich.progress import (
 
 from dsec_replay.analysis import AnalyzeOptions
 from dsec_replay.report.batch import DEFAULT_GROUP_BY, build_report, fmt_pct, parse_tags
+from dsec_replay_cli.options import run_options
 
 
 @run_options

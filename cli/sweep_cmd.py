@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from dsec_replay_cli.options import run_options
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -17,6 +16,7 @@ from rich.table import Table
 from dsec_replay.analysis import AnalyzeOptions
 from dsec_replay.sweep import Progress as ProgressCallback
 from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
+from dsec_replay_cli.options import run_options
 
 
 @contextmanager

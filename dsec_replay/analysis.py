@@ -40,13 +40,13 @@ import pandas as pd
 
 from dsec_replay import __version__
 from dsec_replay.critical_points import HumanTrack
-from dsec_replay.errors import InputError, OutputExistsError, UsageError
+from dsec_replay.errors import InputError, ModelError, OutputExistsError, UsageError
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
 from dsec_replay.metrics.contacts import Evidence, recorded_evidence, simulated_evidence
 from dsec_replay.metrics.summary import source_metrics
-from dsec_replay.model.collision import resolve_primitives
+from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
@@ -126,11 +126,24 @@ def _model(rt: RunTable, options: AnalyzeOptions) -> tuple[RobotModel, str]:
 def _coordinates(frame: pd.DataFrame, model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
     q = np.zeros((len(frame), model.nv))
     v = np.zeros((len(frame), model.nv))
+    missing = [n for n in model.coordinate_names
+               if (n if n in BASE_COORDINATES else f"q_{n}") not in frame or f"v_{n}" not in frame]  # fmt: skip
+    if missing:
+        have = sorted(c.removeprefix("q_") for c in frame.columns if c.startswith("q_"))
+        base_missing = [n for n in missing if n in BASE_COORDINATES]
+        hints = []
+        if base_missing and len(base_missing) == len(missing):
+            hints.append("a fixed-base arm needs --base fixed")
+        else:
+            hints.append(f"the model {model.name!r} expects joints the recording lacks: give the robot's URDF with --urdf")
+            if base_missing:
+                hints.append("add --base fixed if the robot does not drive")
+        msg = (f"the recording has no {', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''} for model "
+               f"{model.name!r} (recorded joints: {', '.join(have[:6]) or 'none'}{' ...' if len(have) > 6 else ''}): "
+               + "; ".join(hints) + "; or map the joint-state topic with --map joint_states=TOPIC")
+        raise InputError(msg)
     for i, name in enumerate(model.coordinate_names):
         qc = name if name in BASE_COORDINATES else f"q_{name}"
-        if qc not in frame or f"v_{name}" not in frame:
-            msg = f"the recording has no {qc!r} (joint or base pose): check the profile's roles"
-            raise InputError(msg)
         q[:, i] = frame[qc].interpolate(limit_direction="both").to_numpy()
         v[:, i] = frame[f"v_{name}"].interpolate(limit_direction="both").fillna(0.0).to_numpy()
     return q, v
@@ -224,6 +237,7 @@ class LoadedRun:
     primitives: list[Primitive]
     primitives_source: str
     body_model: Any
+    geometry: list[dict[str, Any]] = field(default_factory=list)
 
 
 def load_run(path: Path | Sequence[Path], options: AnalyzeOptions) -> LoadedRun:
@@ -244,7 +258,42 @@ def load_run(path: Path | Sequence[Path], options: AnalyzeOptions) -> LoadedRun:
     if options.armature:
         model.set_armature({**model.armature, **options.armature})
     primitives, prim_source = resolve_primitives(model.link_names, model.urdf_text, options.primitives)
-    return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model())
+    geometry: list[dict[str, Any]] = []
+    if options.primitives is None and scan_urdf_collisions(model.urdf_text).skipped_meshes:
+        primitives, prim_source, geometry = _with_meshes(model, options, list(primitives), prim_source, rt)
+    return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model(), geometry)
+
+
+def _package_dirs(urdf: Path | None) -> list[Path]:
+    """Where ``package://`` meshes are searched: the URDF file's ancestors (a URDF inside its
+    package tree finds its meshes), then ROS_PACKAGE_PATH (in :mod:`dsec_replay.model.meshes`)."""
+    if urdf is None:
+        return []
+    parents = list(Path(urdf).resolve().parents)
+    return parents[:8]
+
+
+def _with_meshes(
+    model: RobotModel, options: AnalyzeOptions, primitives: list[Primitive], source: str, rt: RunTable
+) -> tuple[list[Primitive], str, list[dict[str, Any]]]:
+    """Add the URDF's collision meshes (as convex hulls, through coal) to its primitives; where
+    the mesh files cannot be found, keep the primitives and say so in the warnings."""
+    from dsec_replay.model.meshes import load_collision_geometry, mesh_primitives
+
+    warnings = rt.header.setdefault("warnings", [])
+    try:
+        geom = load_collision_geometry(model, options.urdf if options.urdf is not None else model.urdf_text,
+                                       package_dirs=_package_dirs(options.urdf))  # fmt: skip
+    except ModelError as err:
+        warnings.append(f"collision meshes not used: {err}; give the URDF with its meshes (--urdf FILE) "
+                        "or a --primitives file")  # fmt: skip
+        return primitives, source, []
+    meshes = mesh_primitives(geom)
+    mesh_links = {p.link for p in meshes}
+    kept = [p for p in primitives if not (source == "fallback" and p.link in mesh_links)]
+    warnings.extend(f"collision geometry: {w}" for w in geom.warnings)
+    report = [{"link": lk.link, "geometry": list(lk.kinds), "description": lk.summary} for lk in geom.links]
+    return kept + meshes, ("urdf+meshes" if source != "fallback" else "meshes+fallback"), report
 
 
 def _wrench_force(frame: pd.DataFrame) -> np.ndarray | None:
@@ -420,6 +469,8 @@ def _primitive_info(prim: Primitive) -> dict[str, Any]:
     shape = prim.shape
     info: dict[str, Any] = {"name": prim.name, "link": prim.link, "shape": type(shape).__name__.lower(),
                             "xyz_m": list(prim.xyz_m), "rpy_rad": list(prim.rpy_rad)}  # fmt: skip
+    if hasattr(shape, "description"):
+        info["description"] = shape.description
     for attr in ("radius_m", "length_m", "half_extents_m"):
         if hasattr(shape, attr):
             value = getattr(shape, attr)
@@ -454,7 +505,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     all_pairs = [rec.pairs]
     all_robot = [robot]
     notes: list[str] = []
-    if options.counterfactual and model.base == "planar" and model.name == "ridgeback_6dof":
+    if options.counterfactual and model.base == "planar" and model.name == "ridgeback_6dof" and not run.geometry:
         for cf in replay(rt, model, primitives, body_model, options.controllers, law=law):  # type: ignore[arg-type]
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
@@ -504,6 +555,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
             "total_mass_kg": model.total_mass_kg, "armature_kgm2": dict(model.armature),
             "coordinates": list(model.coordinate_names), "primitives_source": prim_source,
             "primitives": [_primitive_info(p) for p in primitives],
+            "geometry": run.geometry,
             "sensed_links": sorted(_sensed_links(model)),
         },
         "human_model": _human_model(rt, options, body_model),

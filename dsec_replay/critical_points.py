@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError
 from dsec_replay.model.distance import ClosestPoints, closest_points, shape_world_placement
-from dsec_replay.model.primitives import BodyPart, Box, Capsule, Primitive
+from dsec_replay.model.primitives import BodyPart, Box, Capsule, MeshHull, Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
 
 FloatArray = NDArray[np.float64]
@@ -61,6 +61,9 @@ def pair_name(primitive: Primitive, part: BodyPart) -> str:
 def primitive_heights(prim: Primitive, shape_r: FloatArray, shape_t: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Lowest and highest world z (m) of a placed primitive, (N,) each."""
     shape = prim.shape
+    if isinstance(shape, MeshHull):
+        z = np.einsum("nk,vk->nv", shape_r[:, 2, :], shape.vertices_m) + shape_t[:, 2:3]
+        return z.min(axis=1), z.max(axis=1)
     if isinstance(shape, Box):
         half = np.abs(shape_r[:, 2, :]) @ np.asarray(shape.half_extents_m, dtype=float)
     elif isinstance(shape, Capsule):
@@ -122,6 +125,15 @@ def critical_pairs(
         link_r, link_t = placements[prim.link]
         shape_r, shape_t = shape_world_placement(link_r, link_t, prim)
         for track in humans.values():
+            if isinstance(prim.shape, MeshHull):
+                from dsec_replay.model.meshes import closest_points_batch
+
+                hull = prim.shape
+                pts = closest_points_batch(hull.geometry, kin, hull.index, track.a_m, track.b_m, track.part.radius_m)
+                jac = model.point_jacobians(kin, prim.link, pts.robot_point_m)
+                closable = closable_mask(model, prim, shape_r, shape_t, track)
+                out.append(CriticalPair(pair_name(prim, track.part), prim, track.part, pts, jac, closable))
+                continue
             args = (prim.shape, shape_r, shape_t, track.a_m, track.b_m)
             pts = closest_points(*args, human_radius_m=track.part.radius_m)
             if pts.degenerate.any():

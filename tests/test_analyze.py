@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from dsec_replay_cli.app import app
 from typer.testing import CliRunner
 
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.recompute import bec_damping_column
+from dsec_replay_cli.app import app
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"

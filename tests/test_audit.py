@@ -11,12 +11,12 @@ from typing import Any
 import numpy as np
 import pytest
 import typer
-from dsec_replay_cli import audit_cmd
-from dsec_replay_cli.app import map_errors
 from typer.testing import CliRunner
 
 from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
 from dsec_replay.report.audit import AuditOptions, audit_analysis, canonical, dumps, write_audit
+from dsec_replay_cli import audit_cmd
+from dsec_replay_cli.app import map_errors
 
 ROOT = Path(__file__).resolve().parents[1]
 FOOT = ROOT / "fixtures" / "platform_foot_bec_t000.mcap"

@@ -7,10 +7,10 @@ import subprocess
 import sys
 
 import pytest
-from dsec_replay_cli.app import app
 from typer.testing import CliRunner
 
 from dsec_replay import __version__
+from dsec_replay_cli.app import app
 
 runner = CliRunner()
 

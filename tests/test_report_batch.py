@@ -14,8 +14,6 @@ from typing import Any
 
 import pytest
 import typer
-from dsec_replay_cli import report_cmd
-from dsec_replay_cli.app import map_errors
 from typer.testing import CliRunner
 
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
@@ -29,6 +27,8 @@ from dsec_replay.report.batch import (
     options_config,
     run_batch,
 )
+from dsec_replay_cli import report_cmd
+from dsec_replay_cli.app import map_errors
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "fixtures"

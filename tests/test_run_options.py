@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 import typer
-from dsec_replay_cli.app import app
 from typer.testing import CliRunner
+
+from dsec_replay_cli.app import app
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 SHARED = {"--profile", "--config", "--map", "--urdf", "--base", "--primitives", "--human", "--msg-path", "--time-base"}

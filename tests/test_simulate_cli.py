@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from dsec_replay_cli.app import app
 from typer.testing import CliRunner
 
 from dsec_replay.io.readers import open_recording
+from dsec_replay_cli.app import app
 
 runner = CliRunner()
 

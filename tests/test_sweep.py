@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from dsec_replay_cli.app import app
 from typer.testing import CliRunner
 
 from dsec_replay.analysis import AnalyzeOptions, load_run
@@ -35,6 +34,7 @@ from dsec_replay.sweep import (
     sweepable_params,
     time_at_bound_s,
 )
+from dsec_replay_cli.app import app
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 GRID = {"contact_force_fraction": [0.2, 0.6]}

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import ModelError
 from dsec_replay.model.distance import COINCIDENT_TOLERANCE_M, ClosestPoints
+from dsec_replay.model.primitives import MeshHull, Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel, _captured_native_stderr
 
 __all__ = [
@@ -548,3 +549,24 @@ def closest_points_batch(
         direction=direction,
         degenerate=degenerate,
     )
+
+
+def mesh_primitives(geometry: CollisionGeometry) -> list[Primitive]:
+    """The mesh objects of ``geometry`` as primitives (shape :class:`MeshHull`) placed on their
+    links, so the critical-point pipeline treats them like spheres, capsules and boxes."""
+    out: list[Primitive] = []
+    model = geometry.model
+    for i, obj in enumerate(geometry.objects):
+        if obj.kind != "mesh" or obj.link not in model.link_names:
+            continue
+        jids, f_rot, f_off = model.link_frames([obj.link])
+        if int(jids[0]) != int(obj.parent_joint):
+            continue  # a frame on another joint than the object's: not a rigid link placement
+        rot = f_rot[0].T @ obj.rotation
+        xyz = f_rot[0].T @ (obj.translation_m - f_off[0])
+        rpy = pin.rpy.matrixToRpy(rot)
+        verts = np.asarray(obj.shape.points(), dtype=float)
+        shape = MeshHull(geometry, i, verts, obj.description)
+        out.append(Primitive(obj.name, obj.link, shape, tuple(float(v) for v in xyz),  # type: ignore[arg-type]
+                             tuple(float(v) for v in rpy)))  # type: ignore[arg-type]
+    return out

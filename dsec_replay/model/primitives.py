@@ -21,6 +21,7 @@ wrist). Its ``region`` is a key of the ISO/TS 15066 body model
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,7 +66,24 @@ class Box:
             raise ValueError(msg)
 
 
-Shape = Sphere | Capsule | Box
+@dataclass(frozen=True, eq=False)
+class MeshHull:
+    """The convex hull of a URDF collision mesh, distances by coal (:mod:`dsec_replay.model.meshes`).
+
+    Attributes:
+        geometry: the ``CollisionGeometry`` the hull belongs to.
+        index: the object's index in ``geometry.objects``.
+        vertices_m: (V, 3) hull vertices in the primitive's frame (m).
+        description: the mesh file and its vertex count.
+    """
+
+    geometry: Any
+    index: int
+    vertices_m: FloatArray
+    description: str = ""
+
+
+Shape = Sphere | Capsule | Box | MeshHull
 
 
 def rpy_to_matrix(rpy_rad: tuple[float, float, float]) -> FloatArray:

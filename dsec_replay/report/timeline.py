@@ -68,7 +68,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError, UsageError
 from dsec_replay.model.distance import shape_world_placement
-from dsec_replay.model.primitives import Box, Capsule, Primitive, Sphere
+from dsec_replay.model.primitives import Box, Capsule, MeshHull, Primitive, Sphere
 from dsec_replay.model.robot import BASE_COORDINATES
 
 if TYPE_CHECKING:
@@ -213,6 +213,8 @@ def _shape_archetype(rr: Any, prim: Primitive, rgba: int) -> Any:
     if isinstance(shape, Sphere):
         r = shape.radius_m
         return rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=[rgba], fill_mode="solid")
+    if isinstance(shape, MeshHull):  # a mesh's convex hull: its vertices as points
+        return rr.Points3D(shape.vertices_m, colors=[rgba], radii=[0.002])
     msg = f"primitive {prim.name!r} has an unsupported shape {type(shape).__name__}"
     raise InputError(msg)
 
