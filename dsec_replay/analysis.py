@@ -202,7 +202,7 @@ def _human_model(rt: RunTable, options: AnalyzeOptions, body_model: BodyModel) -
 
 def _motion_metrics(model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame) -> dict[str, float | None]:
     """SPARC and LDLJ of the end-effector speed, and the controllable force (docs/metrics.md)."""
-    if "ee_link" not in model.link_names or len(robot) < 4:
+    if len(robot) < 4:
         return {"sparc": None, "ldlj": None, "controllable_force_n": None}
     q = np.zeros((len(robot), model.nv))
     v = np.zeros((len(robot), model.nv))
@@ -210,14 +210,15 @@ def _motion_metrics(model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame)
         qc = name if name in BASE_COORDINATES else f"q_{name}"
         q[:, i] = robot[qc].to_numpy()
         v[:, i] = robot[f"v_{name}"].to_numpy()
-    _, ee_vel = ee_kinematics(model, q, v)
+    _, ee_vel = ee_kinematics(model, q, v, link=end_effector_link(model))
     t_ns = robot["time_ns"].to_numpy()
     fs = 1.0 / max(float(np.median(np.diff(t_ns))) * 1e-9, 1e-9)
     speed = np.linalg.norm(ee_vel, axis=1)
     near = pairs.groupby("time_ns")["distance_m"].min() < CONTACT_GAP_M
     mask = near.reindex(t_ns, fill_value=False).to_numpy()
     wrench = robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy()
-    rot, _ = model.link_placement(model.kinematics(q), "arm_ft_link") if "arm_ft_link" in model.link_names else (None, None)
+    ft = sensor_link(model)
+    rot, _ = model.link_placement(model.kinematics(q), ft) if ft is not None else (None, None)
     force = wrench if rot is None else np.einsum("nij,nj->ni", rot, wrench)
     return {
         "sparc": sparc(speed, fs),
@@ -304,8 +305,27 @@ def _wrench_force(frame: pd.DataFrame) -> np.ndarray | None:
     return f if np.isfinite(f).any() else None
 
 
-def _sensed_links(model: RobotModel) -> set[str]:
-    return model.rigid_descendants("arm_ft_link") if "arm_ft_link" in model.link_names else set()
+def sensor_link(model: RobotModel, rt: RunTable | None = None) -> str | None:
+    """The force/torque sensor's link: the run table's wrench link (``--map wrench.link=LINK`` or
+    the messages' frame) when the model has it, else ``arm_ft_link`` (the default model's)."""
+    info = (rt.header.get("wrench") or {}) if rt is not None else {}
+    link = info.get("link") if isinstance(info, dict) else None
+    if isinstance(link, str) and link in model.link_names:
+        return link
+    return "arm_ft_link" if "arm_ft_link" in model.link_names else None
+
+
+def end_effector_link(model: RobotModel) -> str:
+    """``ee_link`` when the model has one, else its deepest link (the most joints from the root)."""
+    if "ee_link" in model.link_names:
+        return "ee_link"
+    depth = {lk: int(model.support_mask(lk).sum()) for lk in model.link_names}
+    return max(model.link_names, key=lambda lk: (depth[lk], -model.link_names.index(lk)))
+
+
+def _sensed_links(model: RobotModel, rt: RunTable | None = None) -> set[str]:
+    link = sensor_link(model, rt)
+    return model.rigid_descendants(link) if link is not None else set()
 
 
 def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
@@ -412,7 +432,7 @@ def _sensitivity(
         off = delta * np.asarray(axis, dtype=float)
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
         rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded")
-        ev = recorded_evidence(rec.pairs, wrench, _sensed_links(model))
+        ev = recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt))
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
         shifts[label] = _headline(m)
@@ -440,6 +460,19 @@ def _sensitivity(
             "which parts are touched)"
         ),
     }
+
+
+def _counterfactual_blocker(model: RobotModel, primitives: Sequence[Primitive], rt: RunTable) -> str | None:
+    """Why the counterfactual replays cannot run on this model (None: they can)."""
+    from dsec_replay.model.primitives import MeshHull
+
+    meshes = sorted({p.link for p in primitives if isinstance(p.shape, MeshHull)})
+    if meshes:
+        return (f"the simulator needs spheres, capsules or boxes, and links {', '.join(meshes[:4])}"
+                f"{' ...' if len(meshes) > 4 else ''} have only meshes: give a --primitives file")  # fmt: skip
+    if not np.any(~model.base_dof_mask()):
+        return "the model has no arm joints to replay"
+    return None
 
 
 def _robot_table(rec: Recomputed, frame: pd.DataFrame) -> pd.DataFrame:
@@ -495,7 +528,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     rec, ctrl_info = _recorded_source(run, options, humans, law)
     robot = _robot_table(rec, frame)
     dt_s = _period_s(frame)
-    ev = recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model))
+    ev = recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt))
     sources: dict[str, Any] = {
         "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
     }
@@ -505,8 +538,12 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     all_pairs = [rec.pairs]
     all_robot = [robot]
     notes: list[str] = []
-    if options.counterfactual and model.base == "planar" and model.name == "ridgeback_6dof" and not run.geometry:
-        for cf in replay(rt, model, primitives, body_model, options.controllers, law=law):  # type: ignore[arg-type]
+    cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
+    if options.counterfactual and cf_reason is None:
+        ee = end_effector_link(model)
+        ft = sensor_link(model, rt) or ee
+        for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
+                         ee_link=ee, ft_link=ft):  # fmt: skip
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
             cq, cv = _coordinates(cf_frame, model)
@@ -534,7 +571,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
             all_pairs.append(pairs_cf)
             all_robot.append(cf_robot)
     elif options.counterfactual:
-        notes.append("counterfactuals need the default planar model (ridgeback_6dof); none were run")
+        notes.append(f"no counterfactual replays: {cf_reason}")
     sensitivity = _sensitivity(run, options, humans, law, sources["recorded"]) if options.sensitivity else None
     regions = sorted({h.part.region for h in humans.values()})
     metrics = {
@@ -556,7 +593,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
             "coordinates": list(model.coordinate_names), "primitives_source": prim_source,
             "primitives": [_primitive_info(p) for p in primitives],
             "geometry": run.geometry,
-            "sensed_links": sorted(_sensed_links(model)),
+            "sensed_links": sorted(_sensed_links(model, rt)), "sensor_link": sensor_link(model, rt),
+            "end_effector_link": end_effector_link(model),
         },
         "human_model": _human_model(rt, options, body_model),
         "body_model": {"profile": body_model.profile, "attribution": body_model.attribution},

@@ -47,6 +47,7 @@ ROLES = (
     "tf",
     "tf_static",
     "controller_state",
+    "ee_goal",
     "robot_description",
     "run_info",
 )
@@ -64,6 +65,7 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "tf_static": ("tf2_msgs/msg/TFMessage",),
     "robot_description": ("std_msgs/msg/String",),
     "run_info": ("std_msgs/msg/String",),
+    "ee_goal": ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PointStamped"),
 }
 
 #: Roles that take ``ROLE=TOPIC:FIELDS`` (a custom message read through named fields).

@@ -705,6 +705,8 @@ def _make_collector(
         return _Imu(name, topic, mt)
     if name == "controller_state":
         return _Flatten(name, topic, mt)
+    if name == "ee_goal" and mt in _POINT_PATHS:
+        return _Point(name, topic, mt, "ee_goal")
     if name.startswith("humans."):
         part, _, end = name.removeprefix("humans.").partition(".")
         prefix = f"{part}_b" if end == "b" else part

@@ -6,8 +6,10 @@ re-simulates the run under another law from the same initial state:
 * initial state: the first row's coordinates and velocities (base pose from odometry or TF);
 * base command: the recorded ``/cmd_vel`` (zero-order hold); where none was recorded, the
   recorded base velocity stands in for the command;
-* task goal: the recorded end-effector path in the base frame (forward kinematics of the
-  recorded joints), held from the first contact with a body part and smoothed over 1 s, so the
+* task goal: the impedance controller's equilibrium where the recording carries it (role
+  ``ee_goal``, e.g. ``/impedance_controller/equilibrium_pose``: what the controller was asked to
+  do, exactly); otherwise reconstructed from the recorded end-effector path in the base frame
+  (forward kinematics of the recorded joints), held from the first contact with a body part and smoothed over 1 s, so the
   replayed arm wants to go where the recorded arm went when nothing pushed it, without the
   recorded controller's own short deflections; an arm that held its pose (its EE moved less
   than 3 cm in the base frame before the contact) gets its initial pose as the goal, since what
@@ -228,7 +230,11 @@ def inputs_from_run_table(
             goal[i] = goal[i - 1]
     pre = ~near_any
     spread = float(np.max(np.ptp(ee_base[pre], axis=0))) if pre.sum() > 1 else 0.0
-    if spread < HOLD_POSE_M:
+    recorded_goal = _recorded_goal_base(frame, t, base_xy, yaw)
+    if recorded_goal is not None:
+        # the controller's own equilibrium was recorded: replay exactly what it was asked to do
+        goal = recorded_goal
+    elif spread < HOLD_POSE_M:
         # the arm held its pose in the base frame: what it shows is the impedance's lag under the
         # base's accelerations, not a commanded motion; the goal is the initial pose
         goal[:] = ee_base[0]
@@ -274,6 +280,21 @@ def inputs_from_run_table(
     )
 
 
+def _recorded_goal_base(frame: pd.DataFrame, t: FloatArray, base_xy: FloatArray, yaw: FloatArray) -> FloatArray | None:
+    """The recorded impedance equilibrium (role ``ee_goal``, world frame) in the base frame, or
+    None when the recording does not carry it."""
+    cols = ["ee_goal_x", "ee_goal_y", "ee_goal_z"]
+    if not all(c in frame for c in cols):
+        return None
+    raw = frame[cols].to_numpy(dtype=float)
+    if not np.isfinite(raw).any(axis=1).any():
+        return None
+    _, world = _interp(t, raw)
+    c, s = np.cos(yaw), np.sin(yaw)
+    rel = world - base_xy
+    return np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1], rel[:, 2]], axis=1)
+
+
 def sim_frame_to_run_frame(result: SimResult, start_ns: int = 0) -> pd.DataFrame:
     """A simulated frame in the column names of an ingested run table (base as base_x, ...)."""
     frame = result.frame.rename(columns={f"q_{n}": n for n in BASE_COORDINATES})
@@ -290,13 +311,20 @@ def replay(
     controllers: Sequence[Controller],
     *,
     law: LawParams | None = None,
+    ee_link: str = "ee_link",
+    ft_link: str = "arm_ft_link",
 ) -> list[Counterfactual]:
-    """Re-simulate a recorded run under each controller from the same human inputs."""
+    """Re-simulate a recorded run under each controller from the same human inputs.
+
+    ``ee_link`` is the tool point of the impedance, ``ft_link`` the link of the wrist force
+    sensor (the intent force is read from its wrench); both must be links of ``model``.
+    """
     law = law or LawParams()
-    inputs = inputs_from_run_table(rt, model, body_model, primitives)
+    inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link)
     out = []
     for controller in controllers:
-        sim = Simulator(model, primitives, SimConfig(controller=controller, law=law), region_table(body_model, law, model.total_mass_kg))
+        config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link)
+        sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
         result = sim.run(inputs)
         out.append(Counterfactual(controller, result, sim_frame_to_run_frame(result, int(rt.frame.index[0]))))
     return out

@@ -434,7 +434,8 @@ class Simulator:
         gain = np.asarray(imp.base_gain)
         lim = np.asarray(imp.base_limit)
         self._limits = self._effort.copy()
-        self._limits[base_idx] = lim
+        if base_idx.size:  # a fixed-base model has no base drive
+            self._limits[base_idx] = lim
 
         q = np.stack([np.asarray(inp.coords0, dtype=float) for inp in batch])
         v = np.stack([np.zeros(nv) if inp.velocities0 is None else np.asarray(inp.velocities0, dtype=float) for inp in batch])

@@ -61,6 +61,7 @@ RATES_HZ: dict[str, float] = {
     "/ridgeback_velocity_controller/odom": 50.0,
     "/imu/data": 100.0,
     "/cmd_vel": 50.0,
+    "/impedance_controller/equilibrium_pose": 100.0,
     "/tf": 50.0,
     "/dsec_controller/state": 100.0,
     "human": 30.0,
@@ -378,6 +379,11 @@ def plan_run(
         UsageError: the frame lacks a needed column, or is empty.
     """
     frame = result.frame
+    missing_base = [c for c in ("q_base_x", "q_base_y", "q_base_yaw", "v_base_x", "v_base_y", "v_base_yaw")
+                    if c not in frame.columns]  # fmt: skip
+    if len(missing_base) == 6:
+        # a fixed-base model: the base stands still at the odom origin (odometry and TF say so)
+        frame = frame.assign(**{c: 0.0 for c in missing_base})
     if len(frame) == 0:
         msg = "simulated frame is empty: nothing to record"
         raise UsageError(msg)
@@ -508,6 +514,22 @@ def plan_run(
         )
 
     topics.append(TopicPlan("/imu/data", "sensor_msgs/msg/Imu", imu_abs, b_imu))
+
+    # ---- /impedance_controller/equilibrium_pose (100 Hz), noise-free: the impedance's equilibrium
+    # x_d in the world (odom) frame, what the controller was asked to do (the counterfactual's goal).
+    if all(c in frame.columns for c in ("ee_goal_x", "ee_goal_y", "ee_goal_z")):
+        ts = sample_times_ns(last, RATES_HZ["/impedance_controller/equilibrium_pose"])
+        goal = np.stack([at(c, ts) for c in ("ee_goal_x", "ee_goal_y", "ee_goal_z")], axis=1)
+        goal_abs = ts + t0
+
+        def b_goal(f: _Factory, i: int) -> Any:
+            return f.types["geometry_msgs/msg/PoseStamped"](
+                header=f.header(int(goal_abs[i]), "odom", "/impedance_controller/equilibrium_pose"),
+                pose=f.Pose(position=f.Point(x=float(goal[i, 0]), y=float(goal[i, 1]), z=float(goal[i, 2])),
+                            orientation=f.quat_yaw(0.0)),
+            )
+
+        topics.append(TopicPlan("/impedance_controller/equilibrium_pose", "geometry_msgs/msg/PoseStamped", goal_abs, b_goal))
 
     # ---- /cmd_vel (50 Hz), noise-free.
     ts = sample_times_ns(last, RATES_HZ["/cmd_vel"])
