@@ -41,6 +41,7 @@ import pandas as pd
 from dsec_replay import __version__
 from dsec_replay.critical_points import HumanTrack
 from dsec_replay.errors import InputError, ModelError, OutputExistsError, UsageError
+from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
@@ -99,6 +100,9 @@ class Analysis:
     metrics: dict[str, Any]
     primitives: list[Primitive] = field(default_factory=list)
     rerun: bool = True
+    #: per pair of the recorded source, the momentum observer's normal contact force (N), where
+    #: the recording has every DOF's effort (dsec_replay/estimate.py); empty otherwise
+    estimated_force_n: dict[str, Any] = field(default_factory=dict)
 
 
 def _sha256(path: Path) -> str:
@@ -372,7 +376,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
 
 def _recorded_source(
     run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams
-) -> tuple[Recomputed, dict[str, Any]]:
+) -> tuple[Recomputed, dict[str, Any], Estimate]:
     """Physics of the recorded run, with the recorded controller's own state where it has one."""
     rt, model = run.run_table, run.model
     frame = rt.frame
@@ -381,13 +385,14 @@ def _recorded_source(
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
                     source="recorded", p_damp_w=p_damp or None)  # fmt: skip
+    estimate = estimate_contact_forces(model, frame, q, v, rec.pairs)
     info: dict[str, Any] = {"recorded": bool(state), "residual": {}}
     if state:
         info["residual"] = _residuals(rec.pairs, state)
         applied = {p: {RECORDED_STATE_FIELDS[k]: v_ for k, v_ in f.items() if k in RECORDED_STATE_FIELDS}
                    for p, f in state.items()}  # fmt: skip
         rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot)
-    return rec, info
+    return rec, info, estimate
 
 
 def _sim_state(cf_frame: pd.DataFrame, pairs: list[str]) -> dict[str, dict[str, np.ndarray]]:
@@ -432,7 +437,8 @@ def _sensitivity(
         off = delta * np.asarray(axis, dtype=float)
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
         rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded")
-        ev = recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt))
+        est = estimate_contact_forces(model, frame, q, v, rec.pairs)
+        ev = recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n)
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
         shifts[label] = _headline(m)
@@ -525,10 +531,10 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
         raise InputError(msg)
     t0 = int(frame.index[0])
     bec_col = bec_damping_column(law.bec_weighting)
-    rec, ctrl_info = _recorded_source(run, options, humans, law)
+    rec, ctrl_info, estimate = _recorded_source(run, options, humans, law)
     robot = _robot_table(rec, frame)
     dt_s = _period_s(frame)
-    ev = recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt))
+    ev = recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n)
     sources: dict[str, Any] = {
         "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
     }
@@ -537,7 +543,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     sources["recorded"].update({"completion_time_s": done, "completion_time_source": done_source})
     all_pairs = [rec.pairs]
     all_robot = [robot]
-    notes: list[str] = []
+    notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     if options.counterfactual and cf_reason is None:
         ee = end_effector_link(model)
@@ -606,16 +612,21 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
             "humans": {k: list(v_) for k, v_ in options.humans.items()},
         },
         "controller_state": ctrl_info,
+        "force_estimate": {"available": bool(estimate.force_n), "reason": estimate.reason,
+                           "method": "generalized-momentum observer, F = (J^T)+ r at the pair's robot point",
+                           "gain_per_s": estimate.gain_per_s},
         "run_info": rt.header.get("run_info"),
         "warnings": list(rt.header.get("warnings", [])),
         "notes": notes,
         "sources": sources,
         "sensitivity": sensitivity,
     }
-    if notes:
-        metrics["counterfactual_note"] = notes[0]
+    cf_notes = [n for n in notes if n.startswith("no counterfactual")]
+    if cf_notes:
+        metrics["counterfactual_note"] = cf_notes[0]
     return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
-                    pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun)  # fmt: skip
+                    pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun,
+                    estimate.force_n)  # fmt: skip
 
 
 def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Path:

@@ -9,6 +9,7 @@ global bound (1/2 M v_red^2 of the arm alone, far less than the mobile robot's) 
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.contact import LinearSpring
 from dsec_replay.sim.engine import Body, SimConfig, SimInputs, Simulator
+from dsec_replay.sim.evaluate import summarize
 from dsec_replay.sim.recorder import write_run
 from dsec_replay.sim.runner import region_table
 
@@ -55,7 +57,8 @@ def _reach(tmp_path: Path, controller: str = "dsec") -> tuple[Path, RobotModel]:
     result = sim.run(inputs)
     assert len(result.contacts), "the reach must end in a contact"
     path = write_run(result, tmp_path / f"reach_{controller}.mcap", "mcap",
-                     run_info={"scenario": "fixed_reach", "controller": controller, "model": model.name},
+                     run_info={"scenario": "fixed_reach", "controller": controller, "model": model.name,
+                               "summary": asdict(summarize(result))},
                      urdf_text=model.urdf_text, bodies=[("right_hand", "hand", 0.04)])  # fmt: skip
     return path, model
 
@@ -73,3 +76,57 @@ def test_a_fixed_base_arm_is_replayed_under_every_controller(tmp_path: Path) -> 
     assert peaks["dsec"] < load_body_model().region("hand").f_qs_n
     # the arm alone is the robot that moves: E_BEC follows its mass, not the mobile robot's
     assert a.metrics["config"]["law"]["robot_mass_kg"] == pytest.approx(model.total_mass_kg)
+
+
+@pytest.mark.slow
+def test_the_momentum_observer_estimates_the_contact_force_from_recorded_efforts(tmp_path: Path) -> None:
+    """A fixed-base arm records every DOF's effort: the observer's force at the contact point
+    follows the simulator's true contact force through the observer's own first-order lag (the
+    closed form r' = K (tau_ext - r)), and labels contacts no sensor sees as "estimated"."""
+    captured: dict[str, object] = {}
+    import dsec_replay.sim.recorder as recorder_module
+
+    def keep(result, *args, **kwargs):  # type: ignore[no-untyped-def]
+        captured["result"] = result
+        return recorder_module.write_run(result, *args, **kwargs)
+
+    module = globals()
+    module["write_run"] = keep
+    try:
+        path, _ = _reach(tmp_path)
+    finally:
+        module["write_run"] = recorder_module.write_run
+    result = captured["result"]
+    frame = result.frame  # type: ignore[attr-defined]
+    truth = sum(frame[c].to_numpy() for c in frame.columns if c.startswith("fc~") and c.endswith("~right_hand"))
+    from dsec_replay.estimate import OBSERVER_GAIN_PER_S
+
+    a_lag = np.exp(-OBSERVER_GAIN_PER_S * 1e-3)
+    lagged = np.zeros_like(truth)
+    for i in range(1, len(truth)):
+        lagged[i] = a_lag * lagged[i - 1] + (1.0 - a_lag) * truth[i - 1]
+    a = analyze_recording(path, AnalyzeOptions(base="fixed", counterfactual=False, rerun=False, sensitivity=False))
+    assert a.metrics["force_estimate"]["available"], a.metrics["force_estimate"]
+    w = a.metrics["sources"]["recorded"]["worst_contact"]
+    assert w["force_kind"] == "measured"
+    # 500 Hz joint states with the recorder's noise: within 25 % of the lagged truth's peak, and
+    # below the true peak of this 9 ms hand impact (a lag only flattens it)
+    assert w["estimated_peak_force_n"] == pytest.approx(float(lagged.max()), rel=0.25)
+    assert w["estimated_peak_force_n"] < float(truth.max())
+    # free motion: the residual's force stays near zero before the contact
+    est = a.estimated_force_n["ee_sphere~right_hand"]
+    rec = a.pairs[(a.pairs["source"] == "recorded") & (a.pairs["pair"] == "ee_sphere~right_hand")]
+    t = (rec["time_ns"].to_numpy() - a.metrics["input"]["start_ns"]) * 1e-9
+    assert float(np.median(est[t < w["start_s"] - 0.05])) < 1.0
+    # with the sensor on a link that does not see the tool, the same contact is "estimated"
+    blind = AnalyzeOptions(base="fixed", counterfactual=False, rerun=False, sensitivity=False,
+                           maps=("wrench.link=base_link",))  # fmt: skip
+    b = analyze_recording(path, blind)
+    wb = b.metrics["sources"]["recorded"]["worst_contact"]
+    assert wb["force_kind"] == "estimated" and wb["body_part"] == "right_hand"
+    from dsec_replay.report.audit import audit_analysis
+
+    doc = audit_analysis(b)
+    force = doc["events"][0]["force"]
+    assert force["kind"] in ("estimated", "predicted")  # the conservative of the two is judged
+    assert force["peak_n"] >= wb["estimated_peak_force_n"] - 1e-9

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.physics import impact
 from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.observer import detect_contact, free_motion_threshold
 
 #: A pair on a sensed link within this distance (m) of the body part may be in contact.
 SENSED_CONTACT_GAP_M = 0.02
@@ -61,6 +62,7 @@ class Evidence:
     force_n: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     kind: dict[str, str] = field(default_factory=dict)
     note: str = ""
+    estimated_n: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
 
 def _by_pair(pairs: pd.DataFrame) -> dict[str, pd.DataFrame]:
@@ -68,7 +70,10 @@ def _by_pair(pairs: pd.DataFrame) -> dict[str, pd.DataFrame]:
 
 
 def recorded_evidence(
-    pairs: pd.DataFrame, wrench_force_n: NDArray[np.float64] | None, sensed_links: set[str]
+    pairs: pd.DataFrame,
+    wrench_force_n: NDArray[np.float64] | None,
+    sensed_links: set[str],
+    estimated_n: Mapping[str, NDArray[np.float64]] | None = None,
 ) -> Evidence:
     """Contact windows of a recorded source (one source's pairs table, pair blocks on one grid).
 
@@ -76,6 +81,10 @@ def recorded_evidence(
         pairs: the recorded source's rows.
         wrench_force_n: (N,) measured force magnitude |F| (N) on the grid, or None.
         sensed_links: links whose contacts the force sensor measures.
+        estimated_n: per pair the momentum observer's normal force (N) on the grid, where the
+            recording has every DOF's effort (:mod:`dsec_replay.estimate`): pairs the sensor does
+            not see get ``estimated`` windows from it (on above max(5 N, the free-motion
+            threshold), off below half of it, the body part's closest such pair within 2 cm).
     """
     groups = _by_pair(pairs)
     touching: dict[str, NDArray[np.bool_]] = {}
@@ -99,6 +108,17 @@ def recorded_evidence(
         best = np.argmin(dist, axis=0)
         for k, p in enumerate(plist):
             closest[p] = best == k
+    estimated = dict(estimated_n or {})
+    est_closest: dict[str, NDArray[np.bool_]] = {}
+    est_parts: dict[str, list[str]] = {}
+    for p in estimated:
+        if p in groups and p not in sensed:
+            est_parts.setdefault(str(groups[p]["body_part"].iloc[0]), []).append(p)
+    for plist in est_parts.values():
+        dist = np.stack([groups[p]["distance_m"].to_numpy() for p in plist])
+        best = np.argmin(dist, axis=0)
+        for k, p in enumerate(plist):
+            est_closest[p] = best == k
     for p, g in groups.items():
         d = g["distance_m"].to_numpy()
         if p in sensed and level is not None and wrench_force_n is not None:
@@ -106,6 +126,15 @@ def recorded_evidence(
             touching[p] = closest[p] & (d <= SENSED_CONTACT_GAP_M) & (f >= level + FORCE_RISE_N)
             force[p] = f
             kind[p] = "measured"
+        elif p in est_closest:
+            f = estimated[p]
+            free = d > SENSOR_QUIET_DISTANCE_M
+            on = FORCE_RISE_N
+            if free.sum() >= 20:
+                on = max(on, float(free_motion_threshold(f, free)))
+            touching[p] = est_closest[p] & (d <= SENSED_CONTACT_GAP_M) & detect_contact(f, on, 0.5 * on)
+            force[p] = f
+            kind[p] = "estimated"
         else:
             touching[p] = d <= 0.0
             kind[p] = "predicted"
@@ -113,9 +142,11 @@ def recorded_evidence(
         f"sensed links ({', '.join(sorted(sensed_links)) or 'none'}): the body part's closest sensed pair, within "
         f"{SENSED_CONTACT_GAP_M * 1e3:.0f} mm, and measured |F| >= {FORCE_RISE_N:.0f} N above its level away from contacts"
         + (f" ({level:.1f} N)" if level is not None else " (no wrench: not used)")
+        + ("; pairs the sensor does not see: momentum-observer force (joint efforts) rising above max(5 N, its "
+           "free-motion threshold) within 20 mm" if est_closest else "")
         + "; other pairs: recomputed distance <= 0"
     )
-    return Evidence(touching, force, kind, note)
+    return Evidence(touching, force, kind, note, estimated)
 
 
 def simulated_evidence(pairs: pd.DataFrame, contact_force_n: Mapping[str, NDArray[np.float64]]) -> Evidence:
@@ -197,6 +228,8 @@ def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyMode
                     "peak_force_n": peak,
                     "impact_peak_force_n": first_peak,
                     "force_kind": kind,
+                    "estimated_peak_force_n": (float(np.max(evidence.estimated_n[p][a : b + 1]))
+                                               if p in evidence.estimated_n else None),
                     "limits": {
                         "f_qs_n": region.f_qs_n,
                         "f_t_n": f_t,

@@ -7,9 +7,11 @@ overall, with the evidence behind each number. Rules (see ``docs/audit.md``):
   *recorded* source's pairs table; touching spells separated by less than
   :data:`MERGE_GAP_S` are one event (bounces of one collision).
 * **force evidence**: the wrist wrench magnitude ``|F|`` (N) over the event when every link
-  touched is rigidly attached to the wrist sensor (``RobotModel.rigid_descendants``), otherwise
-  none; then a transient event falls back to the *predicted* impact force F_imp (N) of the
-  approach (at most :data:`APPROACH_WINDOW_S` before onset).
+  touched is rigidly attached to the wrist sensor (``RobotModel.rigid_descendants``) ("measured");
+  otherwise the momentum observer's force at the contact point where the recording has every
+  DOF's effort ("estimated", dsec_replay/estimate.py); otherwise a transient event falls back to
+  the *predicted* impact force F_imp (N) of the approach (at most :data:`APPROACH_WINDOW_S`
+  before onset).
 * **classification**: transient when the event lasted < :data:`TRANSIENT_MAX_S` (0.5 s), ended
   before the recording did and the part was not pinned between two robot links (opposing
   contact directions at the same time); quasi-static otherwise (conservative when unknown).
@@ -314,7 +316,16 @@ def _event(
         elif not all(lk in sensed for lk in links):
             notes.append(f"contact on {', '.join(lk for lk in links if lk not in sensed)}: "
                          "not measured by the wrist sensor")  # fmt: skip
-        if transient and f_imp is not None:
+        est = _estimated_peak(analysis, touch, start_ns, end_ns)
+        if est is not None and transient and f_imp is not None and f_imp > est:
+            # the observer's lag (5 ms) flattens a short impact: the closed-form impact peak is larger,
+            # and the conservative of the two is judged
+            force.update({"kind": "predicted", "peak_n": f_imp, "estimated_n": est,
+                          "source": "F_imp = v_rel sqrt(k mu) before onset (above the observer's estimate)"})
+        elif est is not None:
+            force.update({"kind": "estimated", "peak_n": est, "predicted_n": f_imp,
+                          "source": "momentum observer on the recorded joint efforts, F = (J^T)+ r at the contact point"})
+        elif transient and f_imp is not None:
             force.update({"kind": "predicted", "source": "F_imp = v_rel sqrt(k mu) before onset", "peak_n": f_imp})
         else:
             force.update({"kind": "none", "source": None, "peak_n": None})
@@ -328,7 +339,7 @@ def _event(
     if peak is not None and peak > force_limit_n:
         reasons.append(f"{force['kind']} {'transient' if transient else 'quasi-static'} peak force "
                        f"{peak:.1f} N > limit {force_limit_n:.1f} N")  # fmt: skip
-    if not measured and f_imp is not None and not transient and f_imp > region.transient_force_limit_n():
+    if force.get("kind") == "predicted" and f_imp is not None and not transient and f_imp > region.transient_force_limit_n():
         reasons.append(f"predicted impact force {f_imp:.1f} N > transient limit "
                        f"{region.transient_force_limit_n():.1f} N")  # fmt: skip
 
@@ -387,6 +398,26 @@ def _event(
     }
 
 
+def _estimated_peak(analysis: Analysis, touch: pd.DataFrame, start_ns: int, end_ns: int) -> float | None:
+    """The momentum observer's largest normal force (N) over the event on the pairs that touched,
+    where the analysis has an estimate (every DOF's effort recorded), else None."""
+    est = getattr(analysis, "estimated_force_n", None) or {}
+    pairs = [p for p in sorted(set(touch["pair"].astype(str))) if p in est]
+    if not pairs:
+        return None
+    rec = analysis.pairs[analysis.pairs["source"] == "recorded"]
+    peak = 0.0
+    for p in pairs:
+        t = rec.loc[rec["pair"] == p, "time_ns"].to_numpy()
+        f = np.asarray(est[p], dtype=float)
+        if len(f) != len(t):
+            continue
+        sel = (t >= start_ns) & (t <= end_ns)
+        if sel.any():
+            peak = max(peak, float(np.max(f[sel])))
+    return peak
+
+
 def _longest_run(mask: np.ndarray) -> int:
     """Length (samples) of the longest run of ``True`` in ``mask``."""
     best = cur = 0
@@ -412,8 +443,7 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     parts = sorted(set(pairs["body_part"].astype(str)))
     overrides = _region_overrides(options.body_region, body_model, parts)
     wrench = _wrench_magnitude_n(analysis.robot[analysis.robot["source"] == "recorded"])
-    model = analysis.model
-    sensed = model.rigid_descendants("arm_ft_link") if "arm_ft_link" in model.link_names else set()
+    sensed = set(analysis.metrics.get("model", {}).get("sensed_links", []))  # the run's sensor link and its rigid children
     times_ns = np.unique(pairs["time_ns"].to_numpy())
     t_s = (times_ns - times_ns[0]) * 1e-9 if len(times_ns) else np.zeros(0)
     events: list[dict[str, Any]] = []
