@@ -86,3 +86,20 @@ def test_two_recordings_of_the_same_topics_are_not_one_run(tmp_path: Path) -> No
     res = runner.invoke(app, ["analyze", str(_need()), str(other), "--out", str(tmp_path / "y"), "--no-counterfactual"])
     assert res.exit_code == 3, res.output
     assert "Traceback" not in res.output
+
+
+def test_report_takes_run_options_per_file_from_its_manifest(tmp_path: Path) -> None:
+    other = FIXTURE.with_name("ee_hand_bec_t000.bag")
+    if not other.exists():
+        pytest.skip("fixtures missing: run `make fixtures`")
+    prims = tmp_path / "prims.toml"
+    prims.write_text('[[primitive]]\nname = "tool"\nlink = "ee_link"\ntype = "sphere"\nradius_m = 0.06\n')
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(f"file,primitives,site\n{_need().name},{prims},lab\n{other.name},,lab\n")
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["report", str(_need()), str(other), "--out", str(out), "--no-counterfactual",
+                              "--manifest", str(manifest), "--group-by", "site,controller"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    runs = {p.name.split("-")[0]: json.loads((p / "metrics.json").read_text()) for p in (out / "runs").iterdir()}
+    assert runs["ee_hand_dsec_t000"]["model"]["primitives_source"] == "sidecar"
+    assert runs["ee_hand_bec_t000"]["model"]["primitives_source"] == "urdf"

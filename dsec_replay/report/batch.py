@@ -203,15 +203,48 @@ def options_config(options: AnalyzeOptions) -> dict[str, Any]:
     if options.urdf is not None:
         urdf_path = Path(options.urdf)
         urdf = {"path": str(urdf_path), "sha256": input_sha256(urdf_path) if urdf_path.is_file() else "missing"}
+    run = options.run_dict()
+    for key in ("primitives", "config"):  # files enter by their content too
+        if run[key] is not None and Path(run[key]).is_file():
+            run[key] = {"path": run[key], "sha256": input_sha256(Path(run[key]))}
     return {
-        "profile": options.profile,
+        **run,
         "urdf": urdf,
-        "base": options.base,
         "humans": {k: list(v) for k, v in sorted(options.humans.items())},
         "controllers": list(options.controllers),
         "counterfactual": options.counterfactual,
+        "sensitivity": options.sensitivity,
         "law": options.law.as_dict(),
     }
+
+
+#: Manifest columns that set a run option for that file (the rest are group keys).
+MANIFEST_RUN_OPTIONS = ("profile", "urdf", "base", "primitives", "time_base", "map", "msg_path", "config")
+
+
+def options_for_row(options: AnalyzeOptions, row: Mapping[str, str]) -> AnalyzeOptions:
+    """The run options of one recording: the command's, with the manifest row's run-option
+    columns (``profile``, ``urdf``, ``base``, ``primitives``, ``time_base``, ``map`` and ``msg_path``
+    as ``;``-separated lists, ``config`` a TOML file) where they are not empty."""
+    from dataclasses import replace
+
+    from dsec_replay.options import load_config
+
+    changes: dict[str, Any] = {}
+    for key in ("profile", "base", "time_base"):
+        if row.get(key):
+            changes[key] = row[key].strip()
+    for key in ("urdf", "primitives"):
+        if row.get(key):
+            changes[key] = Path(row[key].strip())
+    if row.get("map"):
+        changes["maps"] = tuple(options.maps) + tuple(m.strip() for m in row["map"].split(";") if m.strip())
+    if row.get("msg_path"):
+        changes["msg_paths"] = tuple(options.msg_paths) + tuple(Path(m.strip()) for m in row["msg_path"].split(";") if m.strip())
+    out = replace(options, **changes) if changes else options
+    if row.get("config"):
+        out = load_config(Path(row["config"].strip()), out)
+    return out
 
 
 _CODE_SUFFIXES = (".py", ".toml", ".yaml", ".yml", ".json", ".urdf", ".csv")
@@ -352,12 +385,14 @@ def run_batch(
     *,
     jobs: int = 1,
     progress: ProgressFn | None = None,
+    options_for: Callable[[Path], AnalyzeOptions] | None = None,
 ) -> list[RunResult]:
     """Analyze every recording (or reuse its cached metrics) and return the results in order.
 
     Args:
         recordings: recordings from :func:`discover`.
-        options: the analysis options (the same for every run).
+        options: the analysis options (the same for every run unless ``options_for`` gives a
+            recording its own, e.g. from the manifest's run-option columns).
         out: the report folder; per-run caches go to ``out/runs/<name>-<sha8>/``
             (``metrics.json`` and ``cache_key.json``).
         jobs: worker processes (1: in this process).
@@ -370,9 +405,10 @@ def run_batch(
     if jobs < 1:
         msg = f"--jobs must be >= 1, got {jobs}"
         raise UsageError(msg)
-    config = options_config(options)
+    per_run = [options if options_for is None else options_for(p) for p in recordings]
+    configs = [options_config(o) for o in per_run]
     planned: list[_Job] = []
-    for path in recordings:
+    for path, config in zip(recordings, configs, strict=True):
         sha = input_sha256(path)
         name = run_name(path, sha)
         planned.append(_Job(path, sha, name, cache_key(sha, config), out / "runs" / name))
@@ -392,7 +428,7 @@ def run_batch(
     def finish(i: int, metrics: dict[str, Any]) -> None:
         nonlocal done
         job = planned[i]
-        _store(job, metrics, config)
+        _store(job, metrics, configs[i])
         results[i] = RunResult(job.path, job.name, job.sha256, False, metrics)
         done += 1
         if progress is not None:
@@ -400,10 +436,10 @@ def run_batch(
 
     if jobs == 1 or len(todo) <= 1:
         for i in todo:
-            finish(i, _analyze_one(str(planned[i].path), options))
+            finish(i, _analyze_one(str(planned[i].path), per_run[i]))
     else:
         with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
-            futures = {pool.submit(_analyze_one, str(planned[i].path), options): i for i in todo}
+            futures = {pool.submit(_analyze_one, str(planned[i].path), per_run[i]): i for i in todo}
             for fut in as_completed(futures):
                 finish(futures[fut], fut.result())
     return [results[i] for i in range(len(planned))]
@@ -1058,7 +1094,8 @@ def build_report(
     recordings = discover(paths)
     if on_discovered is not None:
         on_discovered(len(recordings))
-    results = run_batch(recordings, options, out, jobs=jobs, progress=progress)
+    results = run_batch(recordings, options, out, jobs=jobs, progress=progress,
+                        options_for=lambda p: options_for_row(options, _manifest_row(rows, p)))  # fmt: skip
     report = aggregate(results, group_by, tags=tags, manifest=rows, config=options_config(options))
     write_tables(report, out, force=force)
     return report
