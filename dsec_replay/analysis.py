@@ -548,8 +548,11 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     if options.counterfactual and cf_reason is None:
         ee = end_effector_link(model)
         ft = sensor_link(model, rt) or ee
+        from dsec_replay.sim.engine import ImpedanceParams
+
+        impedance = ImpedanceParams(**options.impedance)
         for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                         ee_link=ee, ft_link=ft):  # fmt: skip
+                         ee_link=ee, ft_link=ft, impedance=impedance):  # fmt: skip
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
             cq, cv = _coordinates(cf_frame, model)

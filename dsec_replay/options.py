@@ -37,6 +37,8 @@ class AnalyzeOptions:
         msg_paths: folders with extra .msg/.idl message definitions.
         time_base: ``header`` (stamps, log time where a topic has none) or ``log``.
         armature: reflected rotor inertia per joint (kg m^2) replacing the model's.
+        impedance: fields of ``dsec_replay.sim.engine.ImpedanceParams`` replacing the replayed
+            controller's defaults (``[impedance]`` in a config file).
         config: the ``--config`` file these options were read from (provenance only).
         controllers, counterfactual, rerun, sensitivity: what to compute.
         law: the damping-law parameters.
@@ -56,6 +58,7 @@ class AnalyzeOptions:
     msg_paths: tuple[Path, ...] = ()
     time_base: str = "header"
     armature: dict[str, float] = field(default_factory=dict)
+    impedance: dict[str, Any] = field(default_factory=dict)
     config: Path | None = None
 
     def __post_init__(self) -> None:
@@ -84,7 +87,7 @@ class AnalyzeOptions:
             "profile": self.profile, "maps": list(self.maps), "urdf": None if self.urdf is None else str(self.urdf),
             "base": self.base, "primitives": None if self.primitives is None else str(self.primitives),
             "humans": {k: list(v) for k, v in self.humans.items()}, "msg_paths": [str(p) for p in self.msg_paths],
-            "time_base": self.time_base, "armature_kgm2": dict(self.armature),
+            "time_base": self.time_base, "armature_kgm2": dict(self.armature), "impedance": dict(self.impedance),
             "config": None if self.config is None else str(self.config),
         }  # fmt: skip
 
@@ -94,7 +97,7 @@ RunOptions = AnalyzeOptions
 
 _TOP_KEYS = {
     "profile", "base", "controllers", "counterfactual", "rerun", "sensitivity", "humans", "law", "map", "urdf",
-    "primitives", "msg_path", "time_base", "armature",
+    "primitives", "msg_path", "time_base", "armature", "impedance",
 }  # fmt: skip
 
 
@@ -157,7 +160,28 @@ def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
     armature = dict(base.armature)
     for joint, value in _typed(path, "[armature]", data.get("armature", {}), dict, "a table").items():
         armature[joint] = float(_typed(path, f"[armature] {joint}", value, (int, float), "a number (kg m^2)"))
-    changes: dict[str, Any] = {"humans": humans, "law": law, "armature": armature, "config": Path(path)}
+    from dsec_replay.sim.engine import ImpedanceParams
+
+    imp = dict(base.impedance)
+    allowed_imp = {f.name: f for f in fields(ImpedanceParams)}
+    for key, value in _typed(path, "[impedance]", data.get("impedance", {}), dict, "a table").items():
+        if key not in allowed_imp:
+            msg = f"config {path}: unknown [impedance] key {key!r}; allowed: {sorted(allowed_imp)}"
+            raise UsageError(msg)
+        if key in ("base_gain", "base_limit"):
+            vals = _typed(path, f"[impedance] {key}", value, list, "a list of three numbers")
+            if len(vals) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in vals):
+                msg = f"config {path}: [impedance] {key} must be three numbers > 0, got {vals!r}"
+                raise UsageError(msg)
+            imp[key] = tuple(float(v) for v in vals)
+        else:
+            v = _typed(path, f"[impedance] {key}", value, (int, float), "a number >= 0")
+            if not (math.isfinite(v) and v >= 0):
+                msg = f"config {path}: [impedance] {key} must be a finite number >= 0, got {v!r}"
+                raise UsageError(msg)
+            imp[key] = float(v)
+    changes: dict[str, Any] = {"humans": humans, "law": law, "armature": armature, "impedance": imp,
+                               "config": Path(path)}  # fmt: skip
     for key, kind, what in (("profile", str, "a string"), ("base", str, "planar or fixed"),
                             ("time_base", str, "header or log"), ("counterfactual", bool, "true or false"),
                             ("rerun", bool, "true or false"), ("sensitivity", bool, "true or false")):  # fmt: skip

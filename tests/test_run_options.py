@@ -103,3 +103,22 @@ def test_report_takes_run_options_per_file_from_its_manifest(tmp_path: Path) -> 
     runs = {p.name.split("-")[0]: json.loads((p / "metrics.json").read_text()) for p in (out / "runs").iterdir()}
     assert runs["ee_hand_dsec_t000"]["model"]["primitives_source"] == "sidecar"
     assert runs["ee_hand_bec_t000"]["model"]["primitives_source"] == "urdf"
+
+
+def test_impedance_of_the_replay_comes_from_the_config(tmp_path: Path) -> None:
+    from dsec_replay.analysis import AnalyzeOptions, analyze_recording
+    from dsec_replay.options import load_config
+
+    cfg = tmp_path / "imp.toml"
+    cfg.write_text("[impedance]\nk_trans_npm = 1200.0\nd_trans_nspm = 240.0\n")
+    base = AnalyzeOptions(controllers=("fi",), rerun=False, sensitivity=False)
+    stiff = load_config(cfg, base)
+    assert stiff.impedance == {"k_trans_npm": 1200.0, "d_trans_nspm": 240.0}
+    a = analyze_recording(_need(), base)
+    b = analyze_recording(_need(), stiff)
+    assert b.metrics["config"]["impedance"] == stiff.impedance
+    assert a.metrics["sources"]["fi"]["peak_impact_force_n"] != b.metrics["sources"]["fi"]["peak_impact_force_n"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[impedance]\nstiffness = 3\n")
+    res = runner.invoke(app, ["analyze", str(_need()), "--out", str(tmp_path / "z"), "--config", str(bad)])
+    assert res.exit_code == 2 and "impedance" in res.output

@@ -254,6 +254,16 @@ def report_markdown(analysis: Analysis, names: Sequence[str]) -> str:
         for r in s.get("braking", []):
             lines.append(f"| {source} | {r['pair']} | {r['braking_time_s']:.3f} | {r['dissipated_energy_j']:.3f} | "
                          f"{r['min_distance_m']:.3f} | {_fmt(r['touched'])} |")  # fmt: skip
+    geometry = m["model"].get("geometry") or []
+    lines += ["", f"## Collision geometry ({m['model'].get('primitives_source', 'n/a')})", "",
+              "| link | geometry |", "|---|---|"]  # fmt: skip
+    if geometry:
+        lines += [f"| {g['link']} | {g['description']} |" for g in geometry]
+    else:
+        by_link: dict[str, list[str]] = {}
+        for p in m["model"].get("primitives", []):
+            by_link.setdefault(p["link"], []).append(f"{p['name']} ({p['shape']})")
+        lines += [f"| {lk} | {', '.join(v)} |" for lk, v in by_link.items()]
     lines += ["", "## Human model", "", "| part | region | radius (m) | radius from | track |", "|---|---|---|---|---|"]
     for h in m.get("human_model", []):
         lines.append(f"| {h['part']} | {h['region']} | {h['radius_m']:.3f} | {h['radius_source']} | {h['track']} |")

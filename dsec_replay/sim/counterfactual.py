@@ -52,6 +52,7 @@ from dsec_replay.sim.contact import LinearSpring
 from dsec_replay.sim.engine import (
     Body,
     Controller,
+    ImpedanceParams,
     SimConfig,
     SimInputs,
     SimResult,
@@ -313,6 +314,7 @@ def replay(
     law: LawParams | None = None,
     ee_link: str = "ee_link",
     ft_link: str = "arm_ft_link",
+    impedance: ImpedanceParams | None = None,
 ) -> list[Counterfactual]:
     """Re-simulate a recorded run under each controller from the same human inputs.
 
@@ -323,7 +325,8 @@ def replay(
     inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link)
     out = []
     for controller in controllers:
-        config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link)
+        config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link,
+                           impedance=impedance or ImpedanceParams())
         sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
         result = sim.run(inputs)
         out.append(Counterfactual(controller, result, sim_frame_to_run_frame(result, int(rt.frame.index[0]))))
