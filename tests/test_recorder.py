@@ -46,6 +46,7 @@ RATES = {
     "/ridgeback_velocity_controller/odom": 50,
     "/imu/data": 100,
     "/cmd_vel": 50,
+    "/impedance_controller/equilibrium_pose": 100,
     "/tf": 50,
     "/dsec_controller/state": 100,
 }
