@@ -54,9 +54,7 @@ def test_replaying_a_fixture_under_its_own_controller_reproduces_it(scenario: st
     model = RobotModel.default()
     (cf,) = replay(rt, model, default_primitives(), load_body_model(), [controller])  # type: ignore[list-item]
     peak = summarize(cf.result).peak_impact_force_n
-    # BEC's one global damping amplifies the replay's small input differences (measured 6.5 % on
-    # ee_hand-bec with the derived E_BEC); the directional and undamped runs stay within 5 %
-    assert peak == pytest.approx(recorded_peak, rel=0.08 if controller == "bec" else 0.05), (peak, recorded_peak)
+    assert peak == pytest.approx(recorded_peak, rel=0.05), (peak, recorded_peak)
     # end-effector path: replayed vs recorded (forward kinematics of the recorded joints), 1 cm RMS
     rec_ee = _recorded_ee(rt, model)
     t_rec = (rt.frame.index.to_numpy() - rt.frame.index[0]) * 1e-9

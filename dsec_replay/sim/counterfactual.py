@@ -17,7 +17,8 @@ re-simulates the run under another law from the same initial state:
 * human intent force: the recorded wrist wrench (world frame) while no non-guiding body part is
   near the sensed links (the wrench is then the operator's own force), held otherwise;
 * body parts: their recorded tracks (gaps bridged linearly, ends held, smoothed over 0.2 s
-  against tracking noise, held from their first recorded contact on: after it the track shows
+  against tracking noise by a causal line fit over 0.2 s (no future leaks into the approach),
+  held from their first recorded contact on: after it the track shows
   the robot pushing the part, not where the person meant to be), each a point mass of its
   ISO/TS 15066 region that follows its track exactly until the robot first touches it and from
   then on moves under a region default spring-damper coupling to where it was; a part that
@@ -60,6 +61,7 @@ from dsec_replay.sim.engine import (
     Simulator,
 )
 from dsec_replay.sim.runner import region_table
+from dsec_replay.tracks import causal_linear_fit
 
 FloatArray = NDArray[np.float64]
 
@@ -181,13 +183,14 @@ def inputs_from_run_table(
     parts = rt.human_parts()
     bodies: list[Body] = []
     near_any = np.zeros(len(t), dtype=bool)
-    window = max(1, round(SMOOTHING_S / max(float(np.median(np.diff(t))), 1e-6)))
     for name, part in parts.items():
         raw = part.point_m
         if not np.isfinite(raw).any():
             continue
         _, raw_track = _interp(t, raw)
-        track = _smooth(raw_track, window)
+        # a causal line fit, not a centred average: a centred window leaks the post-contact push
+        # into the approach and the replayed part would retreat before the impact (dsec_replay/tracks.py)
+        track = causal_linear_fit(raw_track, t, SMOOTHING_S)
         region = body_model.region(part.region)
         radius = part.radius_m
         dist_ee = np.linalg.norm(track - ee, axis=1)
