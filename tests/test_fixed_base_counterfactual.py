@@ -72,10 +72,21 @@ def test_a_fixed_base_arm_is_replayed_under_every_controller(tmp_path: Path) -> 
     assert {"fi", "bec", "dsec"} <= set(s), a.metrics["notes"]
     # the impact (first bounce) is what the laws shape; the push that follows is the impedance's
     peaks = {c: s[c]["worst_contact"]["impact_peak_force_n"] for c in ("fi", "bec", "dsec")}
-    assert peaks["fi"] > peaks["bec"] > peaks["dsec"] > 0.0, peaks
+    # derived defaults: fixed impedance hits hardest, DSEC-Aware keeps the impact within the hand's
+    # F_QS (its criterion), BEC's bound of the arm's own energy (1/2 M v_red^2, 0.58 J) is tighter
+    assert peaks["fi"] > peaks["dsec"] > 0.0 and peaks["fi"] > peaks["bec"] > 0.0, peaks
     assert peaks["dsec"] < load_body_model().region("hand").f_qs_n
+    # the DSEC replay of a DSEC recording reproduces its impact (the simulator's own summary)
+    assert s["dsec"]["worst_contact"]["impact_speed_mps"] == pytest.approx(
+        a.metrics["run_info"]["summary"]["impact_speed_mps"], rel=0.1)
     # the arm alone is the robot that moves: E_BEC follows its mass, not the mobile robot's
     assert a.metrics["config"]["law"]["robot_mass_kg"] == pytest.approx(model.total_mass_kg)
+    # with the contact force fraction that reproduces the paper's 58 % (docs/simulation.md), the
+    # paper's ordering FI > BEC > DSEC appears on this arm too
+    paper = AnalyzeOptions(base="fixed", rerun=False, sensitivity=False, law=LawParams(contact_force_fraction=0.1))
+    b = analyze_recording(path, paper).metrics["sources"]
+    pk = {c: b[c]["worst_contact"]["impact_peak_force_n"] for c in ("fi", "bec", "dsec")}
+    assert pk["fi"] > pk["bec"] > pk["dsec"] > 0.0, pk
 
 
 @pytest.mark.slow
