@@ -583,15 +583,11 @@ def display_rows(result: SweepResult) -> tuple[list[str], list[list[str]]]:
 
 
 def markdown_table(result: SweepResult) -> str:
-    """The rows as a Markdown table (``DataFrame.to_markdown`` when tabulate is installed)."""
+    """The rows as a pipe table (the same bytes wherever it runs: no optional formatter)."""
     header, cells = display_rows(result)
-    try:
-        import tabulate  # noqa: F401
-    except ImportError:
-        lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-        lines += ["| " + " | ".join(c) + " |" for c in cells]
-        return "\n".join(lines)
-    return str(pd.DataFrame(cells, columns=header).to_markdown(index=False))
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(c) + " |" for c in cells]
+    return "\n".join(lines)
 
 
 def _report_md(result: SweepResult) -> str:
