@@ -60,8 +60,17 @@ from dsec_replay.sim.counterfactual import replay
 from dsec_replay.sim.evaluate import summarize
 from dsec_replay.tracks import causal_linear_fit
 
-__all__ = ["Analysis", "AnalyzeOptions", "LoadedRun", "RunOptions", "analyze_recording", "load_config", "load_run",
-           "write_analysis"]  # fmt: skip
+__all__ = [
+    "Analysis",
+    "AnalyzeOptions",
+    "LoadedRun",
+    "RunOptions",
+    "analyze_recording",
+    "input_sha256",
+    "load_config",
+    "load_run",
+    "write_analysis",
+]  # fmt: skip
 
 SCHEMA_VERSION = 2
 #: A body part this close to the robot (m) is "near" for the controllable-force mask.
@@ -105,12 +114,14 @@ class Analysis:
     estimated_force_n: dict[str, Any] = field(default_factory=dict)
 
 
-def _sha256(path: Path) -> str:
+def input_sha256(path: Path) -> str:
+    """SHA-256 (hex) of a recording: the file's bytes, or a folder's files in sorted path order
+    (metrics.json ``input.sha256``; the report cache and the sweep use the same digest)."""
     digest = hashlib.sha256()
-    paths = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for p in paths:
-        with p.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        with f.open("rb") as fh:
+            while block := fh.read(1 << 20):
                 digest.update(block)
     return digest.hexdigest()
 
@@ -587,9 +598,9 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
         "schema_version": SCHEMA_VERSION,
         "input": {
             "path": str(paths[0]) if len(paths) == 1 else " + ".join(str(p) for p in paths),
-            "sha256": _sha256(paths[0]) if len(paths) == 1 else hashlib.sha256(
-                "".join(_sha256(p) for p in paths).encode()).hexdigest(),
-            "files": [{"path": str(p), "sha256": _sha256(p)} for p in paths],
+            "sha256": input_sha256(paths[0]) if len(paths) == 1 else hashlib.sha256(
+                "".join(input_sha256(p) for p in paths).encode()).hexdigest(),
+            "files": [{"path": str(p), "sha256": input_sha256(p)} for p in paths],
             "format": recording.format,
             "duration_s": float((frame.index[-1] - frame.index[0]) * 1e-9),
             "start_ns": t0,

@@ -22,7 +22,6 @@ Outputs (:func:`write_sweep`, atomic through :func:`staged_output`): ``sweep.csv
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import math
@@ -42,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from dsec_replay import __version__
-from dsec_replay.analysis import AnalyzeOptions, LoadedRun, load_run
+from dsec_replay.analysis import AnalyzeOptions, LoadedRun, input_sha256, load_run
 from dsec_replay.errors import OutputExistsError, PhysicsError, UsageError
 from dsec_replay.physics.params import LawParams
 
@@ -332,16 +331,6 @@ class SweepResult:
         }
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    paths = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for p in paths:
-        with p.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
-
-
 def control_period_s(frame: pd.DataFrame) -> float:
     """Median spacing (s) of a simulated frame's int64 ns index."""
     idx = frame.index.to_numpy()
@@ -501,7 +490,7 @@ def run_sweep(
         region = run.body_model.region(region_id)
         limits[region_id] = {"f_t_n": float(region.transient_force_limit_n()), "f_qs_n": float(region.f_qs_n)}
     return SweepResult(
-        path=Path(path), sha256=_sha256(Path(path)), version=__version__, base_law=options.law, grid=typed,
+        path=Path(path), sha256=input_sha256(Path(path)), version=__version__, base_law=options.law, grid=typed,
         controllers=controllers, rows=rows, limits=limits, wall_s=time.perf_counter() - t_start,
     )  # fmt: skip
 

@@ -43,7 +43,7 @@ from typing import Any
 
 from dsec_replay import __version__
 from dsec_replay.analysis import SCHEMA_VERSION as METRICS_SCHEMA_VERSION
-from dsec_replay.analysis import AnalyzeOptions, analyze_recording
+from dsec_replay.analysis import AnalyzeOptions, analyze_recording, input_sha256
 from dsec_replay.errors import DsecReplayError, InputError, OutputExistsError, UsageError
 from dsec_replay.io.readers import sniff
 
@@ -178,20 +178,6 @@ def discover(paths: Sequence[str | Path]) -> list[Path]:
 
 
 # --------------------------------------------------------------------------- caching
-
-
-def input_sha256(path: Path) -> str:
-    """SHA-256 (hex) of a recording: the file's bytes, or a folder's files in sorted path order.
-
-    Same digest as ``metrics.json``'s ``input.sha256``.
-    """
-    digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        with f.open("rb") as fh:
-            while block := fh.read(1 << 20):
-                digest.update(block)
-    return digest.hexdigest()
 
 
 def options_config(options: AnalyzeOptions) -> dict[str, Any]:
