@@ -1,0 +1,1 @@
+"""Many runs: discovery, manifest and tags, cache, executors and aggregation (no drawing)."""
