@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shlex
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
@@ -10,9 +12,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from dsec_replay.analysis import AnalyzeOptions, analyze_recording, write_analysis
+from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.errors import UsageError
+from dsec_replay.progress import StepClock
+from dsec_replay.run_folder import write_run
 from dsec_replay_cli.options import run_options
+
+
+def _command() -> str:
+    """The command line as typed (recorded in audit.json)."""
+    return shlex.join(["dsec-replay", *sys.argv[1:]]) if sys.argv else "dsec-replay analyze"
 
 
 def _default_out(path: Path) -> Path:
@@ -44,10 +53,10 @@ def analyze(
     target = out if out is not None else _default_out(path)
     if target.exists() and not force:
         raise UsageError(f"{target} exists; use --force to replace it")
-    console = Console(stderr=True)
-    with console.status(f"analyzing {', '.join(p.name for p in paths)} ..."):
-        analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options)
-        write_analysis(analysis, target, force=force)
+    clock = StepClock(lambda line: typer.echo(line, err=True), prefix="dsec-replay analyze: ")
+    clock.note(f"analyzing {', '.join(p.name for p in paths)} -> {target}")
+    analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options, clock=clock)
+    head = write_run(analysis, target, force=force, command=_command(), clock=clock)
     table = Table(title=f"dsec-replay analyze {path.name} -> {target} (worst contact per source)")
     for col in ("source", "worst contact", "start (s)", "impact speed (m/s)", "predicted F_imp at impact (N)",
                 "peak force (N)", "max E_j/Ē_j before contact"):  # fmt: skip
@@ -64,6 +73,9 @@ def analyze(
                       fmt(worst.get("impact_speed_mps"), ".3f"), fmt(worst.get("predicted_impact_force_n")),
                       peak_cell, fmt(s.get("max_energy_ratio_before_contact"), ".2f"))  # fmt: skip
     Console(width=max(Console().width, 140)).print(table)
+    typer.echo(f"verdict: {head['sentence']}")
+    typer.echo(f"report: {target / 'report.html'} (audit: {target / 'audit.md'})")
+    typer.echo(clock.budget(), err=True)
     for note in analysis.metrics.get("notes", []):
         typer.echo(f"dsec-replay: note: {note}", err=True)
     for warning in analysis.metrics.get("warnings", []):

@@ -13,8 +13,9 @@ from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
+from dsec_replay.audit import FAIL, AuditOptions, audit_analysis, canonical
 from dsec_replay.errors import OutputExistsError, ViolationError
-from dsec_replay.report.audit import FAIL, AuditOptions, audit_analysis, canonical, write_audit
+from dsec_replay.run_folder import write_audit
 from dsec_replay_cli.options import run_options
 
 

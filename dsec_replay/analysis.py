@@ -1,7 +1,7 @@
 """``analyze``: one recording -> run table -> physics per source -> counterfactuals -> metrics.
 
 The pipeline of the architecture, in one place (orchestration; metrics compute in
-:mod:`dsec_replay.metrics`, drawing is in :mod:`dsec_replay.report.run_report`):
+:mod:`dsec_replay.metrics`, files are written by :mod:`dsec_replay.run_folder`, drawing is in :mod:`dsec_replay.render`; nothing here draws):
 
 1. ingest: :func:`dsec_replay.io.readers.open_recording` and the aligned run table;
 2. model: the recording's ``/robot_description`` (``--urdf`` overrides, the packaged default is
@@ -25,11 +25,7 @@ The pipeline of the architecture, in one place (orchestration; metrics compute i
 from __future__ import annotations
 
 import hashlib
-import json
 import math
-import os
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -40,7 +36,7 @@ import pandas as pd
 
 from dsec_replay import __version__
 from dsec_replay.critical_points import HumanTrack
-from dsec_replay.errors import InputError, ModelError, OutputExistsError, UsageError
+from dsec_replay.errors import InputError, ModelError, UsageError
 from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
@@ -53,6 +49,7 @@ from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
+from dsec_replay.progress import StepClock
 from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
 from dsec_replay.report.interaction import controllable_force_n
 from dsec_replay.report.smoothness import ee_kinematics, ldlj, sparc
@@ -69,7 +66,6 @@ __all__ = [
     "input_sha256",
     "load_config",
     "load_run",
-    "write_analysis",
 ]  # fmt: skip
 
 SCHEMA_VERSION = 2
@@ -528,9 +524,14 @@ def _primitive_info(prim: Primitive) -> dict[str, Any]:
     return info
 
 
-def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> Analysis:
-    """Run the whole pipeline on one recording, or several files of one run (no files written)."""
+def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, clock: StepClock | None = None) -> Analysis:
+    """Run the whole pipeline on one recording, or several files of one run (no files written).
+
+    ``clock`` (optional) times the steps and reports each as it ends (progress lines).
+    """
+    clock = clock or StepClock()
     run = load_run(path, options)
+    clock.step("load", f"{len(run.run_table.frame)} samples")
     paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
     primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
@@ -554,6 +555,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     sources["recorded"].update({"completion_time_s": done, "completion_time_source": done_source})
     all_pairs = [rec.pairs]
     all_robot = [robot]
+    clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     if options.counterfactual and cf_reason is None:
@@ -590,9 +592,12 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
             sources[cf.controller] = m
             all_pairs.append(pairs_cf)
             all_robot.append(cf_robot)
+            clock.step(f"replay {cf.controller}", f"simulated to {m['simulated_until_s']:.2f} s")
     elif options.counterfactual:
         notes.append(f"no counterfactual replays: {cf_reason}")
     sensitivity = _sensitivity(run, options, humans, law, sources["recorded"]) if options.sensitivity else None
+    if sensitivity is not None:
+        clock.step("sensitivity")
     regions = sorted({h.part.region for h in humans.values()})
     metrics = {
         "schema_version": SCHEMA_VERSION,
@@ -641,48 +646,6 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
                     pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun,
                     estimate.force_n)  # fmt: skip
-
-
-def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Path:
-    """Write the analysis files into ``out`` atomically (a temporary folder renamed into place)."""
-    from dsec_replay.report.html import render_html
-    from dsec_replay.report.run_report import figures, report_markdown
-    from dsec_replay.report.timeline import write_timeline
-
-    if out.exists() and not force:
-        msg = f"{out} exists; use --force to replace it"
-        raise OutputExistsError(msg)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    stage.chmod(0o755)  # mkdtemp makes it private; a report folder is an ordinary folder
-    try:
-        (stage / "figures").mkdir()
-        analysis.pairs.to_parquet(stage / "pairs.parquet", index=False)
-        analysis.robot.to_parquet(stage / "robot.parquet", index=False)
-        text = json.dumps(sanitize(analysis.metrics), indent=2, allow_nan=False) + "\n"
-        (stage / "metrics.json").write_text(text)
-        names = figures(analysis, stage / "figures")
-        (stage / "report.md").write_text(report_markdown(analysis, names))
-        pngs = {name: (stage / "figures" / name).read_bytes() for name in names}
-        topics = sorted(analysis.run_table.header.get("time_bases", {}))
-        title = f"dsec-replay analysis of {Path(str(analysis.metrics['input']['path'])).name}"
-        (stage / "report.html").write_text(render_html(title, analysis.metrics, pngs, topics), encoding="utf-8")
-        if analysis.rerun:
-            write_timeline(analysis, stage / "timeline.rrd", analysis.primitives)
-            (stage / "timeline.rrd").chmod(0o644)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(out, old)
-            os.replace(stage, out)
-            shutil.rmtree(old)
-        else:
-            os.replace(stage, out)
-    finally:
-        if stage.exists():
-            shutil.rmtree(stage, ignore_errors=True)
-    return out
 
 
 def sanitize(obj: Any) -> Any:

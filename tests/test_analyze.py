@@ -52,6 +52,24 @@ def test_writes_every_file(analysis_dir: Path) -> None:
             "contact_force_n"} <= set(robot.columns)  # fmt: skip
 
 
+def test_verdict_first_from_the_audit(analysis_dir: Path) -> None:
+    """report.html/md open with the audit's verdict (audit.json written beside, linked) and the
+    headline in metrics.json names the audit's worst event and each source's peak on that part."""
+    m = json.loads((analysis_dir / "metrics.json").read_text())
+    audit = json.loads((analysis_dir / "audit.json").read_text())
+    assert m["verdict"]["verdict"] == audit["overall"]["verdict"]
+    worst = m["verdict"]["worst"]
+    event = next(e for e in audit["events"] if e["id"] == worst["event_id"])
+    assert worst["peak_force_n"] == event["force"]["peak_n"] and worst["body_part"] == event["body_part"]
+    html = (analysis_dir / "report.html").read_text()
+    md = (analysis_dir / "report.md").read_text()
+    assert html.index(f'class="badge {audit["overall"]["verdict"]}"') < html.index("<h2>Sources</h2>") < html.index("<h2>Evidence</h2>")
+    assert md.splitlines()[4] == f"## Verdict: **{audit['overall']['verdict']}**"
+    assert 'href="audit.md"' in html and "(audit.md)" in md
+    dsec_peak = max(c["peak_force_n"] for c in m["sources"]["dsec"]["contacts"] if c["body_part"] == worst["body_part"])
+    assert f"DSEC-Aware {dsec_peak:.1f} N" in m["verdict"]["sentence"]
+
+
 def test_pairs_rows_satisfy_the_paper_formulas(analysis_dir: Path) -> None:
     pairs = pd.read_parquet(analysis_dir / "pairs.parquet")
     bounds = json.loads((analysis_dir / "metrics.json").read_text())["config"]["bounds"]

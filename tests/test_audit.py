@@ -14,7 +14,8 @@ import typer
 from typer.testing import CliRunner
 
 from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
-from dsec_replay.report.audit import AuditOptions, audit_analysis, canonical, dumps, write_audit
+from dsec_replay.audit import AuditOptions, audit_analysis, canonical, dumps
+from dsec_replay.run_folder import write_audit
 from dsec_replay_cli import audit_cmd
 from dsec_replay_cli.app import map_errors
 

@@ -135,7 +135,7 @@ def test_the_momentum_observer_estimates_the_contact_force_from_recorded_efforts
     b = analyze_recording(path, blind)
     wb = b.metrics["sources"]["recorded"]["worst_contact"]
     assert wb["force_kind"] == "estimated" and wb["body_part"] == "right_hand"
-    from dsec_replay.report.audit import audit_analysis
+    from dsec_replay.audit import audit_analysis
 
     doc = audit_analysis(b)
     force = doc["events"][0]["force"]

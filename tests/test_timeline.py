@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from dsec_replay.report.timeline import (
+from dsec_replay.render.timeline import (
     AMBER_RGBA,
     BEC_DAMPING_COLUMNS,
     GREEN_RGBA,

@@ -11,14 +11,18 @@ import jinja2
 
 from dsec_replay import __version__
 
-_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]<>()#+!|~])")
+#: Characters that start Markdown or HTML markup anywhere in a line (GFM: ``~`` strikes through).
+_MD_SPECIAL = re.compile(r"([\\`*\[\]<>|~#])")
+#: ``_`` only emphasises at a word boundary (CommonMark: intraword ``_`` is literal).
+_MD_UNDERSCORE = re.compile(r"(?<![0-9A-Za-z])_|_(?![0-9A-Za-z])")
 
 
 def md_escape(value: Any) -> str:
     """Text safe inside Markdown (and the HTML a Markdown renderer makes of it): every character
     with a Markdown or HTML meaning is backslash-escaped, newlines become spaces."""
     text = "" if value is None else str(value)
-    return _MD_SPECIAL.sub(r"\\\1", text.replace("\r", " ").replace("\n", " "))
+    text = _MD_SPECIAL.sub(r"\\\1", text.replace("\r", " ").replace("\n", " "))
+    return _MD_UNDERSCORE.sub(r"\\_", text)
 
 
 def data_uri(png: bytes) -> str:

@@ -30,18 +30,18 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
-from dsec_replay.analysis import Analysis
-from dsec_replay.errors import InputError, OutputExistsError, UsageError
+from dsec_replay.errors import InputError, UsageError
 from dsec_replay.physics.iso15066 import BodyModel, BodyRegion, check_contact, load_body_model
+
+if TYPE_CHECKING:
+    from dsec_replay.analysis import Analysis
 
 SCHEMA_VERSION = 1
 #: A body part closer than this to the robot (m) is in contact.
@@ -497,101 +497,12 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     }
 
 
-def _fmt(x: Any, spec: str = ".3g") -> str:
-    if x is None:
-        return "n/a"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, (int, float)):
-        return format(x, spec)
-    return str(x).replace("|", "\\|")
-
-
-def audit_markdown(doc: dict[str, Any]) -> str:
-    """A human-readable evidence table for the (canonical) audit document."""
-    doc = canonical(doc)
-    inp = doc["input"]
-    lines = [
-        f"# dsec-replay audit of `{inp['name']}`: **{doc['overall']['verdict']}**",
-        "",
-        f"- command: `{doc['command']}`",
-        (f"- input sha256 `{inp['sha256']}`, format {inp['format']}, duration {_fmt(inp['duration_s'])} s, "
-        f"recovered {_fmt(inp['recovered'])}, truncated {_fmt(inp['truncated'])}"),
-        (f"- tool {doc['tool']['name']} {doc['tool']['version']}; model {doc['model']['name']} "
-        f"(urdf sha256 `{doc['model']['urdf_sha256']}`); body model {doc['config']['body_model']}"),
-        f"- events: {doc['overall']['events']} ({', '.join(f'{k} {v}' for k, v in doc['overall']['counts'].items())})",
-        *[f"- note: {n}" for n in doc["overall"]["notes"]],
-        "",
-    ]
-    if doc["events"]:
-        lines += [
-            ("| # | body part (region) | robot link | start-end (s) | kind | peak force (N) | limit (N) | predicted F_imp (N) | "
-            "v_rel (m/s) | v_max (m/s) | E (J) | E limit (J) | peak DI (J) | E_j<=Ē_j 1 s before | "
-            "BEC peak (N) | DSEC peak (N) | verdict |"),
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for e in doc["events"]:
-            f, i, cf = e["force"], e["impact"], e["counterfactual"]
-            lines.append(
-                f"| {e['id']} | {e['body_part']} ({e['body_region']}) | {', '.join(e['robot_links'])} | "
-                f"{_fmt(e['start_s'], '.3f')}-{_fmt(e['end_s'], '.3f')} | {e['classification']['kind']} | "
-                f"{_fmt(f.get('peak_n'), '.1f')} ({f.get('kind')}) | {_fmt(f['limit_n'], '.1f')} | "
-                f"{_fmt(i.get('predicted_f_imp_n'), '.1f')} | "
-                f"{_fmt(i.get('v_rel_mps'))} | {_fmt(i.get('speed_limit_mps'))} | {_fmt(i.get('energy_j'))} | "
-                f"{_fmt(i.get('energy_limit_j'))} | "
-                f"{'inf' if e['danger_index_infinite'] else _fmt(e['peak_danger_index_j'])} | "
-                f"{_fmt(e['energy_bound_before_contact']['held'])} | "
-                f"{_fmt(cf.get('bec', {}).get('peak_force_n'), '.1f')} | "
-                f"{_fmt(cf.get('dsec', {}).get('peak_force_n'), '.1f')} | **{e['verdict']}** |"
-            )
-        lines.append("")
-        for e in doc["events"]:
-            lines.append(f"## Event {e['id']}: {e['verdict']}")
-            lines.append("")
-            lines.append(f"- classification: {e['classification']['kind']} ({_fmt(e['classification']['reason'])})")
-            lines.append(f"- force evidence: {_fmt(e['force'].get('source'))}")
-            lines += [f"- reason: {_fmt(r)}" for r in e["reasons"]]
-            lines += [f"- also inconclusive: {_fmt(r)}" for r in e["also_inconclusive"]]
-            lines += [f"- note: {_fmt(n)}" for n in e["notes"]]
-            lines.append("")
-    lines.append("Limits: ISO/TS 15066:2016 Annex A (Tables A.2-A.4) as packaged in dsec_replay.physics.iso15066.")
-    lines.append("")
-    return "\n".join(lines)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def write_audit(doc: dict[str, Any], out: Path, *, force: bool = False) -> Path:
-    """Write ``audit.json`` and ``audit.md`` into ``out`` (each atomically); refuse to overwrite
-    an existing ``audit.json``/``audit.md`` without ``force`` (OutputExistsError, exit 2)."""
-    targets = [out / "audit.json", out / "audit.md"]
-    if not force and any(t.exists() for t in targets):
-        msg = f"{out} already holds an audit; use --force to replace it"
-        raise OutputExistsError(msg)
-    out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(targets[0], dumps(doc))
-    _atomic_write(targets[1], audit_markdown(doc))
-    return out
-
-
 __all__ = [
     "FAIL",
     "INCONCLUSIVE",
     "PASS",
     "AuditOptions",
     "audit_analysis",
-    "audit_markdown",
     "canonical",
     "dumps",
-    "write_audit",
 ]

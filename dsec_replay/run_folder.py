@@ -1,0 +1,81 @@
+"""One run's output folder (orchestration above the metrics and the renderers).
+
+:func:`write_run` audits the analysis (:mod:`dsec_replay.audit`), computes the headline
+(:mod:`dsec_replay.metrics.verdict`), draws the figures, renders the pages and writes the
+Rerun timeline and the export into a staging folder renamed into place at the end
+(:func:`dsec_replay.outputs.staged_folder`).
+
+Folder contents: ``report.html`` (verdict first, self-contained), ``report.md``,
+``audit.json``/``audit.md`` (the ISO/TS 15066 verdict the report links to), ``metrics.json``
+(with the headline under ``verdict``), ``pairs.parquet``, ``robot.parquet``, ``figures/*.png``,
+``timeline.rrd`` (unless ``--no-rerun``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from dsec_replay.audit import AuditOptions, audit_analysis, canonical, dumps
+from dsec_replay.metrics.verdict import headline
+from dsec_replay.outputs import staged_folder
+from dsec_replay.progress import StepClock
+
+if TYPE_CHECKING:
+    from dsec_replay.analysis import Analysis
+
+
+def _sanitize(obj: Any) -> Any:
+    from dsec_replay.analysis import sanitize
+
+    return sanitize(obj)
+
+
+def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: str = "",
+              clock: StepClock | None = None) -> dict[str, Any]:  # fmt: skip
+    """Write the analysis folder ``out`` atomically; return the headline (verdict first)."""
+    from dsec_replay.render.pages import PageFigure, audit_markdown, run_html, run_markdown
+    from dsec_replay.render.timeline import write_timeline
+    from dsec_replay.report.run_report import figures
+
+    clock = clock or StepClock()
+    doc = canonical(audit_analysis(analysis, AuditOptions(command=command)))
+    head = headline(analysis.metrics, doc)
+    metrics = {**analysis.metrics, "verdict": {k: head[k] for k in ("verdict", "sentence", "counts", "worst")}}
+    clock.step("audit", head["verdict"])
+    with staged_folder(out, force=force) as stage:
+        (stage / "figures").mkdir()
+        analysis.pairs.to_parquet(stage / "pairs.parquet", index=False)
+        analysis.robot.to_parquet(stage / "robot.parquet", index=False)
+        (stage / "metrics.json").write_text(json.dumps(_sanitize(metrics), indent=2, allow_nan=False) + "\n")
+        (stage / "audit.json").write_text(dumps(doc))
+        (stage / "audit.md").write_text(audit_markdown(doc), encoding="utf-8")
+        drawn = figures(analysis, stage / "figures")
+        pages = [PageFigure(f, f, "", (stage / "figures" / f).read_bytes()) for f in drawn]
+        clock.step("figures", f"{len(pages)} drawn")
+        topics = sorted(analysis.run_table.header.get("time_bases", {}))
+        (stage / "report.md").write_text(run_markdown(metrics, head, pages, topics), encoding="utf-8")
+        (stage / "report.html").write_text(run_html(metrics, head, pages, topics), encoding="utf-8")
+        clock.step("pages")
+        if analysis.rerun:
+            write_timeline(analysis, stage / "timeline.rrd", analysis.primitives)
+            (stage / "timeline.rrd").chmod(0o644)
+            clock.step("timeline")
+    return head
+
+
+def write_audit(doc: dict[str, Any], out: Path, *, force: bool = False) -> Path:
+    """Write ``audit.json`` and ``audit.md`` into ``out`` (each atomically); refuse to overwrite
+    an existing ``audit.json``/``audit.md`` without ``force`` (OutputExistsError, exit 2)."""
+    from dsec_replay.errors import OutputExistsError
+    from dsec_replay.outputs import atomic_write
+    from dsec_replay.render.pages import audit_markdown
+
+    targets = [out / "audit.json", out / "audit.md"]
+    if not force and any(t.exists() for t in targets):
+        msg = f"{out} already holds an audit; use --force to replace it"
+        raise OutputExistsError(msg)
+    atomic_write(targets[0], dumps(doc))
+    atomic_write(targets[1], audit_markdown(canonical(doc)))
+    return out
