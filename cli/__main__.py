@@ -1,5 +1,5 @@
 """``python -m dsec_replay_cli``: the same entry point as the console script."""
 
-from dsec_replay_cli.app import main
+from dsec_replay_cli.entry import main
 
 main()

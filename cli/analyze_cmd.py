@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
-from dsec_replay.errors import UsageError
+from dsec_replay.outputs import claim_output
 from dsec_replay.progress import StepClock
 from dsec_replay.run_folder import write_run
 from dsec_replay_cli.options import run_options
@@ -51,12 +51,11 @@ def analyze(
         options = replace(options, rerun=False)
     path = paths[0]
     target = out if out is not None else _default_out(path)
-    if target.exists() and not force:
-        raise UsageError(f"{target} exists; use --force to replace it")
     clock = StepClock(lambda line: typer.echo(line, err=True), prefix="dsec-replay analyze: ")
-    clock.note(f"analyzing {', '.join(p.name for p in paths)} -> {target}")
-    analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options, clock=clock)
-    head = write_run(analysis, target, force=force, command=_command(), clock=clock)
+    with claim_output(target, paths, force=force):
+        clock.note(f"analyzing {', '.join(p.name for p in paths)} -> {target}")
+        analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options, clock=clock)
+        head = write_run(analysis, target, force=force, command=_command(), clock=clock)
     table = Table(title=f"dsec-replay analyze {path.name} -> {target} (worst contact per source)")
     for col in ("source", "worst contact", "start (s)", "impact speed (m/s)", "predicted F_imp at impact (N)",
                 "peak force (N)", "max E_j/Ē_j before contact"):  # fmt: skip

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import sys
 from collections.abc import Callable
 from typing import Annotated, Any
 
@@ -90,16 +89,38 @@ def _register_commands() -> None:
 _register_commands()
 
 
-def main() -> None:
-    """Console-script entry point: run the app, map library errors to exit codes."""
+def run(argv: list[str] | None = None) -> int:
+    """Run the app without Typer's standalone handling; return the exit code.
+
+    Library errors -> ``dsec-replay: error: ...`` and their exit code; usage errors of the
+    command line -> one line naming the command's ``--help`` (exit 2); anything else is a bug
+    (exit 1, one line). Signals are handled by :func:`dsec_replay_cli.entry.main`.
+    """
     try:
-        app(standalone_mode=True)
+        rv = app(args=argv, standalone_mode=False)
     except DsecReplayError as err:
         typer.echo(f"dsec-replay: error: {err}", err=True)
-        sys.exit(err.exit_code)
-    except KeyboardInterrupt:
-        typer.echo("dsec-replay: interrupted", err=True)
-        sys.exit(130)
+        return err.exit_code
+    except typer.TyperException as err:
+        ctx = getattr(err, "ctx", None)
+        if type(err).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            typer.echo(ctx.get_help(), err=True)
+            return 2
+        where = f"; see '{ctx.command_path} --help'" if ctx is not None else ""
+        message = " ".join(err.format_message().split())
+        typer.echo(f"dsec-replay: error: {message}{where}", err=True)
+        return int(getattr(err, "exit_code", 2)) or 2
+    except typer.Abort:
+        raise KeyboardInterrupt from None
     except Exception as err:
-        typer.echo(f"dsec-replay: internal error: {type(err).__name__}: {err}", err=True)
-        sys.exit(EXIT_INTERNAL)
+        typer.echo(f"dsec-replay: internal error (a bug, please report it): {type(err).__name__}: "
+                   f"{' '.join(str(err).split())}", err=True)  # fmt: skip
+        return EXIT_INTERNAL
+    return rv if isinstance(rv, int) else 0
+
+
+def main() -> None:
+    """Console-script entry point (kept for ``python -m``): see :mod:`dsec_replay_cli.entry`."""
+    from dsec_replay_cli.entry import main as entry_main
+
+    entry_main()

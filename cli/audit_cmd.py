@@ -15,6 +15,8 @@ from rich.table import Table
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.audit import FAIL, AuditOptions, audit_analysis, canonical
 from dsec_replay.errors import OutputExistsError, ViolationError
+from dsec_replay.outputs import claim_output
+from dsec_replay.progress import StepClock
 from dsec_replay.run_folder import write_audit
 from dsec_replay_cli.options import run_options
 
@@ -71,12 +73,14 @@ def audit(
     if not force and ((target / "audit.json").exists() or (target / "audit.md").exists()):
         raise OutputExistsError(f"{target} already holds an audit; use --force to replace it")
     command = _command_line(path, out, body_region, fail_on_violation, force, no_counterfactual, run)
-    console = Console(stderr=True)
-    with console.status(f"auditing {path.name} ..."):
+    clock = StepClock(lambda line: typer.echo(line, err=True), prefix="dsec-replay audit: ")
+    with claim_output(target, [path], force=force, kind="files"):
+        clock.note(f"auditing {path.name} -> {target}")
         analysis = analyze_recording(path, replace(run, counterfactual=run.counterfactual and not no_counterfactual,
-                                                   rerun=False))
+                                                   rerun=False), clock=clock)  # fmt: skip
         doc = audit_analysis(analysis, AuditOptions(body_region=body_region, command=command))
         write_audit(doc, target, force=force)
+        clock.step("audit")
     shown = canonical(doc)
     table = Table(title=f"dsec-replay audit {path.name} -> {target}: {shown['overall']['verdict']}")
     for col in ("#", "body part", "robot link", "start (s)", "kind", "peak force (N)", "limit (N)", "verdict"):
@@ -90,6 +94,7 @@ def audit(
     Console(width=max(Console().width, 110)).print(table)
     for note in shown["overall"]["notes"]:
         typer.echo(f"note: {note}")
+    typer.echo(clock.budget(), err=True)
     if fail_on_violation and shown["overall"]["verdict"] == FAIL:
         raise ViolationError(f"audit FAIL: {shown['overall']['counts'][FAIL]} contact(s) outside ISO/TS 15066 limits")
 

@@ -11,6 +11,7 @@ Exit codes (documented in the README):
 * 2 -- usage error: bad option or parameter, bad configuration, output exists without --force
 * 3 -- input that cannot be read: recording, URDF, profile or primitives file
 * 4 -- ``audit --fail-on-violation`` found a contact outside the ISO/TS 15066 limits
+* 130 -- interrupted (SIGINT); 143 -- terminated (SIGTERM): previous outputs intact, staging removed
 """
 
 from __future__ import annotations
@@ -70,3 +71,11 @@ class ViolationError(DsecReplayError):
     """An audit found a contact outside the limits (only with --fail-on-violation)."""
 
     exit_code = EXIT_VIOLATION
+
+
+EXIT_INTERRUPTED = 130  # SIGINT (Ctrl-C): 128 + 2
+EXIT_TERMINATED = 143  # SIGTERM: 128 + 15
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like KeyboardInterrupt so staging folders and locks are cleaned up."""

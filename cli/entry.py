@@ -1,0 +1,40 @@
+"""The process entry point ``dsec-replay``: signals and errors become one line and an exit code.
+
+Kept free of heavy imports: SIGINT/SIGTERM handling is installed before the application (and
+the libraries behind it) is imported, so an interrupt at any moment prints one line, never a
+traceback. Exit codes: README "Exit codes" and :mod:`dsec_replay.errors`.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from types import FrameType
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    from dsec_replay.errors import Terminated
+
+    raise Terminated
+
+
+def main() -> None:
+    """Run the application; map errors, usage errors and signals to one stderr line + exit code."""
+    signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
+    try:
+        from dsec_replay_cli.app import run
+
+        code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
+    except KeyboardInterrupt:
+        code = 130
+    except BaseException as exc:
+        from dsec_replay.errors import Terminated
+
+        if isinstance(exc, Terminated):
+            sys.stderr.write("dsec-replay: terminated (SIGTERM): previous outputs left intact, staging removed\n")
+            sys.exit(143)
+        raise
+    if code == 130:
+        sys.stderr.write("dsec-replay: interrupted (SIGINT): previous outputs left intact, staging removed\n")
+    sys.exit(code)
