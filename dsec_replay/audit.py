@@ -370,6 +370,11 @@ def _event(
         inconclusive.append(f"recording damaged (recovered/truncated) and the event is within the last "
                             f"{DAMAGE_WINDOW_S} s of what was read")  # fmt: skip
 
+    for lost in lost_spans(health, t0):
+        lo, hi = lost["start_ns"], lost["end_ns"]
+        if lo is None or hi is None or (lo <= end_ns and hi >= start_ns - int(APPROACH_WINDOW_S * 1e9)):
+            inconclusive.append(f"data lost at the event: {lost['what']}")
+
     verdict = FAIL if reasons else (INCONCLUSIVE if inconclusive else PASS)
     return {
         "body_part": part,
@@ -418,6 +423,22 @@ def _estimated_peak(analysis: Analysis, touch: pd.DataFrame, start_ns: int, end_
     return peak
 
 
+def lost_spans(health: dict[str, Any], t0_ns: int) -> list[dict[str, Any]]:
+    """The recording's lost data (skipped chunks) with times relative to ``t0_ns`` added (s)."""
+    out = []
+    for lost in health.get("lost") or []:
+        lo, hi = lost.get("start_ns"), lost.get("end_ns")
+        out.append({**lost, "start_s": None if lo is None else (lo - t0_ns) * 1e-9,
+                    "end_s": None if hi is None else (hi - t0_ns) * 1e-9})  # fmt: skip
+    return out
+
+
+def _lost_note(lost: dict[str, Any]) -> str:
+    if lost["start_s"] is None:
+        return f"{lost['what']} (time span unknown)"
+    return f"{lost['what']} ({lost['start_s']:.3f}-{lost['end_s']:.3f} s of the run)"
+
+
 def _longest_run(mask: np.ndarray) -> int:
     """Length (samples) of the longest run of ``True`` in ``mask``."""
     best = cur = 0
@@ -460,9 +481,16 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     verdicts = [e["verdict"] for e in events]
     overall = FAIL if FAIL in verdicts else INCONCLUSIVE if INCONCLUSIVE in verdicts else PASS
     notes = []
+    health = analysis.run_table.header.get("health") or {}
+    lost = lost_spans(health, int(analysis.run_table.frame.index[0]))
+    if lost and overall == PASS:
+        overall = INCONCLUSIVE
+        notes.append(f"the recording lost data ({len(lost)} chunk(s) skipped): a contact in what was lost "
+                     f"cannot be excluded, so the run cannot PASS; first: {_lost_note(lost[0])}")  # fmt: skip
+    elif lost:
+        notes.append(f"the recording lost data ({len(lost)} chunk(s) skipped); first: {_lost_note(lost[0])}")
     if not events:
         notes.append(f"no contact: no body part came within {CONTACT_GAP_M * 1e3:.0f} mm of the robot")
-    health = analysis.run_table.header.get("health") or {}
     m = analysis.metrics
     run_info = m.get("run_info") or {}
     return {
@@ -475,6 +503,9 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
             "duration_s": m["input"]["duration_s"],
             "recovered": bool(health.get("recovered")),
             "truncated": bool(health.get("truncated")),
+            "skipped_chunks": int(health.get("skipped_chunks") or 0),
+            "lost": [{k: v for k, v in x.items() if k != "start_ns" and k != "end_ns"} for x in lost],
+            "data_loss": bool(lost),
         },
         "tool": m["tool"],
         "model": m["model"],

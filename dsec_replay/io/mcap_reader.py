@@ -136,6 +136,7 @@ class McapSource(Source):
             segments = [s for s in res.chunks if isinstance(s, McapSegment)]
             self.health.skipped_chunks += res.skipped_chunks
             self.health.warnings.extend(res.warnings)
+            self.health.lost.extend(res.lost)
         if summary.metadata_indexes:
             try:
                 self._fh.seek(0)

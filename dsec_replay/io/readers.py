@@ -455,11 +455,17 @@ class MultiRecording:
                 self._extra_warnings.append(
                     f"{name}: its time range overlaps no other file of the run (another clock, or another run?)"
                 )
-        self.health = Health()
+        self._health = Health()
         self._merge_health()
 
+    @property
+    def health(self) -> Health:
+        """The parts' health merged now (chunks skipped while reading show up as they are met)."""
+        self._merge_health()
+        return self._health
+
     def _merge_health(self) -> None:
-        h = self.health
+        h = self._health
         parts = self.parts
         h.indexed = all(p.health.indexed for p in parts)
         h.truncated = any(p.health.truncated for p in parts)
@@ -472,6 +478,7 @@ class MultiRecording:
         h.undecodable = {t: why for p in parts for t, why in p.health.undecodable.items()}
         h.metadata_mismatch = [f"{p.path.name}: {m}" for p in parts for m in p.health.metadata_mismatch]
         h.warnings = [f"{p.path.name}: {w}" for p in parts for w in p.health.warnings] + list(self._extra_warnings)
+        h.lost = [{**lost, "what": f"{p.path.name}: {lost['what']}"} for p in parts for lost in p.health.lost]
         self.decode_failures = {t: n for p in parts for t, n in p.decode_failures.items()}
 
     def part_health(self) -> list[dict[str, Any]]:

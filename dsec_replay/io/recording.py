@@ -60,6 +60,8 @@ class Health:
         undecodable: topic -> reason for topics that cannot be decoded.
         metadata_mismatch: disagreements between a ROS 2 metadata.yaml and its files.
         warnings: other one-line warnings.
+        lost: data known to be lost, one dict per skipped chunk: ``start_ns``/``end_ns`` (log
+            time span of its messages from the index, None when unknown) and ``what``.
     """
 
     indexed: bool = True
@@ -71,6 +73,7 @@ class Health:
     undecodable: dict[str, str] = field(default_factory=dict)
     metadata_mismatch: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    lost: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,8 @@ class Recording(Protocol):
     start_ns: int | None
     end_ns: int | None
     topics: dict[str, TopicInfo]
-    health: Health
+    @property
+    def health(self) -> Health: ...
     metadata: dict[str, dict[str, str]]
 
     def messages(

@@ -126,6 +126,13 @@ def merge_chunks(
             yield heapq.heappop(heap)
 
 
+def _lost(chunk: object, what: str) -> dict[str, Any]:
+    """A lost-data record of a skipped chunk: its messages' time span when known (index)."""
+    start, end = getattr(chunk, "start_ns", None), getattr(chunk, "end_ns", None)
+    known = isinstance(start, int) and isinstance(end, int) and 0 < start <= end
+    return {"start_ns": start if known else None, "end_ns": end if known else None, "what": what}
+
+
 def stream_messages(
     chunks: Sequence[T],
     start_of: Callable[[T], int],
@@ -149,6 +156,7 @@ def stream_messages(
         except ChunkError as err:
             health.skipped_chunks += 1
             health.warnings.append(f"{where(chunk)} skipped: {err}")
+            health.lost.append(_lost(chunk, f"{where(chunk)} skipped: {err}"))
             return []
         out: list[tuple[int, int, object]] = []
         for t, cid, data in msgs:
@@ -421,6 +429,7 @@ class ScanResult:
     truncated: bool = False
     skipped_chunks: int = 0
     warnings: list[str] = field(default_factory=list)
+    lost: list[dict[str, Any]] = field(default_factory=list)
 
 
 def note_recovery(health: Health, path: Path, res: ScanResult, recovered: int, why: str) -> None:
@@ -431,6 +440,7 @@ def note_recovery(health: Health, path: Path, res: ScanResult, recovered: int, w
     if health.damage_offset is None and res.damage_offset is not None:
         health.damage_offset = res.damage_offset
     health.skipped_chunks += res.skipped_chunks
+    health.lost.extend({**lost, "what": f"{path.name}: {lost['what']}"} for lost in res.lost)
     health.recovered_messages = (health.recovered_messages or 0) + recovered
     where = f", damage at byte {res.damage_offset}" if res.damage_offset is not None else ""
     health.warnings.append(f"{path.name}: {why}; {recovered} messages recovered{where}")
@@ -532,6 +542,7 @@ def _fill_counts(
     except ChunkError as err:
         res.skipped_chunks += 1
         res.warnings.append(f"chunk at byte {chunk.pos} skipped: {err}")
+        res.lost.append(_lost(chunk, f"chunk at byte {chunk.pos} skipped: {err}"))
         return False
     for _t, conn, _ in msgs:
         chunk.counts[conn] = chunk.counts.get(conn, 0) + 1
@@ -834,6 +845,7 @@ def _mcap_fill(
         if not quiet:
             res.skipped_chunks += 1
             res.warnings.append(f"chunk at byte {seg.offset} skipped: {err}")
+            res.lost.append(_lost(seg, f"chunk at byte {seg.offset} skipped: {err}"))
         else:
             res.warnings.append(f"last chunk at byte {seg.offset} is cut short: {err}")
         return False

@@ -615,9 +615,11 @@ def build_run_table(
             "recovered_messages": health.recovered_messages,
             "damage_offset": health.damage_offset,
             "skipped_chunks": health.skipped_chunks,
+            "lost": [dict(x) for x in health.lost],
+            "reader_warnings": list(health.warnings),
             **({"files": part_health()} if callable(part_health) else {}),
         },
-        "warnings": warnings,
+        "warnings": [*(f"recording: {w}" for w in health.warnings), *warnings],
     }
     return RunTable(frame, header, urdf_text)
 
