@@ -647,7 +647,7 @@ def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Pat
     """Write the analysis files into ``out`` atomically (a temporary folder renamed into place)."""
     from dsec_replay.report.html import render_html
     from dsec_replay.report.run_report import figures, report_markdown
-    from dsec_replay.report.timeline import write_timeline
+    from dsec_replay.render.timeline import write_timeline
 
     if out.exists() and not force:
         msg = f"{out} exists; use --force to replace it"
