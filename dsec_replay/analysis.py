@@ -645,9 +645,9 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
 
 def write_analysis(analysis: Analysis, out: Path, *, force: bool = False) -> Path:
     """Write the analysis files into ``out`` atomically (a temporary folder renamed into place)."""
+    from dsec_replay.render.timeline import write_timeline
     from dsec_replay.report.html import render_html
     from dsec_replay.report.run_report import figures, report_markdown
-    from dsec_replay.render.timeline import write_timeline
 
     if out.exists() and not force:
         msg = f"{out} exists; use --force to replace it"

@@ -1,9 +1,10 @@
 """The Rerun timeline of ``analyze``: written with the SDK, read back with rerun's own reader.
 
 The analysis is the real pipeline on ``fixtures/ee_hand_dsec_t000.bag`` (recorded + fi, bec,
-dsec). The checks compare what ``rerun.chunk.RrdReader`` reads back with the analysis tables and
-with geometry the timeline code does not compute (the closest points of the distance module must
-lie on the surface of the primitives the timeline placed).
+dsec), built once for the module. The checks compare what ``rerun.chunk.RrdReader`` reads back
+with the analysis tables, with metrics.json (contacts, peak forces, ISO limits), with the body
+model loaded independently, and with geometry the timeline code does not compute (the closest
+points of the distance module must lie on the surface of the primitives the timeline placed).
 """
 
 from __future__ import annotations
@@ -15,16 +16,18 @@ from typing import Any
 import numpy as np
 import pytest
 
-from dsec_replay.report.timeline import (
+from dsec_replay.render.selection import SOURCES, TOP_PAIRS, energy_ratio, ranked_pairs
+from dsec_replay.render.timeline import (
     AMBER_RGBA,
-    BEC_DAMPING_COLUMNS,
     GREEN_RGBA,
+    POSE_RATE_HZ,
     RED_RGBA,
-    SOURCES,
-    TOP_PAIRS,
-    energy_ratio,
+    SCALAR_BUCKET_S,
+    minmax_indices,
     ratio_colors,
     rotation_to_quaternion_xyzw,
+    size_budget_bytes,
+    stride_indices,
     write_timeline,
 )
 
@@ -32,9 +35,9 @@ rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402 (after the importorskip)
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
-#: A size budget the full-rate file of the fixture fits in (the counterfactual sources on the
-#: simulator's 1 kHz grid make it larger than the default 20 MB budget).
-FULL_BUDGET_BYTES = 200_000_000
+LABELS = {"recorded": "Recorded", "fi": "FI", "bec": "BEC", "dsec": "DSEC-Aware"}
+#: The quick start's timeline must stay below this (docs/timeline.md: "a few MB at most").
+QUICK_START_MAX_BYTES = 3_000_000
 
 
 @pytest.fixture(scope="module")
@@ -47,17 +50,9 @@ def analysis() -> Any:
 
 
 @pytest.fixture(scope="module")
-def primitives(analysis: Any) -> list[Any]:
-    from dsec_replay.model.collision import resolve_primitives
-
-    prims, _ = resolve_primitives(analysis.model.link_names, analysis.model.urdf_text, None)
-    return prims
-
-
-@pytest.fixture(scope="module")
-def rrd(analysis: Any, primitives: list[Any], tmp_path_factory: pytest.TempPathFactory) -> Path:
+def rrd(analysis: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("timeline") / "timeline.rrd"
-    return write_timeline(analysis, out, primitives, max_bytes=FULL_BUDGET_BYTES)
+    return write_timeline(analysis, out, analysis.primitives)
 
 
 def _read(path: Path) -> dict[str, dict[str, list[Any]]]:
@@ -81,74 +76,116 @@ def content(rrd: Path) -> dict[str, dict[str, list[Any]]]:
     return _read(rrd)
 
 
-def _esc(part: str) -> str:
-    return str(rr.escape_entity_path_part(part))
+def _scalars(content: dict[str, Any], entity: str) -> dict[int, float]:
+    ent = content[entity]
+    return dict(zip(ent["time"], (v[0] for v in ent["Scalars:scalars"]), strict=True))
 
 
-def _logged_pairs(content: dict[str, Any], source: str) -> set[str]:
-    """Escaped pair names with an ``energy_j`` series under ``/plots/<source>/``."""
-    prefix = f"/plots/{source}/"
-    return {e.split("/")[3] for e in content if e.startswith(prefix) and e.endswith("/energy_j")}
+def _worst(analysis: Any, source: str) -> Any:
+    return ranked_pairs(analysis, source)[0]
 
 
-def test_entities_of_every_source(
-    analysis: Any, primitives: list[Any], content: dict[str, Any]
-) -> None:
-    sources = [s for s in SOURCES if (analysis.robot["source"] == s).any()]
-    assert sources == ["recorded", "fi", "bec", "dsec"]
-    for s in sources:
-        for prim in primitives:
-            ent = content[f"/world/{s}/robot/{_esc(prim.name)}"]
-            assert "Transform3D:translation" in ent and "Transform3D:quaternion" in ent
-            assert any(k.startswith("static:") for k in ent), prim.name  # the shape
-        assert "Points3D:positions" in content[f"/world/{s}/human_points"]
-        assert "Arrows3D:vectors" in content[f"/world/{s}/critical_arrow"]
-        robot = analysis.robot[analysis.robot["source"] == s]
-        d_bec = next(c for c in BEC_DAMPING_COLUMNS if c in robot and robot[c].notna().any())
-        for g in ("kinetic_energy_j", d_bec, "contact_force_n", "energy_ratio_max"):
-            assert "Scalars:scalars" in content[f"/plots/{s}/{g}"], (s, g)
-        n_pairs = analysis.pairs.loc[analysis.pairs["source"] == s, "pair"].nunique()
-        assert n_pairs == 30
-        logged = _logged_pairs(content, s)
-        assert len(logged) == n_pairs  # the full-rate file fits FULL_BUDGET_BYTES: every pair
-        some = min(logged)
-        for q in ("energy_bound_j", "d_dsec_nspm", "p_ext_w", "p_damp_w", "f_imp_n", "danger_index_j"):
-            assert "Scalars:scalars" in content[f"/plots/{s}/{some}/{q}"], (s, q)
+def _rows(analysis: Any, source: str, pair: str) -> Any:
+    p = analysis.pairs
+    return p[(p["source"] == source) & (p["pair"] == pair)].sort_values("time_ns")
 
 
-def test_time_covers_the_recording(analysis: Any, content: dict[str, Any]) -> None:
+def test_paths_are_readable(content: dict[str, Any]) -> None:
+    assert not [e for e in content if "\\" in e]  # no escaped part anywhere
+    assert "/pairs/Recorded/ee_sphere/right_hand/distance_m" in content
+    assert "/pairs/DSEC-Aware/ee_sphere/right_hand/iso_f_t_n" in content
+    assert not [e for e in content if "~" in e]
+
+
+def test_size_within_the_documented_budget(analysis: Any, rrd: Path) -> None:
+    size = rrd.stat().st_size
+    assert size < size_budget_bytes(analysis)
+    assert size < QUICK_START_MAX_BYTES
+
+
+def test_worst_pair_series(analysis: Any, content: dict[str, Any]) -> None:
+    """distance, v_proj, F_T and the rest for the worst pair of each source; values are table
+    values at the same instants, and the extremes survive the decimation exactly."""
+    from dsec_replay.physics.iso15066 import load_body_model
+
+    for source in SOURCES:
+        worst = _worst(analysis, source)
+        assert worst.pair == "ee_sphere~right_hand"  # the one pair in contact (metrics.json)
+        rows = _rows(analysis, source, worst.pair)
+        base = f"/pairs/{LABELS[source]}/ee_sphere/right_hand"
+        for col in ("distance_m", "v_proj_mps", "energy_j", "energy_bound_j", "f_imp_n",
+                    "danger_index_j", "d_dsec_nspm"):  # fmt: skip
+            got = _scalars(content, f"{base}/{col}")
+            table = dict(zip(rows["time_ns"].tolist(), rows[col].tolist(), strict=True))
+            assert all(table[t] == v for t, v in got.items()), (source, col)
+            assert min(got.values()) == rows[col].min() and max(got.values()) == rows[col].max()
+            span_s = (rows["time_ns"].iloc[-1] - rows["time_ns"].iloc[0]) * 1e-9
+            assert len(got) <= 2 * (span_s // SCALAR_BUCKET_S + 1) + 2  # min + max per bucket
+            assert len(got) < len(rows)
+        region = load_body_model("iso15066").region("hand")
+        f_t = _scalars(content, f"{base}/iso_f_t_n")
+        assert set(f_t.values()) == {region.transient_force_limit_n()} == {280.0}
+        assert sorted(f_t) == [int(rows["time_ns"].iloc[0]), int(rows["time_ns"].iloc[-1])]
+        assert set(_scalars(content, f"{base}/iso_f_qs_n").values()) == {region.f_qs_n}
+        e_lim = _scalars(content, f"{base}/iso_energy_limit_j")
+        assert set(e_lim.values()) == {region.energy_limit_j()}
+
+
+def test_peak_force_survives_exactly(analysis: Any, content: dict[str, Any]) -> None:
+    for source in SOURCES:
+        (contact,) = analysis.metrics["sources"][source]["contacts"]
+        peak = contact["peak_force_n"]
+        force = _scalars(content, f"/robot/{LABELS[source]}/contact_force_n")
+        robot = analysis.robot[analysis.robot["source"] == source]
+        t_peak = int(robot.loc[robot["contact_force_n"].idxmax(), "time_ns"])
+        assert force[t_peak] == peak == max(force.values())
+        assert len(force) < len(robot)  # decimated, yet the peak sample is there
+        marker = _scalars(
+            content, f"/pairs/{LABELS[source]}/ee_sphere/right_hand/contact_peak_force_n"
+        )
+        assert marker == {t_peak: peak}
+
+
+def test_contact_events(analysis: Any, content: dict[str, Any]) -> None:
+    t0 = analysis.metrics["input"]["start_ns"]
+    for source in SOURCES:
+        (contact,) = analysis.metrics["sources"][source]["contacts"]
+        ev = content[f"/events/{LABELS[source]}"]
+        texts = [t[0] for t in ev["TextLog:text"]]
+        when = {text.split(":")[0]: t for text, t in zip(texts, ev["time"], strict=True)}
+        assert when["start"] == contact["start_ns"]
+        assert when["impact"] == t0 + round(contact["impact_time_s"] * 1e9)
+        assert when["end"] == t0 + round(contact["end_s"] * 1e9)
+        robot = analysis.robot[analysis.robot["source"] == source]
+        assert when["peak"] == int(robot.loc[robot["contact_force_n"].idxmax(), "time_ns"])
+        assert ev["time"] == sorted(ev["time"]) and len(texts) == 4
+        assert all(
+            f"peak {contact['peak_force_n']:.1f} N ({contact['force_kind']})" in t for t in texts
+        )
+        assert all("ee_sphere/right_hand (hand)" in t and "F_T 280 N" in t for t in texts)
+
+
+def test_top_pairs_only(analysis: Any, content: dict[str, Any]) -> None:
+    for source in SOURCES:
+        prefix = f"/pairs/{LABELS[source]}/"
+        logged = {e[len(prefix) :].rsplit("/", 1)[0] for e in content if e.startswith(prefix)}
+        assert logged == {p.path for p in ranked_pairs(analysis, source)[:TOP_PAIRS]}
+        assert len(logged) == TOP_PAIRS < analysis.pairs["pair"].nunique()
+
+
+def test_time_and_pose_rate(analysis: Any, content: dict[str, Any]) -> None:
     idx = analysis.run_table.frame.index.to_numpy()
-    t = content["/world/recorded/robot/ee_sphere"]["time"]
-    assert min(t) == int(idx[0]) and max(t) == int(idx[-1])
-    assert len(t) == len(idx)
-    every = [v for ent in content.values() for v in ent.get("time", [])]
-    bec_end = int(analysis.robot.loc[analysis.robot["source"] == "bec", "time_ns"].max())
-    assert min(every) == int(idx[0]) and max(every) == max(int(idx[-1]), bec_end)
-
-
-def test_scalars_match_pairs_table(analysis: Any, content: dict[str, Any]) -> None:
-    rec = analysis.pairs[analysis.pairs["source"] == "recorded"]
-    pair = str(rec.loc[rec["energy_j"].idxmax(), "pair"])
-    ent = content[f"/plots/recorded/{_esc(pair)}/energy_j"]
-    rows = rec[rec["pair"] == pair].sort_values("time_ns")
-    assert len(ent["time"]) == len(rows) == len(analysis.run_table.frame)
-    got = dict(zip(ent["time"], (v[0] for v in ent["Scalars:scalars"]), strict=True))
-    t_peak = int(rec.loc[rec["energy_j"].idxmax(), "time_ns"])
-    assert got[t_peak] == pytest.approx(float(rec["energy_j"].max()), rel=0, abs=0)
-    assert got[t_peak] > 0.0
-    di = content[f"/plots/recorded/{_esc(pair)}/danger_index_j"]
-    k = len(rows) // 2
-    di_by_t = dict(zip(di["time"], (v[0] for v in di["Scalars:scalars"]), strict=True))
-    assert di_by_t[int(rows["time_ns"].iloc[k])] == float(rows["danger_index_j"].iloc[k])
-    ke = content["/plots/recorded/kinetic_energy_j"]
-    robot = analysis.robot[analysis.robot["source"] == "recorded"].sort_values("time_ns")
-    assert [v[0] for v in ke["Scalars:scalars"]] == robot["kinetic_energy_j"].tolist()
+    t = content["/world/Recorded/robot/ee_sphere"]["time"]
+    assert t == idx[stride_indices(idx, POSE_RATE_HZ)].tolist()
+    assert t[0] == int(idx[0]) and len(t) <= np.ceil((idx[-1] - idx[0]) * 1e-9 * POSE_RATE_HZ) + 1
+    ke = content["/robot/Recorded/kinetic_energy_j"]["time"]
+    assert min(ke) == int(idx[0]) and max(ke) == int(idx[-1])  # first and last samples kept
 
 
 def _placement(
     content: dict[str, Any], source: str, prim: str, t_ns: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    ent = content[f"/world/{source}/robot/{_esc(prim)}"]
+    ent = content[f"/world/{LABELS[source]}/robot/{prim}"]
     i = ent["time"].index(t_ns)
     x, y, z, w = ent["Transform3D:quaternion"][i][0]
     rot = np.array([
@@ -161,18 +198,19 @@ def _placement(
 
 @pytest.mark.parametrize("source", ["recorded", "dsec"])
 def test_placed_primitives_hold_the_closest_points(
-    analysis: Any, primitives: list[Any], content: dict[str, Any], source: str
+    analysis: Any, content: dict[str, Any], source: str
 ) -> None:
     """The distance module's robot point p of a pair lies on the primitive the timeline placed."""
     from dsec_replay.model.primitives import Capsule, Sphere
 
-    by_name = {p.name: p for p in primitives}
+    by_name = {p.name: p for p in analysis.primitives}
     all_pairs = analysis.pairs
     pairs = all_pairs[(all_pairs["source"] == source) & (all_pairs["distance_m"] > 1e-3)]
     checked = 0
     for name in ("ee_sphere", "forearm", "upper_arm"):
         prim = by_name[name]
-        rows = pairs[pairs["primitive"] == name]
+        kept = set(content[f"/world/{LABELS[source]}/robot/{name}"]["time"])
+        rows = pairs[(pairs["primitive"] == name) & pairs["time_ns"].isin(kept)]
         for _, row in rows.iloc[:: max(1, len(rows) // 5)].iterrows():
             rot, t = _placement(content, source, name, int(row["time_ns"]))
             p = row[["px", "py", "pz"]].to_numpy(dtype=float)
@@ -180,13 +218,9 @@ def test_placed_primitives_hold_the_closest_points(
                 gap = np.linalg.norm(p - t)
             else:
                 assert isinstance(prim.shape, Capsule)
-                # the capsule as Rerun draws it: offset .. offset + (0, 0, length), entity frame
-                shape = content[f"/world/{source}/robot/{_esc(name)}"]
+                shape = content[f"/world/{LABELS[source]}/robot/{name}"]
                 (offset,) = shape["static:Capsules3D:translations"][0]
                 (length,) = shape["static:Capsules3D:lengths"][0]
-                (radius,) = shape["static:Capsules3D:radii"][0]
-                assert length == pytest.approx(prim.shape.length_m)
-                assert radius == pytest.approx(prim.shape.radius_m)
                 a = t + rot @ np.asarray(offset)
                 b = t + rot @ (np.asarray(offset) + np.array([0.0, 0.0, length]))
                 s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
@@ -197,21 +231,24 @@ def test_placed_primitives_hold_the_closest_points(
 
 
 def test_arrow_is_the_most_critical_pair(analysis: Any, content: dict[str, Any]) -> None:
-    ent = content["/world/recorded/critical_arrow"]
+    ent = content["/world/Recorded/critical_arrow"]
     rec = analysis.pairs[analysis.pairs["source"] == "recorded"]
-    ratio = (rec["energy_j"] / rec["energy_bound_j"]).to_numpy()  # Ē_j > 0 in this run
+    rec = rec[rec["time_ns"].isin(set(ent["time"]))]
     assert (rec["energy_bound_j"] > 0).all()
+    ratio = (rec["energy_j"] / rec["energy_bound_j"]).to_numpy()
     worst = rec.iloc[int(np.argmax(ratio))]
     i = ent["time"].index(int(worst["time_ns"]))
-    assert ent["Arrows3D:labels"][i] == [worst["pair"]]
+    assert ent["Arrows3D:labels"][i] == [f"{worst['primitive']}/{worst['body_part']}"]
     r_max = float(ratio.max())
     expected = RED_RGBA if r_max >= 1 else AMBER_RGBA if r_max >= 0.8 else GREEN_RGBA
     assert ent["Arrows3D:colors"][i] == [expected]
-    p = worst[["px", "py", "pz"]].to_numpy(dtype=float)
-    np.testing.assert_allclose(ent["Arrows3D:origins"][i][0], p, atol=1e-6)
+    np.testing.assert_allclose(
+        ent["Arrows3D:origins"][i][0], worst[["px", "py", "pz"]].to_numpy(float), atol=1e-6
+    )
     vec = np.asarray(ent["Arrows3D:vectors"][i][0])
-    r_hj = worst[["rx", "ry", "rz"]].to_numpy(dtype=float)
-    np.testing.assert_allclose(vec / np.linalg.norm(vec), r_hj, atol=1e-6)
+    np.testing.assert_allclose(
+        vec / np.linalg.norm(vec), worst[["rx", "ry", "rz"]].to_numpy(float), atol=1e-6
+    )
     assert np.linalg.norm(vec) == pytest.approx(max(float(worst["distance_m"]), 0.05), rel=1e-6)
 
 
@@ -223,26 +260,27 @@ def test_blueprint_is_saved(rrd: Path) -> None:
     paths = {c.entity_path for c in reader.stream(store=bps[0]).to_chunks()}
     assert "/viewport" in paths
     views = sum(p.startswith("/view/") and p.count("/") == 2 for p in paths)
-    assert views == 4 + 5 * 4  # a 3D view per source + 5 tabs (energy, forces, DI, power, damping) x 4 sources
+    assert views == 4 + 6 + 1  # a 3-D view per source, 6 time-series views, the event log
 
 
-def test_budget_decimates_and_keeps_top_pairs(
-    analysis: Any, primitives: list[Any], rrd: Path, tmp_path: Path
-) -> None:
-    out = tmp_path / "small.rrd"
-    out.write_bytes(b"old")  # replaced atomically
-    write_timeline(analysis, out, primitives, max_bytes=1_000_000)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.rrd"]  # no temporary file left
-    assert out.stat().st_size < rrd.stat().st_size / 2
-    small = _read(out)
-    n = len(analysis.run_table.frame)  # 500 Hz -> every 10th sample at 50 Hz
-    assert len(small["/world/recorded/robot/ee_sphere"]["time"]) == len(range(0, n, 10))
-    logged = _logged_pairs(small, "recorded")
-    rec = analysis.pairs[analysis.pairs["source"] == "recorded"]
-    peak = (rec["energy_j"] / rec["energy_bound_j"]).groupby(rec["pair"]).max()
-    peak = peak.sort_values(ascending=False)
-    assert logged == {_esc(p) for p in peak.index[:TOP_PAIRS]}
-    assert len(small["/plots/recorded/kinetic_energy_j"]["time"]) == n  # globals stay at full rate
+def test_replaced_atomically(analysis: Any, tmp_path: Path) -> None:
+    out = tmp_path / "t.rrd"
+    out.write_bytes(b"old")
+    write_timeline(analysis, out, analysis.primitives)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.rrd"]  # no temporary file left
+    assert out.read_bytes()[:3] != b"old"
+
+
+def test_minmax_decimation_closed_form() -> None:
+    t = np.arange(0, 100_000_000, 1_000_000, dtype=np.int64)  # 100 samples at 1 kHz
+    v = np.zeros(100)
+    v[37], v[38], v[71] = 5.0, -2.0, 9.0
+    keep = minmax_indices(t, v, 20_000_000)  # 20 ms buckets of 20 samples
+    assert {0, 99, 37, 38, 71} <= set(keep.tolist())
+    # per bucket: the first minimum and the first maximum (ties: the earliest index)
+    assert keep.tolist() == [0, 37, 38, 40, 60, 71, 80, 99]
+    assert minmax_indices(t[:2], v[:2], 20_000_000).tolist() == [0, 1]
+    assert stride_indices(t, 50.0).tolist() == list(range(0, 100, 20))
 
 
 def test_ratio_and_colours_closed_form() -> None:

@@ -36,7 +36,7 @@ import pandas as pd
 
 from dsec_replay.errors import UsageError
 from dsec_replay.metrics.names import source_label
-from dsec_replay.render.timeline import (
+from dsec_replay.render.selection import (
     TOP_PAIRS,
     PairInfo,
     pairs_by_source,

@@ -22,19 +22,18 @@ the source labels of :mod:`dsec_replay.metrics.names` and characters Rerun accep
   (``sources.<s>.contacts``): start, impact, peak and end, with pair, region, peak force and kind.
 
 Size rule (the viewer cannot show more): scalar series are decimated per ``SCALAR_BUCKET_S``
-(20 ms) bucket to the bucket's minimum and maximum sample (at most 100 points per second per
-series; the first and last samples, and so every extreme such as the peak force, are kept
-exactly); the 3-D data is logged at ``POSE_RATE_HZ`` (30 Hz); shapes and styles once (static).
+(20 ms) bucket to the bucket's minimum and maximum sample, plus the first and last samples (at
+most 100 points per second per series; the series' extremes, such as the peak contact force,
+are kept exactly); the 3-D data is logged at ``POSE_RATE_HZ`` (30 Hz); shapes and styles once
+(static). The file stays below :func:`size_budget_bytes` (2 MB + 0.12 MB per source-second).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import re
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -47,6 +46,18 @@ from dsec_replay.metrics.names import DAMPING_UNIT, source_label
 from dsec_replay.model.distance import shape_world_placement
 from dsec_replay.model.primitives import Box, Capsule, MeshHull, Primitive, Sphere
 from dsec_replay.model.robot import BASE_COORDINATES
+from dsec_replay.render.selection import (
+    TOP_PAIRS,
+    PairInfo,
+    contacts_of,
+    energy_ratio,
+    pair_part,
+    pairs_by_source,
+    path_part,
+    ranked_pairs,
+    source_order,
+    source_part,
+)
 
 if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis
@@ -56,7 +67,6 @@ FloatArray = NDArray[np.float64]
 
 APPLICATION_ID = "dsec_replay"
 TIMELINE = "time"
-SOURCES = ("recorded", "fi", "bec", "dsec")
 #: Per-pair series: pairs-table column -> (label, unit).
 PAIR_SERIES: dict[str, tuple[str, str]] = {
     "distance_m": ("distance", "m"),
@@ -84,12 +94,14 @@ ROBOT_SERIES: dict[str, tuple[str, str]] = {
     "p_ext_total_w": ("external power", "W"),
 }
 PEAK_MARKER = "contact_peak_force_n"
-#: Pairs per source with series in the file (and the first of them in the blueprint).
-TOP_PAIRS = 4
 #: Scalar decimation: per bucket of this width (s) the minimum and maximum sample are kept.
 SCALAR_BUCKET_S = 0.02
 #: Rate (Hz) of the 3-D data (transforms, human points, arrows, tracked body parts).
 POSE_RATE_HZ = 30.0
+#: The documented size budget of a timeline (bytes): a fixed part (static shapes, styles and the
+#: per-entity overhead) plus a part per second of each source's data (docs/timeline.md).
+SIZE_BUDGET_BASE_BYTES = 2_000_000
+SIZE_BUDGET_BYTES_PER_SOURCE_S = 120_000
 #: Shortest drawn arrow (m), so that r_hj stays visible at contact.
 MIN_ARROW_M = 0.05
 #: Colour thresholds on E_j / Ē_j (-): green below AMBER_RATIO, amber below RED_RATIO, red above.
@@ -103,108 +115,13 @@ _HUMAN_POINT_RADIUS_M = 0.02
 _HUMAN_RGBA = 0xE377C2A0
 _SOURCE_RGBA = {"recorded": 0x7F7F7FFF, "fi": 0x1F77B4FF, "bec": 0x9467BDFF, "dsec": 0x17BECFFF}
 _LIMIT_RGBA = {"iso_f_qs_n": 0xFF7F0EFF, "iso_f_t_n": 0xD62728FF, "iso_energy_limit_j": 0xD62728FF}
-_UNSAFE = re.compile(r"[^A-Za-z0-9_.\-]")
 
 
-def path_part(name: str) -> str:
-    """``name`` as one entity-path part Rerun takes unescaped (other characters become ``_``)."""
-    return _UNSAFE.sub("_", str(name)) or "_"
-
-
-def source_part(source: str) -> str:
-    """The path part of a source: its display label (``dsec`` -> ``DSEC-Aware``)."""
-    return path_part(source_label(source))
-
-
-def pair_part(primitive: str, body_part: str) -> str:
-    """``<primitive>/<part>``: the pair as two path parts (``ee_sphere/right_hand``)."""
-    return f"{path_part(primitive)}/{path_part(body_part)}"
-
-
-@dataclass(frozen=True)
-class PairInfo:
-    """One robot-primitive/body-part pair of a source, as the timeline and the export show it."""
-
-    pair: str
-    primitive: str
-    body_part: str
-    body_region: str
-    #: ISO/TS 15066 limits of the region: f_qs_n (N), f_t_n (N), energy_limit_j (J); may be empty.
-    limits: dict[str, float]
-
-    @property
-    def path(self) -> str:
-        return pair_part(self.primitive, self.body_part)
-
-
-def source_order(analysis: Analysis) -> list[str]:
-    """Sources present in the analysis, in display order."""
-    present = [str(s) for s in analysis.robot["source"].unique()]
-    return [s for s in SOURCES if s in present] + [s for s in present if s not in SOURCES]
-
-
-def contacts_of(analysis: Analysis, source: str) -> list[dict[str, Any]]:
-    """metrics.json ``sources.<source>.contacts`` (empty when absent)."""
-    return list(((analysis.metrics.get("sources") or {}).get(source) or {}).get("contacts") or [])
-
-
-def _region_limits(
-    analysis: Analysis, region: str, contacts: Sequence[dict[str, Any]]
-) -> dict[str, float]:
-    for c in contacts:  # the limits the contact metrics used
-        if c.get("body_region") == region and c.get("limits"):
-            lim = c["limits"]
-            return {
-                k: float(lim[k])
-                for k in ("f_qs_n", "f_t_n", "energy_limit_j")
-                if lim.get(k) is not None
-            }
-    from dsec_replay.physics.iso15066 import load_body_model
-
-    profile = str((analysis.metrics.get("body_model") or {}).get("profile") or "iso15066")
-    try:
-        reg = load_body_model(profile).region(region)
-    except InputError:
-        return {}
-    return {
-        "f_qs_n": reg.f_qs_n,
-        "f_t_n": reg.transient_force_limit_n(),
-        "energy_limit_j": reg.energy_limit_j(),
-    }
-
-
-def pairs_by_source(analysis: Analysis) -> dict[str, pd.DataFrame]:
-    """The ``pairs`` table split by source (one pass over the table)."""
-    return {str(s): g for s, g in analysis.pairs.groupby("source", sort=False)}
-
-
-def ranked_pairs(
-    analysis: Analysis, source: str, pairs: pd.DataFrame | None = None
-) -> list[PairInfo]:
-    """Pairs of a source, worst first: pairs in contact (largest peak force first), then by
-    decreasing max ``E_j / Ē_j`` (ties by name). ``pairs``: the source's rows, if at hand."""
-    if pairs is None:
-        pairs = analysis.pairs[analysis.pairs["source"] == source]
-    if not len(pairs):
-        return []
-    contacts = contacts_of(analysis, source)
-    peak_force: dict[str, float] = {}
-    for c in contacts:
-        peak_force[str(c["pair"])] = max(
-            peak_force.get(str(c["pair"]), 0.0), float(c["peak_force_n"])
-        )
-    ratio = energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy())
-    peak = pd.Series(ratio).groupby(pairs["pair"].astype(str).to_numpy()).max()
-    order = sorted(
-        peak.index, key=lambda p: (p not in peak_force, -peak_force.get(p, 0.0), -float(peak[p]), p)
-    )
-    first = pairs[["pair", "primitive", "body_part", "body_region"]].drop_duplicates("pair")
-    first = first.set_index("pair")
-    return [
-        PairInfo(str(p), str(first.at[p, "primitive"]), str(first.at[p, "body_part"]),
-                 str(first.at[p, "body_region"]), _region_limits(analysis, str(first.at[p, "body_region"]), contacts))
-        for p in order
-    ]  # fmt: skip
+def size_budget_bytes(analysis: Analysis) -> int:
+    """The documented upper bound (bytes) of the timeline of ``analysis``: the base plus
+    ``SIZE_BUDGET_BYTES_PER_SOURCE_S`` per second covered by each source's robot table."""
+    span = analysis.robot.groupby("source")["time_ns"].agg(lambda t: (t.max() - t.min()) * 1e-9)
+    return int(SIZE_BUDGET_BASE_BYTES + SIZE_BUDGET_BYTES_PER_SOURCE_S * float(span.sum()))
 
 
 def minmax_indices(
@@ -229,20 +146,6 @@ def stride_indices(time_ns: NDArray[np.int64], rate_hz: float) -> NDArray[np.int
         return np.arange(len(time_ns), dtype=np.int64)
     slot = (np.asarray(time_ns, dtype=np.int64) - int(time_ns[0])) // round(1e9 / rate_hz)
     return np.flatnonzero(np.r_[True, slot[1:] != slot[:-1]]).astype(np.int64)
-
-
-def energy_ratio(energy_j: FloatArray, bound_j: FloatArray) -> FloatArray:
-    """``E_j / Ē_j`` (-), the singular bound guarded.
-
-    +inf where ``Ē_j <= 0 J`` and ``E_j > 0 J``; 0 where ``E_j = 0 J`` and ``Ē_j <= 0 J``.
-    """
-    e = np.asarray(energy_j, dtype=float)
-    b = np.asarray(bound_j, dtype=float)
-    out = np.zeros_like(e)
-    pos = b > 0.0
-    np.divide(e, b, out=out, where=pos)
-    out[~pos & (e > 0.0)] = np.inf
-    return out
 
 
 def ratio_colors(ratio: FloatArray) -> NDArray[np.uint32]:
