@@ -300,3 +300,20 @@ def test_quaternion_closed_form() -> None:
     np.testing.assert_allclose(np.abs(q[1]), [1, 0, 0, 0], atol=1e-12)
     np.testing.assert_allclose(np.abs(q[2]), [0, 1, 0, 0], atol=1e-12)
     np.testing.assert_allclose(q[3], [0, 0, 0, 1], atol=1e-12)
+
+
+def test_no_import_circle() -> None:
+    """render does not import the analysis at module level, nor the analysis render (or rerun)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, dsec_replay.render.timeline, dsec_replay.render.export\n"
+        "assert 'dsec_replay.analysis' not in sys.modules\n"
+        "del sys.modules['dsec_replay.render.timeline'], sys.modules['dsec_replay.render.export']\n"
+        "import dsec_replay.analysis\n"
+        "assert 'dsec_replay.render.timeline' not in sys.modules and 'rerun' not in sys.modules\n"
+    )
+    subprocess.run(
+        [sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1]
+    )
