@@ -38,6 +38,8 @@ def analyze(
                                                          "(default fi,bec,dsec).")] = None,
     no_counterfactual: Annotated[bool, typer.Option("--no-counterfactual", help="Skip the re-simulations.")] = False,
     no_rerun: Annotated[bool, typer.Option("--no-rerun", help="Do not write timeline.rrd.")] = False,
+    export: Annotated[bool, typer.Option("--export", help="Also write export/: the run table as Parquet and MCAP "
+                                         "with PlotJuggler and Foxglove layouts.")] = False,
     force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
 ) -> None:
     """Recompute E_j, Ē_j, damping, impact force and Danger Index per critical pair, replay the run
@@ -55,7 +57,7 @@ def analyze(
     with claim_output(target, paths, force=force):
         clock.note(f"analyzing {', '.join(p.name for p in paths)} -> {target}")
         analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options, clock=clock)
-        head = write_run(analysis, target, force=force, command=_command(), clock=clock)
+        head = write_run(analysis, target, force=force, command=_command(), clock=clock, export=export)
     table = Table(title=f"dsec-replay analyze {path.name} -> {target} (worst contact per source)")
     for col in ("source", "worst contact", "start (s)", "impact speed (m/s)", "predicted F_imp at impact (N)",
                 "peak force (N)", "max E_j/Ē_j before contact"):  # fmt: skip

@@ -8,7 +8,7 @@ Rerun timeline and the export into a staging folder renamed into place at the en
 Folder contents: ``report.html`` (verdict first, self-contained), ``report.md``,
 ``audit.json``/``audit.md`` (the ISO/TS 15066 verdict the report links to), ``metrics.json``
 (with the headline under ``verdict``), ``pairs.parquet``, ``robot.parquet``, ``figures/*.png``,
-``timeline.rrd`` (unless ``--no-rerun``).
+``timeline.rrd`` (unless ``--no-rerun``), ``export/`` (with ``--export``).
 """
 
 from __future__ import annotations
@@ -33,8 +33,12 @@ def _sanitize(obj: Any) -> Any:
 
 
 def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: str = "",
-              clock: StepClock | None = None) -> dict[str, Any]:  # fmt: skip
-    """Write the analysis folder ``out`` atomically; return the headline (verdict first)."""
+              clock: StepClock | None = None, export: bool = False) -> dict[str, Any]:  # fmt: skip
+    """Write the analysis folder ``out`` atomically; return the headline (verdict first).
+
+    ``export``: also write ``export/`` (the run table as Parquet and JSON MCAP with PlotJuggler and
+    Foxglove layouts, docs/timeline.md).
+    """
     from dsec_replay.render.pages import PageFigure, audit_markdown, run_html, run_markdown
     from dsec_replay.render.timeline import write_timeline
     from dsec_replay.report.run_report import figures
@@ -62,6 +66,12 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
             write_timeline(analysis, stage / "timeline.rrd", analysis.primitives)
             (stage / "timeline.rrd").chmod(0o644)
             clock.step("timeline")
+        if export:
+            from dsec_replay.render.export import write_export
+
+            (stage / "export").mkdir()
+            files = write_export(analysis, stage / "export")
+            clock.step("export", f"{len(files)} files")
     return head
 
 

@@ -1,56 +1,31 @@
-"""The Rerun ``.rrd`` timeline of ``dsec-replay analyze`` (rerun-sdk 0.41).
+"""The Rerun ``.rrd`` timeline of ``dsec-replay analyze`` (rerun-sdk 0.41); see docs/timeline.md.
 
-One recording (application id ``dsec_replay``) on the recording's own clock: a single
-timeline ``time`` of kind *timestamp* holding each source's ``time_ns`` (int64 ns since the
-Unix epoch: the recorded source exactly as in the run table, the counterfactual sources on the
-simulator's 1 kHz grid from the same start, so all share that clock). Everything
-time-varying is bulk-logged with ``send_columns``; shapes and styling are static.
+One recording (application id ``dsec_replay``) on the recording's own clock: a single timeline
+``time`` of kind *timestamp* holding each source's ``time_ns`` (int64 ns since the Unix epoch;
+the counterfactual sources on the simulator's 1 kHz grid from the same start). Entity paths use
+the source labels of :mod:`dsec_replay.metrics.names` and characters Rerun accepts unescaped
+(anything else in a name becomes ``_``), so no path carries a backslash:
 
-Entity layout, for each source ``S`` in ``recorded``, ``fi``, ``bec``, ``dsec`` present in the
-analysis:
+* ``/world/<Source>/robot/<primitive>``: ``Transform3D`` of each collision primitive (forward
+  kinematics of the ``robot`` table) and its static shape; ``/world/<Source>/human_points`` (the
+  human point of each body part's closest pair), ``/world/<Source>/critical_arrow`` (``r_hj`` of
+  the pair with the largest ``E_j / Ē_j``, coloured green < 0.8 <= amber < 1 <= red);
+  ``/world/human/<part>``: the tracked body-part centres of the run table.
+* ``/pairs/<Source>/<primitive>/<part>/<column>`` for the ``TOP_PAIRS`` pairs of each source
+  (:func:`ranked_pairs`): the ``pairs`` table columns of ``PAIR_SERIES`` (distance, v_proj,
+  E_j, Ē_j, F_imp, Danger Index, d_DSEC), the ISO/TS 15066 limits of the pair's body region as
+  constant series (``iso_f_qs_n``, ``iso_f_t_n`` in N, ``iso_energy_limit_j`` in J) and, for a
+  pair in contact, ``contact_peak_force_n``: one marker per contact at its peak force (N).
+* ``/robot/<Source>/<column>``: ``ROBOT_SERIES`` (kinetic energy, contact force, BEC's damping,
+  total external power) and ``energy_ratio_max`` (max over pairs of ``E_j / Ē_j``, capped at 1e6).
+* ``/events/<Source>``: ``TextLog`` entries of each contact of metrics.json
+  (``sources.<s>.contacts``): start, impact, peak and end, with pair, region, peak force and kind.
 
-* ``world/S/robot/<primitive>``: a ``Transform3D`` column (translation in m, rotation as an
-  ``xyzw`` quaternion) of the primitive's shape frame in the world frame, from forward
-  kinematics of the source's joint and base coordinates (``robot`` table), and a static shape:
-  ``Capsules3D`` (the package's capsule runs from ``-length_m/2`` to ``+length_m/2`` on local z;
-  Rerun's from 0 to ``length``, so it is shifted by ``-length_m/2``), ``Boxes3D`` (half extents,
-  m) or ``Ellipsoids3D`` (sphere radius, m).
-* ``world/S/human_points``: ``Points3D`` per sample, one point per body part: the human point
-  ``(hx, hy, hz)`` (m) of that part's closest pair (smallest ``distance_m``).
-* ``world/S/critical_arrow``: one ``Arrows3D`` per sample from the robot point ``(px, py, pz)``
-  along ``r_hj`` of the most critical pair (largest ``E_j / Ē_j``), of length
-  ``max(distance_m, 0.05 m)`` so that it stays visible at contact, coloured by ``E_j / Ē_j``:
-  green below 0.8, amber below 1, red from 1. ``E_j / Ē_j`` is defined as +inf where
-  ``Ē_j <= 0 J`` and ``E_j > 0 J``, and 0 where both are 0 J (never NaN).
-* ``plots/S/<pair>/<q>``: ``Scalars`` of ``energy_j`` (J), ``energy_bound_j`` (J),
-  ``d_dsec_nspm`` (N·s/m), ``p_ext_w`` (W), ``p_damp_w`` (W), ``f_imp_n`` (N),
-  ``danger_index_j`` (J) per pair, and ``plots/S/energy_ratio_max`` (max over pairs of
-  ``E_j / Ē_j``, -, non-finite values clipped to 1e6 for plotting);
-* ``plots/S/<g>`` for the global quantities present in the robot table: ``kinetic_energy_j``
-  (J), BEC's damping ``d_bec_per_s`` (1/s, mass weighting) or ``d_bec_nspm_or_nmsprad``
-  (N·s/m or N·m·s/rad, identity weighting; see
-  :func:`dsec_replay.recompute.bec_damping_column`), ``p_ext_total_w`` (W),
-  ``contact_force_n`` (N).
-
-Besides, ``world/human/<part>`` holds the tracked body-part centres of the run table (m,
-``Points3D`` with the part's radius, recorded samples where the track is valid); the
-counterfactual replays move the same body parts along the same track.
-
-Size policy (``max_bytes``, default 20 MB, estimated from the uncompressed payload before
-writing): everything is logged at each source's own rate when it fits (a 1.4 s fixture with 4
-sources, 30 pairs and 15 primitives, the counterfactuals at 1 kHz, is about 28 MB at full rate,
-so the default budget cuts it). Otherwise the 3D data (transforms, human
-points, arrows) is decimated to ``DECIMATED_RATE_HZ`` (50 Hz); if that still does not fit, the
-per-pair scalar series are kept (at the source's rate) only for the ``TOP_PAIRS`` (8) pairs of
-each source with the largest max ``E_j / Ē_j``, the global series always. The blueprint's
-time-series views show those top pairs of each source in any case (all pairs stay in the file
-and can be added in the viewer).
-
-The blueprint (sent as the default blueprint of the file): a row of 3D views, one per source
-(``world/S/**`` and ``world/human/**``), over tabs of time-series views with one view per source
-side by side: energy ``E_j`` and bound ``Ē_j``; forces (``f_imp_n`` and ``contact_force_n``);
-Danger Index; power (``p_ext_w``, ``p_damp_w`` and ``p_ext_total_w``); damping (``d_dsec_nspm``
-and BEC's damping column).
+Size rule (the viewer cannot show more): scalar series are decimated per ``SCALAR_BUCKET_S``
+(20 ms) bucket to the bucket's minimum and maximum sample, plus the first and last samples (at
+most 100 points per second per series; the series' extremes, such as the peak contact force,
+are kept exactly); the 3-D data is logged at ``POSE_RATE_HZ`` (30 Hz); shapes and styles once
+(static). The file stays below :func:`size_budget_bytes` (2 MB + 0.12 MB per source-second).
 """
 
 from __future__ import annotations
@@ -67,9 +42,22 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError, UsageError
+from dsec_replay.metrics.names import DAMPING_UNIT, source_label
 from dsec_replay.model.distance import shape_world_placement
 from dsec_replay.model.primitives import Box, Capsule, MeshHull, Primitive, Sphere
 from dsec_replay.model.robot import BASE_COORDINATES
+from dsec_replay.render.selection import (
+    TOP_PAIRS,
+    PairInfo,
+    contacts_of,
+    energy_ratio,
+    pair_part,
+    pairs_by_source,
+    path_part,
+    ranked_pairs,
+    source_order,
+    source_part,
+)
 
 if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis
@@ -79,15 +67,41 @@ FloatArray = NDArray[np.float64]
 
 APPLICATION_ID = "dsec_replay"
 TIMELINE = "time"
-SOURCES = ("recorded", "fi", "bec", "dsec")
-PAIR_QUANTITIES = ("energy_j", "energy_bound_j", "d_dsec_nspm", "p_ext_w", "p_damp_w", "f_imp_n", "danger_index_j")
+#: Per-pair series: pairs-table column -> (label, unit).
+PAIR_SERIES: dict[str, tuple[str, str]] = {
+    "distance_m": ("distance", "m"),
+    "v_proj_mps": ("v_proj", "m/s"),
+    "energy_j": ("E_j", "J"),
+    "energy_bound_j": ("Ē_j", "J"),
+    "f_imp_n": ("F_imp predicted", "N"),
+    "danger_index_j": ("Danger Index", "J"),
+    "d_dsec_nspm": ("d_DSEC applied damping", DAMPING_UNIT),
+}
+#: ISO/TS 15066 limits of the pair's body region: entity leaf -> (label, unit).
+LIMIT_SERIES: dict[str, tuple[str, str]] = {
+    "iso_f_qs_n": ("ISO F_QS", "N"),
+    "iso_f_t_n": ("ISO F_T", "N"),
+    "iso_energy_limit_j": ("ISO energy limit", "J"),
+}
 #: BEC's damping column, by weighting (``recompute.bec_damping_column``): one of them is present.
 BEC_DAMPING_COLUMNS = ("d_bec_per_s", "d_bec_nspm_or_nmsprad")
-GLOBAL_QUANTITIES = ("kinetic_energy_j", *BEC_DAMPING_COLUMNS, "p_ext_total_w", "contact_force_n")
-#: Rate (Hz) of the 3D data when the full-rate file would exceed the size budget.
-DECIMATED_RATE_HZ = 50.0
-#: Pairs per source kept (and shown in the blueprint) when the budget forces a cut.
-TOP_PAIRS = 8
+#: Per-source series: robot-table column -> (label, unit).
+ROBOT_SERIES: dict[str, tuple[str, str]] = {
+    "kinetic_energy_j": ("kinetic energy", "J"),
+    "contact_force_n": ("contact force", "N"),
+    "d_bec_per_s": ("d_BEC applied damping", "1/s"),
+    "d_bec_nspm_or_nmsprad": ("d_BEC applied damping", f"{DAMPING_UNIT} or N m s/rad"),
+    "p_ext_total_w": ("external power", "W"),
+}
+PEAK_MARKER = "contact_peak_force_n"
+#: Scalar decimation: per bucket of this width (s) the minimum and maximum sample are kept.
+SCALAR_BUCKET_S = 0.02
+#: Rate (Hz) of the 3-D data (transforms, human points, arrows, tracked body parts).
+POSE_RATE_HZ = 30.0
+#: The documented size budget of a timeline (bytes): a fixed part (static shapes, styles and the
+#: per-entity overhead) plus a part per second of each source's data (docs/timeline.md).
+SIZE_BUDGET_BASE_BYTES = 2_000_000
+SIZE_BUDGET_BYTES_PER_SOURCE_S = 120_000
 #: Shortest drawn arrow (m), so that r_hj stays visible at contact.
 MIN_ARROW_M = 0.05
 #: Colour thresholds on E_j / Ē_j (-): green below AMBER_RATIO, amber below RED_RATIO, red above.
@@ -99,28 +113,39 @@ RED_RGBA = 0xD62728FF
 _RATIO_PLOT_CAP = 1e6
 _HUMAN_POINT_RADIUS_M = 0.02
 _HUMAN_RGBA = 0xE377C2A0
-_PRIMITIVE_RGBA = {"recorded": 0x7F7F7FFF, "fi": 0x1F77B4FF, "bec": 0x9467BDFF, "dsec": 0x17BECFFF}
-# bytes per logged row in the file, measured on rerun-sdk 0.41 with 1e5-row columns (row id, time,
-# payload, list offsets, after the file's compression)
-_TRANSFORM_ROW_BYTES = 46
-_SCALAR_ROW_BYTES = 22
-_POINTS_ROW_BYTES = 12
-_POINT_BYTES = 13
-_ARROW_ROW_BYTES = 54
+_SOURCE_RGBA = {"recorded": 0x7F7F7FFF, "fi": 0x1F77B4FF, "bec": 0x9467BDFF, "dsec": 0x17BECFFF}
+_LIMIT_RGBA = {"iso_f_qs_n": 0xFF7F0EFF, "iso_f_t_n": 0xD62728FF, "iso_energy_limit_j": 0xD62728FF}
 
 
-def energy_ratio(energy_j: FloatArray, bound_j: FloatArray) -> FloatArray:
-    """``E_j / Ē_j`` (-), the singular bound guarded.
+def size_budget_bytes(analysis: Analysis) -> int:
+    """The documented upper bound (bytes) of the timeline of ``analysis``: the base plus
+    ``SIZE_BUDGET_BYTES_PER_SOURCE_S`` per second covered by each source's robot table."""
+    span = analysis.robot.groupby("source")["time_ns"].agg(lambda t: (t.max() - t.min()) * 1e-9)
+    return int(SIZE_BUDGET_BASE_BYTES + SIZE_BUDGET_BYTES_PER_SOURCE_S * float(span.sum()))
 
-    +inf where ``Ē_j <= 0 J`` and ``E_j > 0 J``; 0 where ``E_j = 0 J`` and ``Ē_j <= 0 J``.
-    """
-    e = np.asarray(energy_j, dtype=float)
-    b = np.asarray(bound_j, dtype=float)
-    out = np.zeros_like(e)
-    pos = b > 0.0
-    np.divide(e, b, out=out, where=pos)
-    out[~pos & (e > 0.0)] = np.inf
-    return out
+
+def minmax_indices(
+    time_ns: NDArray[np.int64], values: FloatArray, bucket_ns: int
+) -> NDArray[np.int64]:
+    """Indices kept of a time-sorted series: per ``bucket_ns`` bucket the first minimum and the
+    first maximum sample, plus the first and last samples (every extreme survives exactly)."""
+    n = len(time_ns)
+    if n <= 2:
+        return np.arange(n, dtype=np.int64)
+    v = np.asarray(values, dtype=float)
+    bucket = (np.asarray(time_ns, dtype=np.int64) - int(time_ns[0])) // max(int(bucket_ns), 1)
+    starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])  # time-sorted: runs
+    by_min = np.lexsort((v, bucket))  # stable: the first of equal values comes first
+    by_max = np.lexsort((-v, bucket))
+    return np.unique(np.concatenate([by_min[starts], by_max[starts], [0, n - 1]])).astype(np.int64)
+
+
+def stride_indices(time_ns: NDArray[np.int64], rate_hz: float) -> NDArray[np.int64]:
+    """Indices of the first sample of each ``1/rate_hz`` slot (time-sorted ``time_ns``)."""
+    if len(time_ns) < 2:
+        return np.arange(len(time_ns), dtype=np.int64)
+    slot = (np.asarray(time_ns, dtype=np.int64) - int(time_ns[0])) // round(1e9 / rate_hz)
+    return np.flatnonzero(np.r_[True, slot[1:] != slot[:-1]]).astype(np.int64)
 
 
 def ratio_colors(ratio: FloatArray) -> NDArray[np.uint32]:
@@ -170,16 +195,6 @@ def _index(rr: Any, time_ns: NDArray[np.int64]) -> list[Any]:
     return [rr.TimeColumn(TIMELINE, timestamp=stamps)]
 
 
-def _stride(time_ns: NDArray[np.int64], rate_hz: float | None) -> NDArray[np.int64]:
-    """Indices of ``time_ns`` kept at about ``rate_hz`` (Hz; all of them for ``None``)."""
-    n = len(time_ns)
-    if rate_hz is None or n < 2:
-        return np.arange(n)
-    period_ns = float(np.median(np.diff(time_ns)))
-    step = max(1, round(float(1e9 / rate_hz / max(period_ns, 1.0))))
-    return np.arange(0, n, step)
-
-
 def _coordinates(robot: pd.DataFrame, model: RobotModel) -> FloatArray:
     cols = [n if n in BASE_COORDINATES else f"q_{n}" for n in model.coordinate_names]
     missing = [c for c in cols if c not in robot]
@@ -219,49 +234,29 @@ def _shape_archetype(rr: Any, prim: Primitive, rgba: int) -> Any:
     raise InputError(msg)
 
 
-def _ranked_pairs(pairs: pd.DataFrame) -> list[str]:
-    """Pairs of one source, by decreasing max ``E_j / Ē_j`` (ties by name)."""
-    ratio = energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy())
-    peak = pd.Series(ratio).groupby(pairs["pair"].astype(str).to_numpy()).max()
-    return [str(k) for k, _ in sorted(peak.items(), key=lambda kv: (-float(kv[1]), str(kv[0])))]
-
-
-def _estimate_bytes(
-    analysis: Analysis, primitives: Sequence[Primitive], rate_3d_hz: float | None, top_only: bool
-) -> int:
-    """Size (bytes) the file would have, from the measured bytes per row of each column kind."""
-    total = 0
-    per_3d_row = len(primitives) * _TRANSFORM_ROW_BYTES + _POINTS_ROW_BYTES + _ARROW_ROW_BYTES
-    for source, robot in analysis.robot.groupby("source", sort=False):
-        t = robot["time_ns"].to_numpy(dtype=np.int64)
-        pairs = analysis.pairs[analysis.pairs["source"] == source]
-        n_parts = int(pairs["body_part"].nunique())
-        n_pairs = int(pairs["pair"].nunique())
-        if top_only:
-            n_pairs = min(n_pairs, TOP_PAIRS)
-        total += len(_stride(t, rate_3d_hz)) * (per_3d_row + n_parts * _POINT_BYTES)
-        n_globals = sum(q in robot for q in GLOBAL_QUANTITIES)
-        n_series = len(PAIR_QUANTITIES) * n_pairs + n_globals + 1
-        total += len(t) * _SCALAR_ROW_BYTES * n_series
-    return total
-
-
 def _send_robot(
-    rr: Any, rec: Any, source: str, robot: pd.DataFrame, model: RobotModel,
-    primitives: Sequence[Primitive], keep: NDArray[np.int64],
-) -> None:  # fmt: skip
-    coords = _coordinates(robot, model)[keep]
-    t = robot["time_ns"].to_numpy(dtype=np.int64)[keep]
+    rr: Any,
+    rec: Any,
+    source: str,
+    robot: pd.DataFrame,
+    model: RobotModel,
+    primitives: Sequence[Primitive],
+) -> None:
+    coords = _coordinates(robot, model)
+    t = robot["time_ns"].to_numpy(dtype=np.int64)
     finite = np.isfinite(coords).all(axis=1)  # a sample without a pose is not drawn
     coords, t = coords[finite], t[finite]
+    keep = stride_indices(t, POSE_RATE_HZ)
+    coords, t = coords[keep], t[keep]
     if not len(t):
         return
-    rgba = _PRIMITIVE_RGBA.get(source, 0x7F7F7FFF)
+    rgba = _SOURCE_RGBA.get(source, 0x7F7F7FFF)
     poses = primitive_world_poses(model, coords, primitives)
     for prim, (rot, trans) in zip(primitives, poses, strict=True):
-        entity = f"world/{source}/robot/{rr.escape_entity_path_part(prim.name)}"
-        quat = rotation_to_quaternion_xyzw(rot)
-        columns = rr.Transform3D.columns(translation=trans, quaternion=quat)
+        entity = f"/world/{source_part(source)}/robot/{path_part(prim.name)}"
+        columns = rr.Transform3D.columns(
+            translation=trans, quaternion=rotation_to_quaternion_xyzw(rot)
+        )
         rec.send_columns(entity, indexes=_index(rr, t), columns=columns, strict=True)
         rec.log(entity, _shape_archetype(rr, prim, rgba), static=True, strict=True)
 
@@ -269,6 +264,8 @@ def _send_robot(
 def _send_human_and_arrows(rr: Any, rec: Any, source: str, pairs: pd.DataFrame) -> None:
     if not len(pairs):
         return
+    times = np.sort(pairs["time_ns"].unique())
+    pairs = pairs[pairs["time_ns"].isin(times[stride_indices(times, POSE_RATE_HZ)])]
     sub = pairs.sort_values(["time_ns", "body_part", "distance_m"], kind="stable")
     # human points: per (time, body part) the human point of the closest pair
     closest = sub.drop_duplicates(["time_ns", "body_part"], keep="first")
@@ -278,9 +275,9 @@ def _send_human_and_arrows(rr: Any, rec: Any, source: str, pairs: pd.DataFrame) 
         radii=np.full(len(closest), _HUMAN_POINT_RADIUS_M),
         labels=closest["body_part"].astype(str).tolist(),
     ).partition(counts.to_numpy())
-    times = counts.index.to_numpy(dtype=np.int64)
-    entity = f"world/{source}/human_points"
-    rec.send_columns(entity, indexes=_index(rr, times), columns=points, strict=True)
+    base = f"/world/{source_part(source)}"
+    idx = _index(rr, counts.index.to_numpy(dtype=np.int64))
+    rec.send_columns(f"{base}/human_points", indexes=idx, columns=points, strict=True)
     # arrow r_hj of the most critical pair (largest E_j / Ē_j) per sample
     ratio = energy_ratio(sub["energy_j"].to_numpy(), sub["energy_bound_j"].to_numpy())
     ranked = sub.assign(_ratio=ratio).sort_values(
@@ -292,95 +289,194 @@ def _send_human_and_arrows(rr: Any, rec: Any, source: str, pairs: pd.DataFrame) 
         origins=worst[["px", "py", "pz"]].to_numpy(dtype=float),
         vectors=worst[["rx", "ry", "rz"]].to_numpy(dtype=float) * length_m[:, None],
         colors=ratio_colors(worst["_ratio"].to_numpy()),
-        labels=worst["pair"].astype(str).tolist(),
+        labels=[
+            pair_part(a, b) for a, b in zip(worst["primitive"], worst["body_part"], strict=True)
+        ],
     )
-    wt = worst["time_ns"].to_numpy(dtype=np.int64)
-    entity = f"world/{source}/critical_arrow"
-    rec.send_columns(entity, indexes=_index(rr, wt), columns=arrows, strict=True)
+    idx = _index(rr, worst["time_ns"].to_numpy(dtype=np.int64))
+    rec.send_columns(f"{base}/critical_arrow", indexes=idx, columns=arrows, strict=True)
 
 
-def _send_scalars(
-    rr: Any, rec: Any, source: str, robot: pd.DataFrame, pairs: pd.DataFrame,
-    pair_names: Sequence[str],
-) -> None:  # fmt: skip
-    t = robot["time_ns"].to_numpy(dtype=np.int64)
-    for q in GLOBAL_QUANTITIES:
-        if q in robot and robot[q].notna().any():
-            columns = rr.Scalars.columns(scalars=robot[q].to_numpy(dtype=float))
-            entity = f"plots/{source}/{q}"
-            rec.send_columns(entity, indexes=_index(rr, t), columns=columns, strict=True)
-    if not len(pairs):
+def _send_series(
+    rr: Any, rec: Any, entity: str, t: NDArray[np.int64], values: FloatArray, name: str, rgba: int
+) -> None:
+    """One scalar series, min/max-decimated (non-finite samples are not logged), and its style."""
+    v = np.asarray(values, dtype=float)
+    ok = np.isfinite(v)
+    t, v = t[ok], v[ok]
+    if not len(t):
         return
-    ratio = energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy())
-    peak = pd.Series(np.minimum(ratio, _RATIO_PLOT_CAP)).groupby(pairs["time_ns"].to_numpy()).max()
-    peak = peak.sort_index()
-    columns = rr.Scalars.columns(scalars=peak.to_numpy(dtype=float))
-    idx = _index(rr, peak.index.to_numpy())
-    rec.send_columns(f"plots/{source}/energy_ratio_max", indexes=idx, columns=columns, strict=True)
-    wanted = pairs[pairs["pair"].astype(str).isin(set(pair_names))]
-    for pair, grp in wanted.groupby("pair", sort=True):
-        grp = grp.sort_values("time_ns")
-        idx = _index(rr, grp["time_ns"].to_numpy(dtype=np.int64))
-        base = f"plots/{source}/{rr.escape_entity_path_part(str(pair))}"
-        for q in PAIR_QUANTITIES:
-            if q not in grp:
-                continue
-            columns = rr.Scalars.columns(scalars=grp[q].to_numpy(dtype=float))
-            rec.send_columns(f"{base}/{q}", indexes=idx, columns=columns, strict=True)
+    keep = minmax_indices(t, v, round(SCALAR_BUCKET_S * 1e9))
+    columns = rr.Scalars.columns(scalars=v[keep])
+    rec.send_columns(entity, indexes=_index(rr, t[keep]), columns=columns, strict=True)
+    style = rr.SeriesLines(names=[name], colors=[rgba], aggregation_policy="MinMax")
+    rec.log(entity, style, static=True, strict=True)
+
+
+def _send_source_series(
+    rr: Any,
+    rec: Any,
+    source: str,
+    robot: pd.DataFrame,
+    pairs: pd.DataFrame,
+    top: Sequence[PairInfo],
+) -> None:
+    label, src = source_label(source), source_part(source)
+    rgba = _SOURCE_RGBA.get(source, 0x7F7F7FFF)
+    t = robot["time_ns"].to_numpy(dtype=np.int64)
+    for col, (what, unit) in ROBOT_SERIES.items():
+        if col in robot and robot[col].notna().any():
+            _send_series(rr, rec, f"/robot/{src}/{col}", t, robot[col].to_numpy(dtype=float),
+                         f"{label} {what} ({unit})", rgba)  # fmt: skip
+    if len(pairs):
+        ratio = energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy())
+        peak = (
+            pd.Series(np.minimum(ratio, _RATIO_PLOT_CAP))
+            .groupby(pairs["time_ns"].to_numpy())
+            .max()
+            .sort_index()
+        )
+        _send_series(rr, rec, f"/robot/{src}/energy_ratio_max", peak.index.to_numpy(dtype=np.int64),
+                     peak.to_numpy(dtype=float), f"{label} max E_j/Ē_j", rgba)  # fmt: skip
+    names = [p.pair for p in top]
+    cols = ["pair", "time_ns", *[c for c in PAIR_SERIES if c in pairs]]
+    wanted = pairs.loc[pairs["pair"].isin(names), cols] if len(pairs) else pairs
+    by_pair = {str(k): g for k, g in wanted.groupby("pair", sort=False)}
+    for info in top:
+        grp = by_pair[info.pair].sort_values("time_ns")
+        tp = grp["time_ns"].to_numpy(dtype=np.int64)
+        base = f"/pairs/{src}/{info.path}"
+        for col, (what, unit) in PAIR_SERIES.items():
+            if col in grp:
+                _send_series(rr, rec, f"{base}/{col}", tp, grp[col].to_numpy(dtype=float),
+                             f"{label} {info.path} {what} ({unit})", rgba)  # fmt: skip
+        for leaf, key in zip(LIMIT_SERIES, ("f_qs_n", "f_t_n", "energy_limit_j"), strict=True):
+            if key in info.limits and len(tp):
+                what, unit = LIMIT_SERIES[leaf]
+                ends = np.array([tp[0], tp[-1]], dtype=np.int64)
+                _send_series(rr, rec, f"{base}/{leaf}", ends, np.full(2, info.limits[key]),
+                             f"{what} {info.body_region} ({unit})", _LIMIT_RGBA[leaf])  # fmt: skip
+
+
+def _peak_time_ns(robot: pd.DataFrame, start_ns: int, end_ns: int, fallback_ns: int) -> int:
+    """Time of the largest ``contact_force_n`` (N) within ``[start_ns, end_ns]``."""
+    if "contact_force_n" not in robot:
+        return fallback_ns
+    win = robot[(robot["time_ns"] >= start_ns) & (robot["time_ns"] <= end_ns)]
+    force = win["contact_force_n"].to_numpy(dtype=float)
+    if not len(win) or not np.isfinite(force).any():
+        return fallback_ns
+    return int(win["time_ns"].iloc[int(np.nanargmax(force))])
+
+
+def _send_contacts(
+    rr: Any, rec: Any, analysis: Analysis, source: str, robot: pd.DataFrame, top: Sequence[PairInfo]
+) -> None:
+    """``/events/<Source>``: start, impact, peak and end of each contact; peak-force markers."""
+    contacts = contacts_of(analysis, source)
+    if not contacts:
+        return
+    t0 = int((analysis.metrics.get("input") or {}).get("start_ns") or 0)
+    paths = {p.pair: p.path for p in top}
+    rows: list[tuple[int, str, str]] = []
+    markers: dict[str, list[tuple[int, float]]] = {}
+    for c in contacts:
+        start = int(c["start_ns"])
+        end = t0 + round(float(c["end_s"]) * 1e9)
+        impact = t0 + round(float(c["impact_time_s"]) * 1e9)
+        peak_t = (
+            _peak_time_ns(robot, start, end, impact)
+            if c.get("force_kind") != "predicted"
+            else impact
+        )
+        f_t = (c.get("limits") or {}).get("f_t_n")
+        level = "WARN" if c.get("within_transient_limit") is False else "INFO"
+        what = (f"{source_label(source)} contact {pair_part(c['pair'].split('~')[0], c['body_part'])} "
+                f"({c['body_region']}): peak {float(c['peak_force_n']):.1f} N ({c['force_kind']})"
+                + (f", F_T {float(f_t):.0f} N" if f_t is not None else ""))  # fmt: skip
+        rows += [(start, f"start: {what}", level), (impact, f"impact: {what}", level),
+                 (peak_t, f"peak: {what}", level), (end, f"end: {what}", level)]  # fmt: skip
+        if c["pair"] in paths:
+            markers.setdefault(paths[c["pair"]], []).append((peak_t, float(c["peak_force_n"])))
+    rows.sort(key=lambda r: r[0])
+    columns = rr.TextLog.columns(text=[r[1] for r in rows], level=[r[2] for r in rows])
+    idx = _index(rr, np.array([r[0] for r in rows], dtype=np.int64))
+    rec.send_columns(f"/events/{source_part(source)}", indexes=idx, columns=columns, strict=True)
+    for path, pts in markers.items():
+        entity = f"/pairs/{source_part(source)}/{path}/{PEAK_MARKER}"
+        pts.sort()
+        idx = _index(rr, np.array([p[0] for p in pts], dtype=np.int64))
+        rec.send_columns(
+            entity,
+            indexes=idx,
+            columns=rr.Scalars.columns(scalars=[p[1] for p in pts]),
+            strict=True,
+        )
+        style = rr.SeriesPoints(names=[f"{source_label(source)} peak contact force (N)"], colors=[RED_RGBA],
+                                markers=["Cross"], marker_sizes=[6.0])  # fmt: skip
+        rec.log(entity, style, static=True, strict=True)
 
 
 def _send_tracked_humans(rr: Any, rec: Any, analysis: Analysis) -> None:
-    """``world/human/<part>``: the run table's tracked body-part centres (m), where valid."""
+    """``/world/human/<part>``: the run table's tracked body-part centres (m), where valid."""
     frame_t = analysis.run_table.frame.index.to_numpy(dtype=np.int64)
     for name, part in analysis.run_table.human_parts().items():
         pts = np.asarray(part.point_m, dtype=float)
-        ok = np.asarray(part.valid, dtype=bool) & np.isfinite(pts).all(axis=1)
-        if not ok.any():
+        ok = np.flatnonzero(np.asarray(part.valid, dtype=bool) & np.isfinite(pts).all(axis=1))
+        if not len(ok):
             continue
-        entity = f"world/human/{rr.escape_entity_path_part(name)}"
-        columns = rr.Points3D.columns(positions=pts[ok])
-        rec.send_columns(entity, indexes=_index(rr, frame_t[ok]), columns=columns, strict=True)
+        ok = ok[stride_indices(frame_t[ok], POSE_RATE_HZ)]
+        entity = f"/world/human/{path_part(name)}"
+        rec.send_columns(entity, indexes=_index(rr, frame_t[ok]), columns=rr.Points3D.columns(positions=pts[ok]),
+                         strict=True)  # fmt: skip
         style = rr.Points3D.from_fields(radii=[max(part.radius_m, _HUMAN_POINT_RADIUS_M)],
                                         colors=[_HUMAN_RGBA], labels=[name])  # fmt: skip
         rec.log(entity, style, static=True, strict=True)
 
 
-def build_blueprint(sources: Sequence[str], top_pairs: dict[str, list[str]]) -> Any:
-    """Default layout: a 3D view per source side by side, over tabs of per-source time series."""
-    import rerun as rr
+#: The blueprint's time-series views: title -> per-pair leaves (limits included), per-source leaves.
+VIEWS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "distance (m)": (("distance_m",), ()),
+    "v_proj (m/s)": (("v_proj_mps",), ()),
+    "E_j vs Ē_j and ISO energy limit (J)": (
+        ("energy_j", "energy_bound_j", "iso_energy_limit_j"),
+        (),
+    ),
+    "force vs ISO limits (N)": (
+        ("f_imp_n", PEAK_MARKER, "iso_f_qs_n", "iso_f_t_n"),
+        ("contact_force_n",),
+    ),
+    "Danger Index (J)": (("danger_index_j",), ()),
+    f"applied damping (d_DSEC {DAMPING_UNIT}, d_BEC)": (("d_dsec_nspm",), BEC_DAMPING_COLUMNS),
+}
+
+
+def build_blueprint(sources: Sequence[str], worst: dict[str, PairInfo]) -> Any:
+    """Default layout: the 3-D views (a tab per source) beside the time series of each source's
+    worst pair (one view per quantity, every source in it) over the contact-event log."""
     import rerun.blueprint as rrb
 
-    def series(source: str, quantities: Sequence[str], globals_: Sequence[str], title: str) -> Any:
-        esc = [rr.escape_entity_path_part(p) for p in top_pairs.get(source, [])]
-        contents = [f"+ /plots/{source}/{p}/{q}" for p in esc for q in quantities]
-        contents += [f"+ /plots/{source}/{g}" for g in globals_]
-        return rrb.TimeSeriesView(
-            origin=f"/plots/{source}",
-            contents=contents or f"+ /plots/{source}/**",
-            name=f"{source}: {title}",
-        )
-
-    def row(quantities: Sequence[str], globals_: Sequence[str], title: str, tab: str) -> Any:
-        return rrb.Horizontal(*[series(s, quantities, globals_, title) for s in sources], name=tab)
-
     views3d = [
-        rrb.Spatial3DView(origin="/world", contents=[f"+ /world/{s}/**", "+ /world/human/**"],
-                          name=f"{s}: robot and human")
+        rrb.Spatial3DView(origin="/world", contents=[f"+ /world/{source_part(s)}/**", "+ /world/human/**"],
+                          name=f"{source_label(s)}: robot and human")
         for s in sources
-    ]
-    tabs = rrb.Tabs(
-        row(("energy_j", "energy_bound_j"), ("energy_ratio_max",), "E_j, Ē_j (J), ratio", "energy"),
-        row(("f_imp_n",), ("contact_force_n",), "F_imp, contact force (N)", "forces"),
-        row(("danger_index_j",), (), "Danger Index (J)", "Danger Index"),
-        row(("p_ext_w", "p_damp_w"), ("p_ext_total_w",), "P_ext, P_damp (W)", "power"),
-        row(("d_dsec_nspm",), BEC_DAMPING_COLUMNS, "damping (d_DSEC N·s/m, d_BEC 1/s or N·s/m)", "damping"),
-    )
-    return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*views3d), tabs, row_shares=[3, 2]))
+    ]  # fmt: skip
+    series = []
+    for title, (pair_leaves, robot_leaves) in VIEWS.items():
+        contents: list[str] = []
+        for s in sources:
+            if s in worst:
+                contents += [
+                    f"+ /pairs/{source_part(s)}/{worst[s].path}/{leaf}" for leaf in pair_leaves
+                ]
+            contents += [f"+ /robot/{source_part(s)}/{leaf}" for leaf in robot_leaves]
+        series.append(rrb.TimeSeriesView(origin="/", contents=contents, name=title))
+    log = rrb.TextLogView(origin="/events", name="contact events")
+    right = rrb.Vertical(rrb.Grid(*series, grid_columns=2), log, row_shares=[4, 1])
+    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(*views3d), right, column_shares=[2, 3]))
 
 
-def write_timeline(
-    analysis: Analysis, path: Path, primitives: list[Primitive], *, max_bytes: int = 20_000_000
-) -> Path:
+def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive]) -> Path:
     """Write the Rerun timeline of ``analysis`` to ``path`` (``.rrd``, atomically); return ``path``.
 
     Args:
@@ -388,9 +484,6 @@ def write_timeline(
         path: the ``.rrd`` file to write (replaced if it exists: written to a temporary file in
             the same folder, then renamed into place).
         primitives: the robot's collision primitives (those the analysis used).
-        max_bytes: size budget (bytes, estimated before writing) above which the 3D data is
-            decimated to 50 Hz, and then the per-pair series cut to the top 8 pairs per source
-            (see the module docstring).
 
     Raises:
         InputError: the robot table lacks a model coordinate, or a primitive has an unknown shape.
@@ -398,15 +491,11 @@ def write_timeline(
     """
     import rerun as rr
 
-    present = [str(s) for s in analysis.robot["source"].unique()]
-    sources = [s for s in SOURCES if s in present] + [s for s in present if s not in SOURCES]
-    rate_3d: float | None = None
-    top_only = False
-    if _estimate_bytes(analysis, primitives, None, False) > max_bytes:
-        rate_3d = DECIMATED_RATE_HZ
-        top_only = _estimate_bytes(analysis, primitives, rate_3d, False) > max_bytes
-    ranked = {s: _ranked_pairs(analysis.pairs[analysis.pairs["source"] == s]) for s in sources}
-    top = {s: r[:TOP_PAIRS] for s, r in ranked.items()}
+    sources = source_order(analysis)
+    by_source = pairs_by_source(analysis)
+    empty = analysis.pairs.iloc[:0]
+    top = {s: ranked_pairs(analysis, s, by_source.get(s, empty))[:TOP_PAIRS] for s in sources}
+    worst = {s: t[0] for s, t in top.items() if t}
     sha = str((analysis.metrics.get("input") or {}).get("sha256", ""))
     path = Path(path)
     try:
@@ -417,20 +506,19 @@ def write_timeline(
         msg = f"cannot write the timeline {path}: {err.strerror or err}"
         raise UsageError(msg) from err
     tmp = Path(tmp_name)
-    recording_id = f"dsec-replay-{sha[:16]}" if sha else None
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    rec = rr.RecordingStream(
+        APPLICATION_ID, recording_id=f"dsec-replay-{sha[:16]}" if sha else None
+    )
     try:
-        rec.save(tmp, default_blueprint=build_blueprint(sources, top))
+        rec.save(tmp, default_blueprint=build_blueprint(sources, worst))
         _send_tracked_humans(rr, rec, analysis)
         for source in sources:
             robot = analysis.robot[analysis.robot["source"] == source].sort_values("time_ns")
-            pairs = analysis.pairs[analysis.pairs["source"] == source]
-            keep = _stride(robot["time_ns"].to_numpy(dtype=np.int64), rate_3d)
-            _send_robot(rr, rec, source, robot, analysis.model, primitives, keep)
-            kept = robot["time_ns"].to_numpy(dtype=np.int64)[keep]
-            _send_human_and_arrows(rr, rec, source, pairs[pairs["time_ns"].isin(kept)])
-            names = top[source] if top_only else ranked[source]
-            _send_scalars(rr, rec, source, robot, pairs, names)
+            pairs = by_source.get(source, empty)
+            _send_robot(rr, rec, source, robot, analysis.model, primitives)
+            _send_human_and_arrows(rr, rec, source, pairs)
+            _send_source_series(rr, rec, source, robot, pairs, top[source])
+            _send_contacts(rr, rec, analysis, source, robot, top[source])
         rec.disconnect()  # flushes and writes the footer the readers need
         os.replace(tmp, path)
     except OSError as err:
