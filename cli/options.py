@@ -45,6 +45,8 @@ _MODEL = [
      help="Collision primitives TOML overriding the URDF's geometry (docs/model.md).")], None),
     ("human", Annotated[list[str] | None, typer.Option("--human", metavar="PART=X,Y,Z",
      help="A body part at a fixed place (m, world frame; repeatable).")], None),
+    ("strict", Annotated[bool, typer.Option("--strict",
+     help="Any lost data (skipped chunk, recovered or cut-short file, dropped samples) is an error (exit 3).")], False),
 ]  # fmt: skip
 
 
@@ -108,7 +110,7 @@ def _analyze(shared: dict[str, Any]) -> AnalyzeOptions:
     options = AnalyzeOptions(
         profile=rec.profile, maps=rec.maps, msg_paths=rec.msg_paths, time_base=rec.time_base,
         urdf=shared.get("urdf"), base=shared.get("base", "planar"), primitives=shared.get("primitives"),
-        humans=parse_humans(shared.get("human") or []),
+        humans=parse_humans(shared.get("human") or []), strict=bool(shared.get("strict", False)),
     )  # fmt: skip
     config = shared.get("config")
     return options if config is None else load_config(config, options)

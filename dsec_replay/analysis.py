@@ -266,6 +266,8 @@ def load_run(path: Path | Sequence[Path], options: AnalyzeOptions) -> LoadedRun:
         recording = open_recordings(paths, msg_paths=msg_paths)
     profile = apply_map(load_profile(options.profile), list(options.maps))
     rt = build_run_table(recording, profile, urdf_override=options.urdf, time_base=options.time_base)
+    if options.strict:
+        _refuse_lost_data(rt)
     model, model_source = _model(rt, options)
     if options.armature:
         model.set_armature({**model.armature, **options.armature})
@@ -522,6 +524,21 @@ def _primitive_info(prim: Primitive) -> dict[str, Any]:
             value = getattr(shape, attr)
             info[attr] = list(value) if isinstance(value, tuple) else value
     return info
+
+
+def _refuse_lost_data(rt: RunTable) -> None:
+    """``--strict``: any lost or recovered data is an error (exit 3) naming the first loss."""
+    h = rt.header.get("health") or {}
+    lost = list(h.get("lost") or [])
+    problems = [str(x.get("what")) for x in lost]
+    if h.get("truncated"):
+        problems.append("the recording is cut short (no complete index/footer)")
+    if h.get("recovered") and not problems:
+        problems.append("messages were recovered by a linear scan (the index was unusable)")
+    problems += [str(w) for w in rt.header.get("clock", {}).get("problems", [])]
+    if problems:
+        msg = f"--strict: the recording lost data ({len(problems)} problem(s)); first: {problems[0]}"
+        raise InputError(msg)
 
 
 def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, clock: StepClock | None = None) -> Analysis:

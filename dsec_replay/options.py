@@ -40,6 +40,8 @@ class AnalyzeOptions:
         impedance: fields of ``dsec_replay.sim.engine.ImpedanceParams`` replacing the replayed
             controller's defaults (``[impedance]`` in a config file).
         config: the ``--config`` file these options were read from (provenance only).
+        strict: any lost data in the recording (skipped chunk, recovered or cut-short file, dropped
+            samples) is an error (exit 3) instead of a warning and an INCONCLUSIVE audit.
         controllers, counterfactual, rerun, sensitivity: what to compute.
         law: the damping-law parameters.
     """
@@ -60,6 +62,7 @@ class AnalyzeOptions:
     armature: dict[str, float] = field(default_factory=dict)
     impedance: dict[str, Any] = field(default_factory=dict)
     config: Path | None = None
+    strict: bool = False
 
     def __post_init__(self) -> None:
         if self.base not in BASES:
@@ -88,7 +91,7 @@ class AnalyzeOptions:
             "base": self.base, "primitives": None if self.primitives is None else str(self.primitives),
             "humans": {k: list(v) for k, v in self.humans.items()}, "msg_paths": [str(p) for p in self.msg_paths],
             "time_base": self.time_base, "armature_kgm2": dict(self.armature), "impedance": dict(self.impedance),
-            "config": None if self.config is None else str(self.config),
+            "config": None if self.config is None else str(self.config), "strict": self.strict,
         }  # fmt: skip
 
 
@@ -97,7 +100,7 @@ RunOptions = AnalyzeOptions
 
 _TOP_KEYS = {
     "profile", "base", "controllers", "counterfactual", "rerun", "sensitivity", "humans", "law", "map", "urdf",
-    "primitives", "msg_path", "time_base", "armature", "impedance",
+    "primitives", "msg_path", "time_base", "armature", "impedance", "strict",
 }  # fmt: skip
 
 
@@ -184,7 +187,8 @@ def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
                                "config": Path(path)}  # fmt: skip
     for key, kind, what in (("profile", str, "a string"), ("base", str, "planar or fixed"),
                             ("time_base", str, "header or log"), ("counterfactual", bool, "true or false"),
-                            ("rerun", bool, "true or false"), ("sensitivity", bool, "true or false")):  # fmt: skip
+                            ("rerun", bool, "true or false"), ("sensitivity", bool, "true or false"),
+                            ("strict", bool, "true or false")):  # fmt: skip
         if key in data:
             changes[key] = _typed(path, key, data[key], kind, what)
     for key, attr in (("urdf", "urdf"), ("primitives", "primitives")):

@@ -619,6 +619,7 @@ def build_run_table(
             "reader_warnings": list(health.warnings),
             **({"files": part_health()} if callable(part_health) else {}),
         },
+        "clock": {"problems": [w for w in warnings if w.startswith("clock: ")]},
         "warnings": [*(f"recording: {w}" for w in health.warnings), *warnings],
     }
     return RunTable(frame, header, urdf_text)

@@ -52,6 +52,7 @@ from dsec_replay.io.timebase import (
     TimeChoice,
     check_time_base,
     choose_times,
+    clock_outliers,
     header_stamp_ns,
     time_to_ns,
 )
@@ -231,8 +232,14 @@ class _Collector:
         hdr = np.asarray(self.hdr, dtype=np.int64) if self.has_header and len(self.hdr) == len(self.log) else None
         times, choice = choose_times(self.topic, log, hdr, time_base)
         cols = self.columns()
-        idx, dropped, was_sorted = _sorted_unique(times)
         notes: list[str] = []
+        bad, clock_note = clock_outliers(self.topic, log, times, choice.used)
+        if clock_note is not None:
+            notes.append(clock_note)
+            times = np.where(bad, -1, times)  # sorted first, then cut below
+        idx, dropped, was_sorted = _sorted_unique(times)
+        if clock_note is not None:
+            idx = idx[times[idx] >= 0]
         if dropped:
             notes.append(f"{self.topic}: {dropped} messages with a repeated {choice.used} time dropped (last kept)")
         if not was_sorted:
@@ -675,8 +682,14 @@ class _Tf:
         log = np.asarray(self.log, dtype=np.int64)
         hdr = np.asarray(self.hdr, dtype=np.int64)
         times, choice = choose_times(self.topic, log, hdr, time_base)
-        for t, (parent, child, tr, rot) in zip(times.tolist(), self.items, strict=True):
-            buffer.add(parent, child, t, tr, rot, static=self.static)
+        bad = np.zeros(times.size, dtype=bool)
+        if not self.static:
+            bad, clock_note = clock_outliers(self.topic, log, times, choice.used)
+            if clock_note is not None:
+                buffer.warnings.append(clock_note)
+        for t, b, (parent, child, tr, rot) in zip(times.tolist(), bad.tolist(), self.items, strict=True):
+            if not b:
+                buffer.add(parent, child, t, tr, rot, static=self.static)
         return choice
 
 

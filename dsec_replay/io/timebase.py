@@ -163,3 +163,48 @@ def choose_times(
         reason = f"{bad} of {hdr.size} header stamps are zero: log time used for the whole topic"
         return log, TimeChoice(topic, time_base, "log", reason, skew)
     return hdr, TimeChoice(topic, time_base, "header", None, skew)
+
+
+#: A stamp further than this from where its neighbours put it is a clock error, whatever the rate (s).
+CLOCK_JUMP_MIN_S = 1.0
+#: ... or further than this many median periods of the topic.
+CLOCK_JUMP_PERIODS = 10.0
+
+
+def clock_outliers(topic: str, log_ns: IntArray, times_ns: IntArray, used: str) -> tuple[NDArray[np.bool_], str | None]:
+    """Samples whose time cannot be right, and a one-line ``clock:`` note (None when all are fine).
+
+    A message's log time is when the recorder received it; its chosen time (``used``: header
+    stamp or log time) must stay near it and near its neighbours. Bad: (a) a header stamp whose
+    offset from its log time differs from the topic's median offset by more than the bound; (b)
+    any time further than the bound from the running median of its 5 neighbours in log order (an
+    isolated jump that comes back: a flipped bit, a corrupted record). The bound is
+    ``max(CLOCK_JUMP_MIN_S, CLOCK_JUMP_PERIODS x median period)``: a real pause in the data moves
+    every later sample together and is a gap, not a jump.
+    """
+    t = np.asarray(times_ns, dtype=np.int64)
+    log = np.asarray(log_ns, dtype=np.int64)
+    n = t.size
+    bad = np.zeros(n, dtype=bool)
+    if n < 3:
+        return bad, None
+    order = np.argsort(log, kind="stable")
+    steps = np.diff(log[order])
+    period = float(np.median(steps[steps > 0])) if np.any(steps > 0) else 0.0
+    bound = max(CLOCK_JUMP_MIN_S * 1e9, CLOCK_JUMP_PERIODS * period)
+    if used == "header":
+        off = (t - log).astype(np.float64)
+        bad |= np.abs(off - np.median(off)) > bound
+    ts = t[order].astype(np.float64)
+    k = 2
+    padded = np.concatenate([np.full(k, ts[0]), ts, np.full(k, ts[-1])])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1)
+    med = np.median(windows, axis=1)
+    iso = np.abs(ts - med) > bound
+    bad[order[iso]] = True
+    if not bad.any():
+        return bad, None
+    worst = float(np.max(np.abs(t[bad] - np.median(t[~bad])))) * 1e-9 if (~bad).any() else float("nan")
+    note = (f"clock: {topic}: {int(bad.sum())} of {n} samples with an impossible {used} time (off by up to "
+            f"{worst:.3g} s, bound {bound * 1e-9:.3g} s) dropped")  # fmt: skip
+    return bad, note
