@@ -12,8 +12,14 @@ that pair:
 * ``predicted``: anything else touches when the recomputed distance is <= 0; the only force
   there is the prediction F_imp = v_rel sqrt(k mu) (eq. 23) at the instant of impact.
 
-Spells of one pair less than :data:`MERGE_GAP_S` apart are one contact (its bounces are
-counted). The impact instant is the last sample at or before the contact's start with a
+One contact = one row: the touching spells of one body part (over every pair of the source that
+touches it, e.g. the two capsule ends at an elbow) less than :data:`MERGE_GAP_S` apart are one
+contact, its ``bounces`` counted, its start/end spanning all of them, every source (recorded and
+replays) merged the same way. The row's ``pair`` is the first pair to touch (among the pairs with
+the best evidence); ``pairs`` lists every pair that touched. Its ``peak_force_n`` is the largest
+force at one contact point (one pair), as ISO/TS 15066 limits a contact, ``total_peak_force_n`` the
+largest sum over its touching pairs (the same where one pair touches at a time: a sensor, the observer).
+The impact instant is the last sample at or before the row pair's first touch with a
 positive distance (the approach): the impact speed, predicted F_imp and Danger Index are read
 there, and compared with the peak of the first bounce (``impact_peak_force_n``: the transient
 impact the closed form describes; the contact's ``peak_force_n`` also covers the push that may
@@ -39,7 +45,14 @@ from dsec_replay.physics.observer import detect_contact, free_motion_threshold
 SENSED_CONTACT_GAP_M = 0.02
 #: The measured force must exceed its level away from contacts by this much (N) to be a contact.
 FORCE_RISE_N = 5.0
-#: Spells of one pair closer together than this (s) are one contact (its bounces).
+#: Spells of one body part closer together than this (s) are one contact (its bounces). A bounce
+#: lasts the contact half-period pi sqrt(mu/k) of the linear-spring model: 7.7 ms for the hand
+#: (k = 75 kN/m, m_H = 0.6 kg, mu = 0.46 kg against the quick start's 1.9 kg end effector; its
+#: replays' first bounces last 8-9 ms), 15-27 ms for the arm, chest and leg regions at that mass;
+#: the gaps between the rebounds of one impact are of the same order (4-26 ms on the quick start).
+#: 0.1 s is 13 hand half-periods: a longer gap is a separation (in 0.1 s the robot re-approaches
+#: 2.5 cm at the 0.25 m/s reduced speed). Against a nearly immovable robot (the base bumper) the
+#: heaviest regions reach 0.1-0.2 s half-periods, but then a bounce is itself one long spell.
 MERGE_GAP_S = 0.1
 #: "Away from contacts" for the sensor's own level: every sensed pair farther than this (m).
 SENSOR_QUIET_DISTANCE_M = 0.05
@@ -183,66 +196,99 @@ def _spells(mask: NDArray[np.bool_], t_ns: NDArray[np.int64]) -> list[tuple[int,
     return out
 
 
-def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int) -> list[dict[str, Any]]:
-    """One record per contact of one source, ordered by start time (docs/metrics.md)."""
-    events: list[dict[str, Any]] = []
-    for p, g in _by_pair(pairs).items():
+#: Evidence preference for the row pair of a contact touched by several pairs (best first).
+_KIND_RANK = {k: i for i, k in enumerate(("measured", "simulated", "estimated", "predicted"))}
+
+
+def _part_groups(groups: dict[str, pd.DataFrame], evidence: Evidence) -> list[list[str]]:
+    """Pairs that touch, grouped per body part (and time grid: one source's pairs share one)."""
+    parts: dict[tuple[str, int], list[str]] = {}
+    for p, g in groups.items():
         mask = evidence.touching.get(p)
-        if mask is None or not mask.any():
-            continue
-        t = g["time_ns"].to_numpy(dtype=np.int64)
-        d = g["distance_m"].to_numpy()
-        region = body_model.region(str(g["body_region"].iloc[0]))
-        f_t = region.transient_force_limit_n()
-        kind = evidence.kind.get(p, "predicted")
-        for a, b, bounces, b1 in _spells(mask, t):
-            approach = np.flatnonzero(d[: a + 1] > 0.0)
-            i = int(approach[-1]) if approach.size else a
-            row = g.iloc[i]
-            v_rel = max(float(row["v_rel_mps"]), 0.0)
-            f_pred = float(row["f_imp_n"])
-            if kind in ("measured", "simulated"):
-                peak = float(np.max(evidence.force_n[p][a : b + 1]))
-                first_peak = float(np.max(evidence.force_n[p][a : b1 + 1]))
-            else:
-                peak = first_peak = f_pred
-            inv = 1.0 / float(row["m_eff_kg"])
-            mu = float(impact.reduced_mass_from_inverse_kg(region.m_h_kg, inv))
-            events.append(
-                {
-                    "pair": p,
-                    "robot_link": str(g["robot_link"].iloc[0]),
-                    "body_part": str(g["body_part"].iloc[0]),
-                    "body_region": region.id,
-                    "start_s": (int(t[a]) - t0_ns) * 1e-9,
-                    "start_ns": int(t[a]),
-                    "end_s": (int(t[b]) - t0_ns) * 1e-9,
-                    "duration_s": (int(t[b]) - int(t[a])) * 1e-9,
-                    "bounces": bounces,
-                    "impact_time_s": (int(t[i]) - t0_ns) * 1e-9,
-                    "impact_speed_mps": v_rel,
-                    "m_eff_kg": float(row["m_eff_kg"]),
-                    "predicted_impact_force_n": f_pred,
-                    "danger_index": float(row["danger_index_j"]),
-                    "transferred_energy_j": 0.5 * mu * v_rel**2,
-                    "peak_force_n": peak,
-                    "impact_peak_force_n": first_peak,
-                    "force_kind": kind,
-                    "estimated_peak_force_n": (float(np.max(evidence.estimated_n[p][a : b + 1]))
-                                               if p in evidence.estimated_n else None),
-                    "limits": {
-                        "f_qs_n": region.f_qs_n,
-                        "f_t_n": f_t,
-                        "energy_limit_j": region.energy_limit_j(),
-                        "energy_limit_source": region.energy_limit_source(),
-                        "transient_permissible": region.transient_applicable,
-                    },
-                    "peak_over_f_t": peak / f_t,
-                    "within_transient_limit": bool(peak <= f_t),
-                }
-            )
+        if mask is not None and len(mask) == len(g) and mask.any():
+            parts.setdefault((str(g["body_part"].iloc[0]), len(g)), []).append(p)
+    return list(parts.values())
+
+
+def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int) -> list[dict[str, Any]]:
+    """One record per contact of one source (one body part, its bounces merged), ordered by start (docs/metrics.md)."""
+    events: list[dict[str, Any]] = []
+    groups = _by_pair(pairs)
+    for plist in _part_groups(groups, evidence):
+        t = groups[plist[0]]["time_ns"].to_numpy(dtype=np.int64)
+        masks = {p: np.asarray(evidence.touching[p], dtype=bool) for p in plist}
+        union = np.logical_or.reduce([masks[p] for p in plist])
+        forced = [p for p in plist if evidence.kind.get(p) in ("measured", "simulated") and p in evidence.force_n]
+        on = [np.where(masks[p], evidence.force_n[p], 0.0) for p in forced]
+        force = (np.max(on, axis=0), np.sum(on, axis=0)) if on else None
+        for a, b, bounces, b1 in _spells(union, t):
+            touched = sorted((p for p in plist if masks[p][a : b + 1].any()),
+                             key=lambda p: (int(np.argmax(masks[p][a : b + 1])), p))  # fmt: skip
+            p = min(touched, key=lambda q: _KIND_RANK.get(evidence.kind.get(q, "predicted"), 3))
+            first = a + int(np.argmax(masks[p][a : b + 1]))
+            events.append(_event(groups[p], evidence, body_model, t0_ns, (a, b, bounces, b1, first), touched,
+                                 force if p in forced else None))  # fmt: skip
     events.sort(key=lambda e: (e["start_ns"], e["pair"]))
     return events
+
+
+def _event(g: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int, span: tuple[int, int, int, int, int],
+           touched: list[str], force: tuple[NDArray[np.float64], NDArray[np.float64]] | None) -> dict[str, Any]:  # fmt: skip
+    """The record of one contact: ``span`` = (first, last, bounces, end of the first bounce, first
+    touch of the row pair ``g``); ``force`` = (largest pair force, sum over the pairs) on the body
+    part (N) at each sample, where a force is known."""
+    a, b, bounces, b1, first = span
+    p = str(g["pair"].iloc[0])
+    t = g["time_ns"].to_numpy(dtype=np.int64)
+    d = g["distance_m"].to_numpy()
+    region = body_model.region(str(g["body_region"].iloc[0]))
+    f_t = region.transient_force_limit_n()
+    kind = evidence.kind.get(p, "predicted")
+    approach = np.flatnonzero(d[: first + 1] > 0.0)
+    i = int(approach[-1]) if approach.size else first
+    row = g.iloc[i]
+    v_rel = max(float(row["v_rel_mps"]), 0.0)
+    f_pred = float(row["f_imp_n"])
+    if force is not None:
+        peak = float(np.max(force[0][a : b + 1]))
+        first_peak = float(np.max(force[0][a : b1 + 1]))
+        total_peak = float(np.max(force[1][a : b + 1]))
+    else:
+        peak = first_peak = total_peak = f_pred
+    inv = 1.0 / float(row["m_eff_kg"])
+    mu = float(impact.reduced_mass_from_inverse_kg(region.m_h_kg, inv))
+    return {
+        "pair": p,
+        "pairs": touched,
+        "robot_link": str(g["robot_link"].iloc[0]),
+        "body_part": str(g["body_part"].iloc[0]),
+        "body_region": region.id,
+        "start_s": (int(t[a]) - t0_ns) * 1e-9,
+        "start_ns": int(t[a]),
+        "end_s": (int(t[b]) - t0_ns) * 1e-9,
+        "duration_s": (int(t[b]) - int(t[a])) * 1e-9,
+        "bounces": bounces,
+        "impact_time_s": (int(t[i]) - t0_ns) * 1e-9,
+        "impact_speed_mps": v_rel,
+        "m_eff_kg": float(row["m_eff_kg"]),
+        "predicted_impact_force_n": f_pred,
+        "danger_index": float(row["danger_index_j"]),
+        "transferred_energy_j": 0.5 * mu * v_rel**2,
+        "peak_force_n": peak,
+        "impact_peak_force_n": first_peak,
+        "total_peak_force_n": total_peak,
+        "force_kind": kind,
+        "estimated_peak_force_n": float(np.max(evidence.estimated_n[p][a : b + 1])) if p in evidence.estimated_n else None,
+        "limits": {
+            "f_qs_n": region.f_qs_n,
+            "f_t_n": f_t,
+            "energy_limit_j": region.energy_limit_j(),
+            "energy_limit_source": region.energy_limit_source(),
+            "transient_permissible": region.transient_applicable,
+        },
+        "peak_over_f_t": peak / f_t,
+        "within_transient_limit": bool(peak <= f_t),
+    }
 
 
 def worst_contact(events: list[dict[str, Any]]) -> dict[str, Any] | None:

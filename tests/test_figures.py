@@ -1,0 +1,181 @@
+"""The per-run figures (render/figures.py): written, limits drawn at the ISO values, captions that say so."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
+from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.render import figures as F
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"
+NAMES = ["force.png", "energy.png", "ee_path.png", "internal_states.png"]
+
+
+@pytest.fixture(scope="module")
+def analysis() -> Analysis:
+    if not FIXTURE.exists():
+        pytest.skip("fixtures missing: run `make fixtures`")
+    return analyze_recording(FIXTURE, AnalyzeOptions(rerun=False, sensitivity=False))
+
+
+def _hlines(ax: Any) -> set[float]:
+    """y of every horizontal line spanning the axes (axhline: x in axes coordinates 0..1)."""
+    out = set()
+    for ln in ax.get_lines():
+        x, y = np.asarray(ln.get_xdata(), dtype=float), np.asarray(ln.get_ydata(), dtype=float)
+        if len(y) == 2 and y[0] == y[1] and list(x) == [0.0, 1.0]:
+            out.add(round(float(y[0]), 6))
+    return out
+
+
+def _vlines(ax: Any) -> set[float]:
+    out = set()
+    for ln in ax.get_lines():
+        x, y = np.asarray(ln.get_xdata(), dtype=float), np.asarray(ln.get_ydata(), dtype=float)
+        if len(x) == 2 and x[0] == x[1] and list(y) == [0.0, 1.0]:
+            out.add(round(float(x[0]), 6))
+    return out
+
+
+def _close(fig: Any) -> None:
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def _legend_clear_of_data(fig: Any, ax: Any) -> None:
+    """The legend's box does not overlap the axes' data area (it sits outside)."""
+    fig.canvas.draw()
+    leg = ax.get_legend()
+    assert leg is not None
+    lb, ab = leg.get_window_extent(), ax.get_window_extent()
+    inter_w = min(lb.x1, ab.x1) - max(lb.x0, ab.x0)
+    inter_h = min(lb.y1, ab.y1) - max(lb.y0, ab.y0)
+    assert inter_w <= 1.0 or inter_h <= 1.0, (lb, ab)
+
+
+def test_every_figure_written_non_empty_and_fast(analysis: Analysis, tmp_path: Path) -> None:
+    t = time.perf_counter()
+    written = F.figures(analysis, tmp_path)
+    elapsed = time.perf_counter() - t
+    assert [f.name for f in written] == NAMES
+    for f in written:
+        data = (tmp_path / f.name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and 10_000 < len(data) < 1_000_000, f.name
+        assert f.title and f.caption.count(". ") + 1 <= 4 and "Read:" in f.caption, f
+    assert elapsed < 10.0  # ~1 s on the quick start; loose for a busy shared machine
+
+
+def test_force_figure_draws_the_hand_limits_from_the_iso_table(analysis: Analysis) -> None:
+    hand = load_body_model().region("hand")
+    f_qs = hand.f_qs_n
+    assert f_qs == 140.0  # ISO/TS 15066 Table A.2, hands and fingers
+    f_t = 2.0 * f_qs  # transient = 2 x quasi-static (ISO/TS 15066 A.3.2)
+    fig, meta = F.force_figure(analysis)
+    ax = fig.axes[0]
+    assert {f_qs, f_t} <= _hlines(ax)
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert any("F_QS hand 140 N" in s for s in labels) and any("F_T hand 280 N" in s for s in labels)
+    assert "hand" in meta.caption and "140 N" in meta.caption and "280 N" in meta.caption
+    assert ax.get_xlabel().endswith("(s)") and ax.get_ylabel().endswith("(N)")
+    # the BEC replay ran past the end of the recording: marked and said
+    end = analysis.metrics["input"]["duration_s"]
+    until = analysis.metrics["sources"]["bec"]["simulated_until_s"]
+    assert until > end + 0.1
+    assert round(end, 6) in _vlines(ax)
+    assert f"ends at {end:.2f} s" in meta.caption and f"BEC to {until:.2f} s" in meta.caption
+    # contact windows shaded: one span per contact row of every source
+    n_rows = sum(len(s["contacts"]) for s in analysis.metrics["sources"].values())
+    assert len(ax.patches) == n_rows
+    _legend_clear_of_data(fig, ax)
+    _close(fig)
+
+
+def test_energy_figure_draws_the_region_energy_limit(analysis: Analysis) -> None:
+    hand = load_body_model().region("hand")
+    assert hand.energy_limit_j() == pytest.approx(0.49)  # ISO/TS 15066 Table A.4, hand
+    fig, meta = F.energy_figure(analysis)
+    ax = fig.axes[0]
+    assert 0.49 in _hlines(ax)
+    assert "hand 0.49 J" in meta.caption and ax.get_yscale() == "log"
+    _legend_clear_of_data(fig, ax)
+    _close(fig)
+
+
+def test_ee_path_marks_start_end_base_and_the_worst_contact(analysis: Analysis) -> None:
+    fig, meta = F.ee_path_figure(analysis)
+    ax = fig.axes[0]
+    markers = [ln.get_marker() for ln in ax.get_lines()]
+    n_sources = analysis.robot["source"].nunique()
+    assert markers.count("o") == n_sources and markers.count("s") == n_sources and "*" in markers
+    # the base footprint (the 0.96 m x 0.793 m bumper box) at the start: a closed 5-point outline
+    outlines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 5]
+    assert len(outlines) == 1 + n_sources
+    xy = np.c_[outlines[0].get_xdata(), outlines[0].get_ydata()]
+    sides = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    assert sorted(np.round(sides, 3)) == pytest.approx([0.793, 0.793, 0.96, 0.96], abs=1e-3)
+    assert "footprint" in meta.caption and "ee_sphere~right_hand" in meta.caption
+    assert ax.get_xlabel().startswith("x (m") and ax.get_ylabel().startswith("y (m")
+    _close(fig)
+
+
+def test_internal_states_is_the_fig10_layout(analysis: Analysis) -> None:
+    source, pair = F.plotted_pair(analysis)
+    assert source == "dsec" and pair == analysis.metrics["sources"]["dsec"]["binding_pair"]
+    fig, meta = F.internal_states_figure(analysis)
+    main = [ax for ax in fig.axes if ax.get_legend() is not None]
+    assert len(main) == 3 and len(fig.axes) == 6  # three panels, each with a twin axis
+    assert pair in meta.title and pair in meta.caption and "N s/m" in meta.caption
+    region = load_body_model().region(analysis.pairs.loc[analysis.pairs["pair"] == pair, "body_region"].iloc[0])
+    assert {region.f_qs_n, 2.0 * region.f_qs_n} <= _hlines(main[2])
+    for ax in main:
+        assert len(ax.get_legend().get_texts()) <= 4
+        _legend_clear_of_data(fig, ax)
+    twins = [ax for ax in fig.axes if ax not in main]
+    assert "N s/m" in twins[1].get_ylabel() and "(J)" in twins[2].get_ylabel()
+    _close(fig)
+
+
+def test_figures_without_contacts_or_replays(analysis: Analysis, tmp_path: Path) -> None:
+    metrics = dict(analysis.metrics)
+    rec = dict(metrics["sources"]["recorded"], contacts=[], worst_contact=None)
+    metrics["sources"] = {"recorded": rec}
+    only = dataclasses.replace(
+        analysis, metrics=metrics, pairs=analysis.pairs[analysis.pairs["source"] == "recorded"],
+        robot=analysis.robot[analysis.robot["source"] == "recorded"],
+    )  # fmt: skip
+    written = F.figures(only, tmp_path)
+    assert [f.name for f in written] == NAMES
+    assert "no source touched" in written[0].caption.lower()
+    assert "end of recording" not in written[0].caption
+
+
+def test_decimation_keeps_the_peaks() -> None:
+    t = np.linspace(0.0, 10.0, 100_001)
+    y = np.sin(t)
+    y[54_321] = 50.0
+    y[12_345] = -40.0
+    td, yd = F.decimate(t, y)
+    assert len(td) <= F.MAX_POINTS + 1 and yd.max() == 50.0 and yd.min() == -40.0
+    assert td[0] == t[0] and td[-1] == t[-1] and np.all(np.diff(td) > 0)
+
+
+def test_quickstart_has_one_row_per_contact(analysis: Analysis) -> None:
+    """Each FI impact is one row; its bounces are the spells of the simulated force."""
+    fi = analysis.metrics["sources"]["fi"]["contacts"]
+    force = analysis.robot.loc[analysis.robot["source"] == "fi", "contact_force_n"].to_numpy() > 0.0
+    spells = int(np.sum(force & ~np.r_[False, force[:-1]]))
+    assert len(fi) == 1 and fi[0]["bounces"] == spells == 4
+    for source, s in analysis.metrics["sources"].items():
+        rows = s["contacts"]
+        for a, b in itertools.pairwise(rows):
+            assert a["body_part"] != b["body_part"] or b["start_s"] - a["end_s"] >= 0.1, source
