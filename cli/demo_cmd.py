@@ -37,13 +37,13 @@ def demo(
     worst = pairs.loc[pairs.groupby("time_ns")["ratio"].idxmax()].set_index("time_ns")
     robot = result.robot.set_index("time_ns")
     d_bec = bec_damping_column(params.bec_weighting)
-    d_bec_unit = "1/s" if d_bec == "d_bec_per_s" else "N·s/m | N·m·s/rad"
+    d_bec_unit = "1/s" if d_bec == "d_bec_per_s" else "N s/m | N m s/rad"
     t0 = int(run.time_ns[0])
     step = max(1, round(float(every_s / ((run.time_ns[1] - run.time_ns[0]) * 1e-9))))
     table = Table(title=f"dsec-replay demo: {model.name} approaching a person (most critical pair per sample)")
     for col in (
         "t (s)", "pair", "d (m)", "v_proj (m/s)", "m_eff (kg)", "E_j (J)", "Ē_j (J)",
-        "d_dsec (N·s/m)", "KE (J)", f"d_bec ({d_bec_unit})", "F_imp (N)", "f_D (J)",
+        "d_dsec (N s/m)", "KE (J)", f"d_bec ({d_bec_unit})", "F_imp (N)", "f_D (J)",
     ):  # fmt: skip
         table.add_column(col, justify="right")
     for t in run.time_ns[::step]:

@@ -23,12 +23,12 @@ analysis:
   green below 0.8, amber below 1, red from 1. ``E_j / Ē_j`` is defined as +inf where
   ``Ē_j <= 0 J`` and ``E_j > 0 J``, and 0 where both are 0 J (never NaN).
 * ``plots/S/<pair>/<q>``: ``Scalars`` of ``energy_j`` (J), ``energy_bound_j`` (J),
-  ``d_dsec_nspm`` (N·s/m), ``p_ext_w`` (W), ``p_damp_w`` (W), ``f_imp_n`` (N),
+  ``d_dsec_nspm`` (N s/m), ``p_ext_w`` (W), ``p_damp_w`` (W), ``f_imp_n`` (N),
   ``danger_index_j`` (J) per pair, and ``plots/S/energy_ratio_max`` (max over pairs of
   ``E_j / Ē_j``, -, non-finite values clipped to 1e6 for plotting);
 * ``plots/S/<g>`` for the global quantities present in the robot table: ``kinetic_energy_j``
   (J), BEC's damping ``d_bec_per_s`` (1/s, mass weighting) or ``d_bec_nspm_or_nmsprad``
-  (N·s/m or N·m·s/rad, identity weighting; see
+  (N s/m or N m s/rad, identity weighting; see
   :func:`dsec_replay.recompute.bec_damping_column`), ``p_ext_total_w`` (W),
   ``contact_force_n`` (N).
 
@@ -373,7 +373,7 @@ def build_blueprint(sources: Sequence[str], top_pairs: dict[str, list[str]]) -> 
         row(("f_imp_n",), ("contact_force_n",), "F_imp, contact force (N)", "forces"),
         row(("danger_index_j",), (), "Danger Index (J)", "Danger Index"),
         row(("p_ext_w", "p_damp_w"), ("p_ext_total_w",), "P_ext, P_damp (W)", "power"),
-        row(("d_dsec_nspm",), BEC_DAMPING_COLUMNS, "damping (d_DSEC N·s/m, d_BEC 1/s or N·s/m)", "damping"),
+        row(("d_dsec_nspm",), BEC_DAMPING_COLUMNS, "damping (d_DSEC N s/m, d_BEC 1/s or N s/m)", "damping"),
     )
     return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*views3d), tabs, row_shares=[3, 2]))
 
