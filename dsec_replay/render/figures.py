@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis
 
 COLORS = {"recorded": "C0", "fi": "C1", "bec": "C2", "dsec": "C3"}
-DPI = 110
+DPI = 100
 MAX_POINTS = 2000
 #: Legend outside the axes, to their right: it never covers the data.
 OUTSIDE: dict[str, Any] = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0, "fontsize": 8}
@@ -239,7 +239,7 @@ def energy_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
     ax.set_ylabel("energy (J, log scale)")
     title = "Directional energy E_j against its bound Ē_j, worst-contact pair per source"
     ax.set_title(title)
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)
     ax.legend(handles=handles, **OUTSIDE)
     if regions:
         limits = ", ".join(f"{r} {lim['energy_limit_j']:.2f} J" for r, lim in sorted(regions.items()))
@@ -415,6 +415,6 @@ def internal_states_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
               if lim else "")  # fmt: skip
     caption = (f"Internal states of {_label(source)} for pair {pair} ({state} controller columns): (a) E_j under its bound Ē_j "
                f"with P_damp against P_ext, (b) normal and tangential speed with the applied damping ({DAMPING_UNIT}), (c) the "
-               f"predicted impact force and the Danger Index{limits}; shaded: its contact windows. Read: the dissipated power "
+               f"predicted impact force and the Danger Index{limits}; shaded: {source_label(source)}'s contact windows (any pair). Read: the dissipated power "
                "holding E_j at Ē_j, and the damping suppressing the normal speed only.")  # fmt: skip
     return fig, Figure("internal_states.png", title, caption)
