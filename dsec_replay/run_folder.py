@@ -39,9 +39,9 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
     ``export``: also write ``export/`` (the run table as Parquet and JSON MCAP with PlotJuggler and
     Foxglove layouts, docs/timeline.md).
     """
+    from dsec_replay.render.figures import figures
     from dsec_replay.render.pages import PageFigure, audit_markdown, run_html, run_markdown
     from dsec_replay.render.timeline import write_timeline
-    from dsec_replay.report.run_report import figures
 
     clock = clock or StepClock()
     doc = canonical(audit_analysis(analysis, AuditOptions(command=command)))
@@ -56,7 +56,7 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
         (stage / "audit.json").write_text(dumps(doc))
         (stage / "audit.md").write_text(audit_markdown(doc), encoding="utf-8")
         drawn = figures(analysis, stage / "figures")
-        pages = [PageFigure(f, f, "", (stage / "figures" / f).read_bytes()) for f in drawn]
+        pages = [PageFigure(f.name, f.title, f.caption, (stage / "figures" / f.name).read_bytes()) for f in drawn]
         clock.step("figures", f"{len(pages)} drawn")
         topics = sorted(analysis.run_table.header.get("time_bases", {}))
         (stage / "report.md").write_text(run_markdown(metrics, head, pages, topics), encoding="utf-8")

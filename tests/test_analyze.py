@@ -32,8 +32,8 @@ def analysis_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_writes_every_file(analysis_dir: Path) -> None:
-    for name in ("pairs.parquet", "robot.parquet", "metrics.json", "report.md", "report.html", "timeline.rrd", "figures/force_time.png",
-                 "figures/energy_ratio.png"):  # fmt: skip
+    for name in ("pairs.parquet", "robot.parquet", "metrics.json", "report.md", "report.html", "timeline.rrd", "figures/force.png",
+                 "figures/energy.png", "audit.json", "audit.md", "figures/ee_path.png", "figures/internal_states.png"):  # fmt: skip
         assert (analysis_dir / name).is_file(), name
     m = json.loads((analysis_dir / "metrics.json").read_text())
     assert m["schema_version"] == 2

@@ -58,7 +58,7 @@ def test_main_job_runs_in_a_fresh_clone(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "dsec-replay analyze" in proc.stdout
     out = clone / "reports" / "ee_hand_dsec_t000"
-    for name in ("pairs.parquet", "robot.parquet", "metrics.json", "report.md", "figures/force_time.png"):
+    for name in ("pairs.parquet", "robot.parquet", "metrics.json", "report.md", "figures/force.png", "audit.md"):
         assert (out / name).is_file(), name
     # the test command resolves to pytest in the clone's own venv
     dry = subprocess.run(["make", "-n", "test"], cwd=clone, capture_output=True, text=True, check=True)

@@ -248,7 +248,7 @@ def test_recorded_controller_state_is_used_and_its_residual_reported() -> None:
 
 
 def test_internal_states_figure_names_the_binding_pair_of_dsec() -> None:
-    from dsec_replay.report.run_report import _plotted
+    from dsec_replay.render.figures import plotted_pair as _plotted
 
     a = _analysis("ee_hand_dsec_t000.bag")
     source, pair = _plotted(a)
