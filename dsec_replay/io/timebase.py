@@ -177,8 +177,9 @@ def clock_outliers(topic: str, log_ns: IntArray, times_ns: IntArray, used: str) 
     A message's log time is when the recorder received it; its chosen time (``used``: header
     stamp or log time) must stay near it and near its neighbours. Bad: (a) a header stamp whose
     offset from its log time differs from the topic's median offset by more than the bound; (b)
-    any time further than the bound from the running median of its 5 neighbours in log order (an
-    isolated jump that comes back: a flipped bit, a corrupted record). The bound is
+    any time further than the bound from the median of its 4 nearest neighbours in log order (an
+    isolated jump that comes back, or a lone first/last sample far from the rest: a flipped bit,
+    a corrupted record). The bound is
     ``max(CLOCK_JUMP_MIN_S, CLOCK_JUMP_PERIODS x median period)``: a real pause in the data moves
     every later sample together and is a gap, not a jump.
     """
@@ -196,10 +197,11 @@ def clock_outliers(topic: str, log_ns: IntArray, times_ns: IntArray, used: str) 
         off = (t - log).astype(np.float64)
         bad |= np.abs(off - np.median(off)) > bound
     ts = t[order].astype(np.float64)
-    k = 2
-    padded = np.concatenate([np.full(k, ts[0]), ts, np.full(k, ts[-1])])
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1)
-    med = np.median(windows, axis=1)
+    k = 2  # the median of up to 2 neighbours on each side, the sample itself left out
+    padded = np.concatenate([np.full(k, np.nan), ts, np.full(k, np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1).copy()
+    windows[:, k] = np.nan
+    med = np.nanmedian(windows, axis=1)
     iso = np.abs(ts - med) > bound
     bad[order[iso]] = True
     if not bad.any():
