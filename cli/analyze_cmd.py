@@ -16,7 +16,7 @@ from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.outputs import claim_output
 from dsec_replay.progress import StepClock
 from dsec_replay.run_folder import write_run
-from dsec_replay_cli.options import run_options
+from dsec_replay_cli.options import parse_controllers, run_options
 
 
 def _command() -> str:
@@ -46,7 +46,7 @@ def analyze(
     under fixed impedance, BEC and DSEC-Aware, and write tables, metrics and figures."""
     options = run
     if controllers is not None:
-        options = replace(options, controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()))
+        options = replace(options, controllers=parse_controllers(controllers))
     if no_counterfactual:
         options = replace(options, counterfactual=False)
     if no_rerun:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,8 +71,38 @@ def parse_humans(items: list[str]) -> dict[str, tuple[float, float, float]]:
         except ValueError:
             msg = f"--human wants PART=X,Y,Z (m, world frame), got {item!r}"
             raise UsageError(msg) from None
-        out[name.strip()] = (x, y, z)
+        if not all(math.isfinite(c) and abs(c) <= MAX_COORDINATE_M for c in (x, y, z)):
+            msg = f"--human {item!r}: coordinates must be finite and within {MAX_COORDINATE_M:g} m of the origin"
+            raise UsageError(msg)
+        part = name.strip()
+        _check_part(part)
+        out[part] = (x, y, z)
     return out
+
+
+#: A fixed body part further than this from the world origin (m) is a typo, not a place.
+MAX_COORDINATE_M = 1.0e4
+
+
+def _check_part(part: str) -> None:
+    """A --human part must name an ISO/TS 15066 body region (or an alias): else exit 2."""
+    from dsec_replay.errors import DsecReplayError
+    from dsec_replay.physics.iso15066 import load_body_model
+
+    try:
+        load_body_model().region(part)
+    except DsecReplayError as err:
+        msg = f"--human {part}: {err}"
+        raise UsageError(msg) from None
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    """``--controllers fi,bec,dsec`` -> a non-empty tuple (unknown names are checked by the options)."""
+    names = tuple(c.strip() for c in text.split(",") if c.strip())
+    if not names:
+        msg = f"--controllers wants a comma-separated list of fi, bec, dsec, got {text!r}"
+        raise UsageError(msg)
+    return names
 
 
 def _inject(func: Callable[..., Any], specs: list[tuple[str, Any, Any]], build: Callable[[dict[str, Any]], Any]
@@ -99,6 +130,10 @@ def _inject(func: Callable[..., Any], specs: list[tuple[str, Any, Any]], build: 
 
 
 def _recording(shared: dict[str, Any]) -> RecordingOptions:
+    for folder in shared.get("msg_path") or ():
+        if not Path(folder).is_dir():
+            msg = f"--msg-path {folder}: not a folder (give a folder of .msg/.idl definitions)"
+            raise UsageError(msg)
     return RecordingOptions(
         profile=shared.get("profile", DEFAULT_PROFILE), maps=tuple(shared.get("map_") or ()),
         msg_paths=tuple(shared.get("msg_path") or ()), time_base=shared.get("time_base", "header"),

@@ -16,7 +16,7 @@ from rich.table import Table
 from dsec_replay.analysis import AnalyzeOptions
 from dsec_replay.sweep import Progress as ProgressCallback
 from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
-from dsec_replay_cli.options import run_options
+from dsec_replay_cli.options import parse_controllers, run_options
 
 
 @contextmanager
@@ -59,7 +59,7 @@ def sweep(
     law parameters, and write sweep.csv/json/md and sweep.png (see docs/sweep.md)."""
     options = replace(run, rerun=False)
     if controllers is not None:
-        options = replace(options, controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()))
+        options = replace(options, controllers=parse_controllers(controllers))
     grid = parse_grid(param or [], options.law)
     name = path.name.removesuffix(".bag").removesuffix(".mcap")
     target = out if out is not None else Path("reports") / f"{name}_sweep"
