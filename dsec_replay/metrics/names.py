@@ -33,16 +33,16 @@ class MetricName:
 METRICS: dict[str, MetricName] = {
     m.key: m
     for m in (
-        MetricName("peak_impact_force_n", "Peak impact force", "N", "lower"),
+        MetricName("peak_impact_force_n", "Peak impact force", "N", "lower", applies_to=("collision",)),
         MetricName("predicted_impact_force_n", "Predicted impact force at impact", "N", "lower"),
-        MetricName("danger_index_at_impact", "Danger Index at impact", "J", "lower"),
-        MetricName("peak_danger_index", "Peak Danger Index", "J", "lower"),
+        MetricName("danger_index_at_impact", "Danger Index at impact", "J", "lower", applies_to=("collision",)),
+        MetricName("peak_danger_index", "Peak Danger Index", "J", "lower", applies_to=("collision",)),
         MetricName("hazard_peak_predicted_impact_force_n", "Peak predicted impact force (approach)", "N", "lower"),
         MetricName("hazard_peak_danger_index", "Peak Danger Index (approach)", "J", "lower"),
         MetricName("max_energy_ratio_before_contact", "Max E/Ē before contact", "", "lower"),
         MetricName("time_over_bound_before_contact_s", "Time over bound before contact", "s", "lower"),
         MetricName("max_kinetic_energy_j", "Max kinetic energy", "J", "none"),
-        MetricName("completion_time_s", "Completion time", "s", "lower"),
+        MetricName("completion_time_s", "Completion time", "s", "lower", applies_to=("guidance",)),
         MetricName("sparc", "Smoothness SPARC", "", "higher"),
         MetricName("ldlj", "Smoothness LDLJ", "", "higher"),
         MetricName("controllable_force_n", "Controllable force", "N", "higher", applies_to=("guidance",)),
@@ -56,6 +56,15 @@ SOURCES: dict[str, tuple[str, str]] = {
     "bec": ("BEC", "counterfactual: replayed under the baseline global energy cap (mass-weighted global damping)"),
     "dsec": ("DSEC-Aware", "counterfactual: replayed under DSEC-Aware (directional damping against the distance-aware bound)"),
 }
+
+#: The two bases of the batch tables (docs/report.md): label and one-line meaning.
+BASES: dict[str, tuple[str, str]] = {
+    "recorded": ("Recorded", "source Recorded of the runs recorded under each controller (run info `controller`)"),
+    "replayed": ("Replayed", "every run of the group replayed in the simulator under each controller (counterfactual)"),
+}
+
+#: Task kinds (which of Table II / III a run enters) with their display names.
+TASKS: dict[str, str] = {"collision": "Collision", "guidance": "Guidance", "unknown": "Unknown task"}
 
 #: Where a force value came from (``force_kind``), one line each.
 FORCE_KINDS: dict[str, str] = {
@@ -71,6 +80,16 @@ DAMPING_UNIT = "N s/m"
 def source_label(source: str) -> str:
     """Display name of a source (``dsec`` -> ``DSEC-Aware``); unknown sources unchanged."""
     return SOURCES.get(source, (source, ""))[0]
+
+
+def basis_label(basis: str) -> str:
+    """Display name of a table basis (``replayed`` -> ``Replayed``)."""
+    return BASES.get(basis, (basis, ""))[0]
+
+
+def task_label(task: str) -> str:
+    """Display name of a task kind (``guidance`` -> ``Guidance``)."""
+    return TASKS.get(task, task)
 
 
 def metric_header(key: str) -> str:
