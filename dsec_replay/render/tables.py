@@ -162,14 +162,15 @@ def render_md(t: Tables, runs_frame: pd.DataFrame) -> str:
 
 def table2_csv(t: Tables) -> str:
     """``table2.csv``: one row per group and basis, full precision, headers with label and unit."""
-    head = metric_header(TABLE2_METRIC)
+    unit = METRICS[TABLE2_METRIC].unit
     records = []
     for r in t.table2:
         rec: dict[str, Any] = {k: r.group[k] for k in t.keys2}
-        rec |= {"task": r.task, "basis": basis_label(r.basis), "metric": TABLE2_METRIC}
+        rec |= {"task": r.task, "basis": basis_label(r.basis), "metric": TABLE2_METRIC,
+                "Metric": metric_header(TABLE2_METRIC)}
         for c in CONTROLLERS:
             cell = r.cells[c]
-            rec |= {f"{source_label(c)} {head} mean": cell.mean, f"{source_label(c)} {head} std": cell.std,
+            rec |= {f"{source_label(c)} mean ({unit})": cell.mean, f"{source_label(c)} std ({unit})": cell.std,
                     f"{source_label(c)} n": cell.n, f"{source_label(c)} note": cell.note or ""}  # fmt: skip
         rec |= {"DSEC-Aware vs BEC (%)": r.vs_bec.pct, "DSEC-Aware vs BEC note": r.vs_bec.note or "",
                 "DSEC-Aware vs FI (%)": r.vs_fi.pct, "DSEC-Aware vs FI note": r.vs_fi.note or "",

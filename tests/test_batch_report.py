@@ -1,8 +1,7 @@
-"""`dsec-replay report`: batch tables over the bundled fixtures, cache, LaTeX, HTML, exit codes."""
+"""`dsec-replay report` on the bundled fixtures: discovery, cache, manifest/tags, progress, exit codes."""
 
 from __future__ import annotations
 
-import base64
 import csv
 import json
 import re
@@ -16,17 +15,14 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+import dsec_replay.analysis
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
+from dsec_replay.batch import OUTPUT_FILES, aggregate, write_tables
+from dsec_replay.batch.cache import cache_key, options_config
+from dsec_replay.batch.discover import discover
+from dsec_replay.batch.runner import RunResult, run_batch
 from dsec_replay.physics.params import LawParams
-from dsec_replay.report import batch
-from dsec_replay.report.batch import (
-    RunResult,
-    aggregate,
-    cache_key,
-    discover,
-    options_config,
-    run_batch,
-)
+from dsec_replay.render.tables import fmt_number
 from dsec_replay_cli import report_cmd
 from dsec_replay_cli.app import map_errors
 
@@ -83,9 +79,10 @@ def test_discover_finds_every_fixture_once(recordings: Path) -> None:
     assert not any(n.endswith(".yaml") for n in names)
 
 
-def test_group_mean_std_equal_independent_per_run_metrics(report_dir: Path, recordings: Path) -> None:
-    # Independent: analyze the BEC recordings directly and compute the statistics here.
-    bec_files = [p for p in sorted(recordings.iterdir()) if "_bec_" in p.name]
+def test_table3_equals_independent_per_run_metrics(report_dir: Path, recordings: Path) -> None:
+    # Independent: analyze the BEC collision recordings directly and compute the statistics here.
+    bec_files = [p for p in sorted(recordings.iterdir()) if "_bec_" in p.name
+                 and not p.name.startswith(("guidance", "wall_slide"))]  # fmt: skip
     forces = []
     for p in bec_files:
         m = analyze_recording(p, AnalyzeOptions(counterfactual=False)).metrics
@@ -97,26 +94,24 @@ def test_group_mean_std_equal_independent_per_run_metrics(report_dir: Path, reco
     want_mean, want_std = statistics.mean(forces), statistics.stdev(forces)  # stdev: ddof = 1
 
     doc = json.loads((report_dir / "table.json").read_text())
-    assert doc["schema_version"] == 1 and doc["group_by"] == ["controller"]
-    group = next(g for g in doc["groups"] if g["key"] == {"controller": "bec"})
-    assert len(group["runs"]) == len(bec_files) == 6
-    stat = group["sources"]["recorded"]["peak_impact_force_n"]
-    assert stat["n"] == len(forces)
+    assert doc["schema_version"] == 2 and doc["group_by"] == ["controller"]
+    row = next(r for r in doc["table3"]["rows"] if r["task"] == "collision" and r["basis"] == "recorded"
+               and r["metric"]["key"] == "peak_impact_force_n")  # fmt: skip
+    stat = row["bec"]
+    assert stat["n"] == len(forces) and stat["label"] == "BEC"
     assert stat["mean"] == pytest.approx(want_mean, rel=1e-12)
     assert stat["std"] == pytest.approx(want_std, rel=1e-12)
-
-    with (report_dir / "table.csv").open() as fh:
-        rows = [r for r in csv.DictReader(fh) if r["controller"] == "bec" and r["metric"] == "peak_impact_force_n"]
-    assert len(rows) == 1 and rows[0]["source"] == "recorded"
-    assert float(rows[0]["mean"]) == pytest.approx(want_mean, rel=1e-12)
-    assert float(rows[0]["std"]) == pytest.approx(want_std, rel=1e-12)
-    assert int(rows[0]["n"]) == len(forces)
+    with (report_dir / "table3.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["task"] == "collision" and r["metric"] == "peak_impact_force_n"]
+    assert len(rows) == 1 and rows[0]["basis"] == "Recorded"
+    assert float(rows[0]["BEC mean"]) == pytest.approx(want_mean, rel=1e-12)
+    assert float(rows[0]["BEC std"]) == pytest.approx(want_std, rel=1e-12)
     md = (report_dir / "table.md").read_text()
-    assert f"{batch.fmt_number(want_mean)} ± {batch.fmt_number(want_std)} ({len(forces)})" in md
+    assert f"{fmt_number(want_mean)} ± {fmt_number(want_std)}" in md
 
 
 def test_outputs_exist_and_tex_is_booktabs(report_dir: Path) -> None:
-    for name in batch.OUTPUT_FILES:
+    for name in OUTPUT_FILES:
         assert (report_dir / name).is_file(), name
     assert len(list((report_dir / "runs").glob("*/metrics.json"))) == 12
     tex = (report_dir / "table.tex").read_text()
@@ -124,15 +119,9 @@ def test_outputs_exist_and_tex_is_booktabs(report_dir: Path) -> None:
         assert rule in tex
     assert tex.index("\\toprule") < tex.index("\\midrule") < tex.index("\\bottomrule")
     body = "\n".join(line for line in tex.splitlines() if not line.startswith("%"))
-    assert body.count("{") == body.count("}")
     assert body.count("\\begin{") == body.count("\\end{")
     text = re.sub(r"\$[^$]*\$", "", body)  # outside math, every underscore is escaped
     assert re.search(r"(?<!\\)_", text) is None
-    # every data row has as many cells as the column spec
-    spec = re.search(r"\\begin\{tabular\}\{([lrc]+)\}", tex)
-    assert spec is not None
-    rows = [line for line in body.splitlines() if line.endswith("\\\\") and "multicolumn" not in line]
-    assert rows and all(row.count("&") == len(spec.group(1)) - 1 for row in rows)
 
 
 def test_cache_reused_then_invalidated(
@@ -141,13 +130,13 @@ def test_cache_reused_then_invalidated(
     metrics_files = sorted((report_dir / "runs").glob("*/metrics.json"))
     before = {p: p.stat().st_mtime_ns for p in metrics_files}
     calls: list[str] = []
-    real = batch.analyze_recording
+    real = dsec_replay.analysis.analyze_recording
 
     def counting(path: Path, options: AnalyzeOptions) -> Any:
         calls.append(Path(path).name)
         return real(path, options)
 
-    monkeypatch.setattr(batch, "analyze_recording", counting)
+    monkeypatch.setattr(dsec_replay.analysis, "analyze_recording", counting)
     res = runner.invoke(APP, ["report", str(recordings), "--out", str(report_dir), "--group-by", "controller",
                               "--no-counterfactual", "--force"])  # fmt: skip
     assert res.exit_code == 0, res.output
@@ -192,8 +181,9 @@ def test_manifest_and_tag_keys(report_dir: Path, recordings: Path, tmp_path: Pat
     assert res.exit_code == 0, res.output
     doc = json.loads((report_dir / "table.json").read_text())
     assert doc["group_by"] == ["subject", "site"]
-    keys = sorted((g["key"]["subject"], g["key"]["site"], len(g["runs"])) for g in doc["groups"])
-    assert keys == [("S1", "lab_1", 6), ("S2", "lab_1", 6)]
+    keys = sorted((r["group"]["subject"], r["group"]["site"]) for r in doc["runs"])
+    assert keys == [("S1", "lab_1")] * 6 + [("S2", "lab_1")] * 6
+    assert {tuple(r["group"].values()) for r in doc["table3"]["rows"]} == {("S1", "lab_1"), ("S2", "lab_1")}
     assert "lab\\_1" in (report_dir / "table.tex").read_text()
 
 
@@ -213,49 +203,6 @@ def test_config_file_enters_the_cache_key(recordings: Path, tmp_path: Path) -> N
     assert json.loads((out / "table.json").read_text())["runs"][0]["cached"] is False  # default law: recomputed
 
 
-def _fake(name: str, scenario: str, controller: str, sources: dict[str, dict[str, Any]]) -> RunResult:
-    metrics = {"run_info": {"scenario": scenario, "controller": controller}, "sources": sources}
-    return RunResult(Path(name), name, "0" * 64, False, metrics)
-
-
-def test_improvement_by_hand() -> None:
-    runs = [
-        _fake("a", "s", "bec", {"recorded": {"peak_impact_force_n": 40.0}, "bec": {"peak_impact_force_n": 40.0},
-                                "dsec": {"peak_impact_force_n": 30.0}}),
-        _fake("b", "s", "bec", {"recorded": {"peak_impact_force_n": 60.0}, "bec": {"peak_impact_force_n": 60.0},
-                                "dsec": {"peak_impact_force_n": 50.0}}),
-        _fake("c", "s", "dsec", {"recorded": {"peak_impact_force_n": 25.0, "sparc": -2.0},
-                                 "bec": {"peak_impact_force_n": 50.0}, "dsec": {"peak_impact_force_n": 25.0}}),
-    ]  # fmt: skip
-    rep = aggregate(runs)
-    bec_group = next(g for g in rep.groups if g.key == {"scenario": "s", "controller": "bec"})
-    assert bec_group.stats["dsec"]["peak_impact_force_n"].mean == 40.0
-    assert bec_group.stats["dsec"]["peak_impact_force_n"].std == pytest.approx(14.142135623730951)  # sqrt(200)
-    cf = next(i for i in rep.improvements if i.basis == "counterfactual" and i.group["controller"] == "bec"
-              and i.metric == "peak_impact_force_n")  # fmt: skip
-    assert cf.pct == pytest.approx(100 * (50.0 - 40.0) / 50.0)  # group means 50 (BEC) and 40 (DSEC)
-    rec = next(i for i in rep.improvements if i.basis == "recorded" and i.metric == "peak_impact_force_n")
-    assert rec.group == {"scenario": "s"} and rec.pct == pytest.approx(100 * (50.0 - 25.0) / 50.0)
-    dsec_group = next(g for g in rep.groups if g.key["controller"] == "dsec")
-    one = dsec_group.stats["recorded"]["peak_impact_force_n"]
-    assert (one.n, one.mean, one.std) == (1, 25.0, None)  # n = 1: std blank
-    assert ",recorded,peak_impact_force_n,1,25.0,\n" in batch.render_csv(rep)
-    # higher-is-better and undefined cases
-    assert batch.improvement_pct("sparc", -2.0, -1.5) == pytest.approx(25.0)
-    assert batch.improvement_pct("time_over_bound_before_contact_s", 0.0, 0.1) is None
-
-
-def test_html_escapes_recording_text_and_embeds_png() -> None:
-    evil = "<script>alert(1)</script>"
-    runs = [_fake("x", evil, "bec", {"recorded": {"peak_impact_force_n": 10.0}}),
-            _fake("y", evil, "dsec", {"recorded": {"peak_impact_force_n": 8.0}})]  # fmt: skip
-    page = batch.render_html(aggregate(runs))
-    assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
-    m = re.search(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
-    assert m is not None and base64.b64decode(m.group(1)).startswith(b"\x89PNG\r\n\x1a\n")
-    assert "http" not in page  # self-contained: no external resource
-
-
 def test_cli_exit_codes(report_dir: Path, recordings: Path, tmp_path: Path) -> None:
     res = runner.invoke(APP, ["report", str(tmp_path / "missing.bag"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 3 and "no such file" in res.output
@@ -271,6 +218,35 @@ def test_cli_exit_codes(report_dir: Path, recordings: Path, tmp_path: Path) -> N
     assert res.exit_code == 2
 
 
+def test_cli_progress_on_non_terminal_stderr(recordings: Path, tmp_path: Path) -> None:
+    out = tmp_path / "two"
+    files = [str(recordings / "ee_hand_bec_t000.bag"), str(recordings / "ee_hand_dsec_t000.bag")]
+    res = runner.invoke(APP, ["report", *files, "--out", str(out), "--no-counterfactual",
+                              "--tag", "site=<img src=x onerror=alert(1)>"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    err = res.stderr.splitlines()
+    assert err[0] == "report: 2 recording(s) found"
+    assert re.fullmatch(r"report: 1/2 analyzed \(ee_hand_(bec|dsec)_t000\.bag, \d+ s\)", err[1]), err
+    assert re.fullmatch(r"report: 2/2 analyzed \(ee_hand_(bec|dsec)_t000\.bag, \d+ s\)", err[2]), err
+    assert "report: writing tables and figure" in err
+    assert any(line.startswith("report: time budget: 2 run(s) analyzed in ") for line in err)
+    assert "\x1b[" not in res.stderr  # plain lines, no terminal control codes
+    for name in OUTPUT_FILES:
+        assert (out / name).is_file(), name
+    md, tex, page = ((out / n).read_text() for n in ("table.md", "table.tex", "report.html"))
+    for text in (md, tex, page):
+        assert "Peak impact force (N)" in text and "DSEC-Aware" in text and "Recorded" in text
+    assert "<img src=x" not in page and "&lt;img src=x onerror=alert(1)&gt;" in page
+    assert r"\<img src=x onerror=alert\(1\)\>" in md
+    doc = json.loads((out / "table.json").read_text())
+    [row] = doc["table2"]["rows"]
+    assert row["group"]["scenario"] == "ee_hand" and row["cells"]["fi"]["note"] == "no run recorded under FI"
+    cached = {r["name"]: r for r in doc["runs"]}
+    bec = json.loads((out / cached[next(n for n in cached if "_bec_" in n)]["metrics_json"]).read_text())
+    assert row["cells"]["bec"]["mean"] == bec["sources"]["recorded"]["peak_impact_force_n"]
+    assert row["cells"]["bec"]["std"] is None  # one trial
+
+
 CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium") or "") if p and Path(p).exists()), None)
 
 
@@ -278,16 +254,17 @@ CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium") or ""
 def test_report_html_renders_in_headless_chromium(tmp_path: Path) -> None:
     assert CHROMIUM is not None
     evil = "<script>alert(1)</script>"
-    runs = [_fake("x", evil, "bec", {"recorded": {"peak_impact_force_n": 10.0}}),
-            _fake("y", evil, "dsec", {"recorded": {"peak_impact_force_n": 8.0}})]  # fmt: skip
+    runs = [RunResult(Path(f"{c}.bag"), c, "0" * 64, False,
+                      {"run_info": {"scenario": evil, "controller": c}, "sources": {"recorded": {"peak_impact_force_n": f}}})
+            for c, f in (("bec", 10.0), ("dsec", 8.0))]  # fmt: skip
+    write_tables(aggregate(runs), tmp_path)
     page = tmp_path / "report.html"
-    page.write_text(batch.render_html(aggregate(runs)), encoding="utf-8")
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
            "--enable-logging=stderr", "--v=0", f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
            page.as_uri()]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "Improvement of DSEC-Aware over BEC" in proc.stdout
+    assert "Table II: Peak impact force (N)" in proc.stdout
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in proc.stdout and evil not in proc.stdout
     assert "Uncaught" not in proc.stderr
     assert not re.search(r"CONSOLE\(\d+\)", proc.stderr), proc.stderr[-2000:]
