@@ -57,7 +57,7 @@ class ProgressLines:
         self.done = event.done
         if event.kind == "running":
             names = ", ".join(event.running) or "waiting for a worker"
-            self.line(f"{event.done}/{event.total} analyzed, in flight {names} ({event.elapsed_s:.0f} s elapsed)")
+            self.line(f"{event.done}/{event.total} analyzed, running {names} ({event.elapsed_s:.0f} s elapsed)")
             return
         how = "from cache" if event.cached else f"{event.seconds:.0f} s"
         self.line(f"{event.done}/{event.total} analyzed ({event.name}, {how})")

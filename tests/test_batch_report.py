@@ -8,6 +8,7 @@ import re
 import shutil
 import statistics
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -268,3 +269,16 @@ def test_report_html_renders_in_headless_chromium(tmp_path: Path) -> None:
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in proc.stdout and evil not in proc.stdout
     assert "Uncaught" not in proc.stderr
     assert not re.search(r"CONSOLE\(\d+\)", proc.stderr), proc.stderr[-2000:]
+
+
+def test_progress_lines_heartbeat_without_a_terminal() -> None:
+    import io as _io
+
+    stream = _io.StringIO()
+    lines = report_cmd.ProgressLines(stream, quiet_s=0.05)
+    lines.discovered(2)
+    time.sleep(1.6)
+    lines.close()
+    text = stream.getvalue().splitlines()
+    assert text[0] == "report: 2 recording(s) found"
+    assert any(re.fullmatch(r"report: 0/2 analyzed, still analyzing \(\d+ s elapsed\)", t) for t in text), text

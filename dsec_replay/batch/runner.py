@@ -148,7 +148,8 @@ def run_batch(
         for i in todo:
             finish(i, *analyze_one(str(planned[i].path), per_run[i]))
     else:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
+        workers = min(jobs, len(todo))
+        with ProcessPoolExecutor(max_workers=workers) as pool:
             futures: dict[Future[tuple[dict[str, Any], float]], int] = {
                 pool.submit(analyze_one, str(planned[i].path), per_run[i]): i for i in todo
             }
@@ -158,7 +159,9 @@ def run_batch(
                 for fut in finished:
                     finish(futures[fut], *fut.result())
                 if not finished and pending:
-                    running = tuple(sorted(planned[futures[f]].path.name for f in pending if f.running()))
+                    # the pool runs in submission order: the first `workers` pending ones are running
+                    order = sorted(futures[f] for f in pending)[:workers]
+                    running = tuple(planned[i].path.name for i in order)
                     emit(ProgressEvent("running", len(results), total, running=running,
                                        elapsed_s=time.perf_counter() - start))  # fmt: skip
     return [results[i] for i in range(total)]

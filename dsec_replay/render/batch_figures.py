@@ -8,9 +8,13 @@ over its bars. Draws what :mod:`dsec_replay.metrics.tables` computed.
 from __future__ import annotations
 
 import io
+from typing import Any
 
 from dsec_replay.metrics.names import basis_label, metric_header, source_label
 from dsec_replay.metrics.tables import BASES, CONTROLLERS, TABLE2_METRIC, Tables
+
+#: One colour per controller, the same in every panel.
+COLOURS = {"fi": "tab:red", "bec": "tab:blue", "dsec": "tab:green"}
 
 CAPTION = (
     "Peak impact force per scenario (bars: FI, BEC, DSEC-Aware; height the mean, error bar the sample standard "
@@ -38,11 +42,15 @@ def peak_force_png(t: Tables) -> bytes | None:
     for ax, basis in zip(axes[0], panels, strict=True):
         rows = [r for r in t.table2 if r.basis == basis]
         for j, c in enumerate(CONTROLLERS):
-            xs = [i + (j - 1) * bar_w for i, r in enumerate(rows) if r.cells[c].mean is not None]
-            means = [r.cells[c].mean or 0.0 for r in rows if r.cells[c].mean is not None]
-            errs = [r.cells[c].std or 0.0 for r in rows if r.cells[c].mean is not None]
-            if xs:
-                ax.bar(xs, means, bar_w, yerr=errs, capsize=3, label=source_label(c))
+            shown = [(i + (j - 1) * bar_w, r.cells[c]) for i, r in enumerate(rows) if r.cells[c].mean is not None]
+            if not shown:
+                continue
+            ax.bar([x for x, _ in shown], [cl.mean or 0.0 for _, cl in shown], bar_w, label=source_label(c),
+                   color=COLOURS[c])  # fmt: skip
+            spread = [(x, cl.mean or 0.0, cl.std) for x, cl in shown if cl.std is not None]  # none for one trial
+            if spread:
+                ax.errorbar([x for x, _, _ in spread], [m for _, m, _ in spread], yerr=[e for _, _, e in spread],
+                            fmt="none", ecolor="black", capsize=3, linewidth=1)  # fmt: skip
         for i, r in enumerate(rows):
             for lim in r.limits:
                 ax.hlines(lim.f_t_n, i - 0.45, i + 0.45, colors="black", linewidth=1.5)
@@ -51,10 +59,18 @@ def peak_force_png(t: Tables) -> bytes | None:
         ax.set_xticks(range(len(rows)))
         ax.set_xticklabels([" / ".join(r.group.values()) or "all" for r in rows], rotation=30, ha="right", fontsize=8)
         ax.set_title(basis_label(basis), fontsize=10)
-        ax.legend(fontsize=8)
+        tops = [(cl.mean or 0.0) + (cl.std or 0.0) for r in rows for cl in r.cells.values()]
+        tops += [lim.f_t_n for r in rows for lim in r.limits]
+        ax.set_ylim(0.0, 1.15 * max([*tops, 1.0]))
+    handles: dict[str, Any] = {}
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    order = [source_label(c) for c in CONTROLLERS if source_label(c) in handles]
+    fig.legend([handles[k] for k in order], order, loc="lower center", ncol=len(order), fontsize=8, frameon=False)
     axes[0][0].set_ylabel(metric_header(TABLE2_METRIC))
     fig.suptitle(f"{metric_header(TABLE2_METRIC)}: mean ± std over trials, ISO/TS 15066 F_T per body region", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
