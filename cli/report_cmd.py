@@ -14,6 +14,8 @@ import typer
 from dsec_replay.batch.manifest import parse_tags
 from dsec_replay.batch.report import DEFAULT_GROUP_BY, BatchReport, budget, build_report
 from dsec_replay.batch.runner import ProgressEvent
+from dsec_replay.metrics.names import basis_label, metric_header
+from dsec_replay.metrics.tables import TABLE2_METRIC
 from dsec_replay.options import AnalyzeOptions
 from dsec_replay_cli.options import run_options
 
@@ -78,7 +80,8 @@ def _summary(result: BatchReport, out: Path) -> list[str]:
     for row in t.table2:
         if row.vs_bec.pct is not None:
             label = ", ".join(f"{k}={v}" for k, v in row.group.items()) or "all"
-            lines.append(f"  DSEC-Aware vs BEC peak impact force ({row.basis}, {label}): {row.vs_bec.pct:+.1f} %")
+            lines.append(f"  DSEC-Aware vs BEC, {metric_header(TABLE2_METRIC)}, {basis_label(row.basis)}, {label}: "
+                         f"{row.vs_bec.pct:+.1f} %")  # fmt: skip
     return lines
 
 
