@@ -17,7 +17,7 @@ from dsec_replay.batch.runner import ProgressEvent
 from dsec_replay.metrics.names import basis_label, metric_header
 from dsec_replay.metrics.tables import TABLE2_METRIC
 from dsec_replay.options import AnalyzeOptions
-from dsec_replay_cli.options import run_options
+from dsec_replay_cli.options import parse_controllers, run_options
 
 #: Seconds without a progress line after which a plain "still analyzing" line is printed.
 QUIET_S = 30.0
@@ -109,7 +109,7 @@ def report(
     tags = parse_tags(tag or [])
     options = replace(run, rerun=False)
     if controllers is not None:
-        options = replace(options, controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()))
+        options = replace(options, controllers=parse_controllers(controllers))
     if no_counterfactual:
         options = replace(options, counterfactual=False)
     lines = ProgressLines(sys.stderr)

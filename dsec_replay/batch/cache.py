@@ -9,8 +9,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from dsec_replay import __version__
 from dsec_replay.batch.manifest import stem
+from dsec_replay.outputs import atomic_write
 
 if TYPE_CHECKING:
     from dsec_replay.options import AnalyzeOptions
@@ -100,20 +99,6 @@ def cache_key(sha256: str, config: Mapping[str, Any]) -> str:
 def run_name(path: Path, sha256: str) -> str:
     """``<name>-<sha8>``: the cache folder of one recording under ``<out>/runs/``."""
     return f"{stem(path)}-{sha256[:8]}"
-
-
-def atomic_write(target: Path, text: str | bytes) -> None:
-    """Write ``target`` through a temporary file in the same folder and a rename."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(text.encode() if isinstance(text, str) else text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def clean_json(obj: Any) -> Any:

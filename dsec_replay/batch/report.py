@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from dsec_replay import __version__
-from dsec_replay.batch.cache import atomic_write, clean_json, options_config
+from dsec_replay.batch.cache import clean_json, options_config
 from dsec_replay.batch.discover import discover
 from dsec_replay.batch.manifest import (
     group_values,
@@ -26,6 +26,7 @@ from dsec_replay.batch.runner import ProgressFn, RunResult, run_batch
 from dsec_replay.errors import OutputExistsError, UsageError
 from dsec_replay.metrics.names import BASES, SOURCES, task_label
 from dsec_replay.metrics.tables import RunRow, Tables, build_tables
+from dsec_replay.outputs import atomic_write, claim_output
 
 if TYPE_CHECKING:
     from dsec_replay.options import AnalyzeOptions
@@ -201,12 +202,13 @@ def build_report(
     recordings = discover(paths)
     if on_discovered is not None:
         on_discovered(len(recordings))
-    start = time.perf_counter()
-    results = run_batch(recordings, options, out, jobs=jobs, progress=progress,
-                        options_for=lambda p: options_for_row(options, manifest_row(rows, p)))  # fmt: skip
-    report = aggregate(results, group_by, tags=tags, manifest=rows, config=options_config(options),
-                       wall_s=time.perf_counter() - start)  # fmt: skip
-    if on_writing is not None:
-        on_writing()
-    write_tables(report, out, force=force)
+    with claim_output(out, recordings, force=force, kind="files"):
+        start = time.perf_counter()
+        results = run_batch(recordings, options, out, jobs=jobs, progress=progress,
+                            options_for=lambda p: options_for_row(options, manifest_row(rows, p)))  # fmt: skip
+        report = aggregate(results, group_by, tags=tags, manifest=rows, config=options_config(options),
+                           wall_s=time.perf_counter() - start)  # fmt: skip
+        if on_writing is not None:
+            on_writing()
+        write_tables(report, out, force=force)
     return report
