@@ -238,7 +238,7 @@ def test_cli_progress_on_non_terminal_stderr(recordings: Path, tmp_path: Path) -
     for text in (md, tex, page):
         assert "Peak impact force (N)" in text and "DSEC-Aware" in text and "Recorded" in text
     assert "<img src=x" not in page and "&lt;img src=x onerror=alert(1)&gt;" in page
-    assert r"\<img src=x onerror=alert\(1\)\>" in md
+    assert r"\<img src=x onerror=alert(1)\>" in md
     doc = json.loads((out / "table.json").read_text())
     [row] = doc["table2"]["rows"]
     assert row["group"]["scenario"] == "ee_hand" and row["cells"]["fi"]["note"] == "no run recorded under FI"

@@ -150,7 +150,7 @@ def test_outputs_share_labels_and_escape(tmp_path: Path) -> None:
     assert evil not in page and "&lt;img src=x onerror=alert(1)&gt;" in page
     assert page.count("<style>") == 1 and "dsec-replay" in page and 'src="data:image/png;base64,' in page
     md = (tmp_path / "table.md").read_text()
-    assert evil not in md and r"\<img src=x onerror=alert\(1\)\>" in md
+    assert evil not in md and r"\<img src=x onerror=alert(1)\>" in md
     tex = (tmp_path / "table.tex").read_text()
     for text in (md, page, tex):
         for label in ("FI", "BEC", "DSEC-Aware", "Recorded", "Replayed", "Peak impact force (N)", "Completion time (s)",

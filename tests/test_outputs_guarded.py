@@ -109,11 +109,15 @@ def test_signal_mid_run_one_line_previous_intact(work: Path, sig: signal.Signals
     exe = [sys.executable, "-m", "dsec_replay_cli", "analyze", str(work / "dir" / "run.bag"), "--out", str(work / "good")]
     assert subprocess.run([*exe, *FAST], capture_output=True, check=False).returncode == 0
     before = _digest(work / "good")
-    for delay in (0.5, 2.5):
+    for delay in (0.0, 2.0):
         proc = subprocess.Popen([*exe, "--force", "--no-rerun"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        assert proc.stderr is not None
+        first = proc.stderr.readline()  # our code runs (a signal during interpreter start-up is Python's)
+        assert "analyzing" in first, first
         time.sleep(delay)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=120)
+        err = first + err
         assert proc.returncode == code, err
         assert "Traceback" not in err
         assert err.strip().splitlines()[-1].startswith(("dsec-replay: interrupted", "dsec-replay: terminated"))
