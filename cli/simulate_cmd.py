@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -29,15 +30,26 @@ def simulate(
     """Simulate a scenario under fixed impedance, BEC or DSEC-Aware and write real recordings."""
     controllers = [c.strip() for c in controller.split(",") if c.strip()]
     console = Console(stderr=True)
-    with Progress(
-        TextColumn("simulating {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=console, transient=True,
-    ) as bar:  # fmt: skip
-        task = bar.add_task(scenario, total=trials * len(controllers))
-        written = simulate_campaign(
-            scenario, controllers, trials, seed, fmt, out, force=force, camera=camera,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-        )  # fmt: skip
+    start = time.perf_counter()
+    if console.is_terminal:
+        with Progress(
+            TextColumn("simulating {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+            console=console, transient=True,
+        ) as bar:  # fmt: skip
+            task = bar.add_task(scenario, total=trials * len(controllers))
+            written = simulate_campaign(
+                scenario, controllers, trials, seed, fmt, out, force=force, camera=camera,
+                progress=lambda done, total: bar.update(task, completed=done, total=total),
+            )  # fmt: skip
+    else:  # a log or a pipe: one plain line per finished trial
+
+        def line(done: int, total: int) -> None:
+            typer.echo(f"simulate {scenario}: {done}/{total} trial(s) written ({time.perf_counter() - start:.0f} s)",
+                       err=True)  # fmt: skip
+
+        written = simulate_campaign(scenario, controllers, trials, seed, fmt, out, force=force, camera=camera,
+                                    progress=line)  # fmt: skip
+    typer.echo(f"simulate {scenario}: time: {len(written)} recording(s) in {time.perf_counter() - start:.1f} s", err=True)
     rows = summary_rows(written)
     if json_out:
         typer.echo(json.dumps({"schema_version": 1, "runs": rows}, indent=2, default=float))
