@@ -45,7 +45,17 @@ from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.metrics.completion import (
+    DEFAULT_TARGET_RADIUS_M,
+    Target,
+    completion_time_s,
+    derived_target,
+    recorded_completion_s,
+    task_kind,
+)
 from dsec_replay.metrics.contacts import Evidence, recorded_evidence, simulated_evidence
+from dsec_replay.metrics.interaction import controllable_force_n
+from dsec_replay.metrics.smoothness import ee_kinematics, ldlj, sparc
 from dsec_replay.metrics.summary import source_metrics
 from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import BodyPart, Primitive
@@ -54,9 +64,7 @@ from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
-from dsec_replay.report.interaction import controllable_force_n
-from dsec_replay.report.smoothness import ee_kinematics, ldlj, sparc
-from dsec_replay.sim.counterfactual import replay
+from dsec_replay.sim.counterfactual import is_guiding, replay
 from dsec_replay.sim.evaluate import summarize
 from dsec_replay.tracks import causal_linear_fit
 
@@ -215,31 +223,136 @@ def _human_model(rt: RunTable, options: AnalyzeOptions, body_model: BodyModel) -
     return out
 
 
-def _motion_metrics(model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame) -> dict[str, float | None]:
-    """SPARC and LDLJ of the end-effector speed, and the controllable force (docs/metrics.md)."""
-    if len(robot) < 4:
-        return {"sparc": None, "ldlj": None, "controllable_force_n": None}
+def _ee_positions(model: RobotModel, robot: pd.DataFrame, link: str) -> tuple[np.ndarray, np.ndarray]:
+    """World position (m) and velocity (m/s) of ``link`` on a robot table's rows, (N, 3) each."""
     q = np.zeros((len(robot), model.nv))
     v = np.zeros((len(robot), model.nv))
     for i, name in enumerate(model.coordinate_names):
         qc = name if name in BASE_COORDINATES else f"q_{name}"
         q[:, i] = robot[qc].to_numpy()
         v[:, i] = robot[f"v_{name}"].to_numpy()
-    _, ee_vel = ee_kinematics(model, q, v, link=end_effector_link(model))
+    return ee_kinematics(model, q, v, link=link)
+
+
+def guiding_parts(model: RobotModel, robot: pd.DataFrame, humans: dict[str, HumanTrack]) -> list[str]:
+    """Body parts at the tool for most of the run (the hand on the guidance handle), by the
+    replay's own rule (:func:`dsec_replay.sim.counterfactual.is_guiding`)."""
+    if not len(robot) or not humans:
+        return []
+    ee, _ = _ee_positions(model, robot, end_effector_link(model))
+    return sorted(n for n, h in humans.items() if len(h.a_m) == len(ee) and is_guiding(h.a_m, ee))
+
+
+def _motion_metrics(
+    model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame, kind: str = "unknown",
+    guiding: Sequence[str] = (),
+) -> dict[str, Any]:  # fmt: skip
+    """SPARC and LDLJ of the end-effector speed; for a guidance task the controllable force and
+    the peak operator force at the force sensor (docs/metrics.md)."""
+    guidance = kind == "guidance"
+    note = None if guidance else f"not a guidance task (task kind: {kind})"
+    out: dict[str, Any] = {"sparc": None, "ldlj": None, "controllable_force_n": None, "controllable_force_note": note,
+                           "peak_operator_force_n": None, "peak_operator_force_note": note}  # fmt: skip
+    if len(robot) < 4:
+        return out
+    q = np.zeros((len(robot), model.nv))
+    for i, name in enumerate(model.coordinate_names):
+        q[:, i] = robot[name if name in BASE_COORDINATES else f"q_{name}"].to_numpy()
+    _, ee_vel = _ee_positions(model, robot, end_effector_link(model))
     t_ns = robot["time_ns"].to_numpy()
     fs = 1.0 / max(float(np.median(np.diff(t_ns))) * 1e-9, 1e-9)
     speed = np.linalg.norm(ee_vel, axis=1)
-    near = pairs.groupby("time_ns")["distance_m"].min() < CONTACT_GAP_M
+    out.update({"sparc": sparc(speed, fs), "ldlj": ldlj(speed, fs)})
+    if not guidance:
+        return out
+    # the guiding hand is at the handle throughout: its nearness is the guidance, not a contact
+    others = pairs[~pairs["body_part"].isin(list(guiding))] if len(guiding) else pairs
+    near = others.groupby("time_ns")["distance_m"].min() < CONTACT_GAP_M
     mask = near.reindex(t_ns, fill_value=False).to_numpy()
-    wrench = robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy()
+    wrench = robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(dtype=float)
     ft = sensor_link(model)
     rot, _ = model.link_placement(model.kinematics(q), ft) if ft is not None else (None, None)
     force = wrench if rot is None else np.einsum("nij,nj->ni", rot, wrench)
-    return {
-        "sparc": sparc(speed, fs),
-        "ldlj": ldlj(speed, fs),
-        "controllable_force_n": controllable_force_n(force, mask, ee_vel, times_ns=t_ns, margin_s=0.2),
-    }
+    cf = controllable_force_n(force, mask, ee_vel, times_ns=t_ns, margin_s=0.2)
+    mag = np.linalg.norm(force, axis=1)
+    mag = mag[np.isfinite(mag)]
+    out.update({
+        "controllable_force_n": cf,
+        "controllable_force_note": None if cf is not None else "fewer than 3 guiding samples (no wrench, no motion, "
+                                                               "or a body part other than the guiding hand near throughout)",
+        "peak_operator_force_n": float(mag.max()) if mag.size else None,
+        "peak_operator_force_note": None if mag.size else "no wrench recorded",
+    })  # fmt: skip
+    return out
+
+
+def _task(
+    rt: RunTable, options: AnalyzeOptions, model: RobotModel, robot: pd.DataFrame
+) -> tuple[dict[str, Any], Target | None, dict[str, Any]]:
+    """The run's task (metrics.json ``task``), the target ball the replays are given, and the
+    recorded source's completion (``completion_time_s``, ``_source``, ``_note``)."""
+    run_info = rt.header.get("run_info")
+    kind, kind_source = task_kind(run_info, options.task.get("kind"))
+    info: dict[str, Any] = {"kind": kind, "source": kind_source}
+    recorded = recorded_completion_s(run_info)
+    target: Target | None = None
+    t_s = (robot["time_ns"].to_numpy() - int(robot["time_ns"].iloc[0])) * 1e-9 if len(robot) else np.zeros(0)
+    if "target_xyz_m" in options.task:
+        link = str(options.task.get("target_link") or end_effector_link(model))
+        if link not in model.link_names:
+            msg = f"[task] target_link {link!r} is not a link of the model {model.name!r}"
+            raise UsageError(msg)
+        xyz = options.task["target_xyz_m"]
+        target = Target((float(xyz[0]), float(xyz[1]), float(xyz[2])),
+                        float(options.task.get("target_radius_m", DEFAULT_TARGET_RADIUS_M)), link, "config [task]")  # fmt: skip
+    elif recorded is not None and kind == "guidance" and len(robot) > 1:
+        link = end_effector_link(model)
+        pos, _ = _ee_positions(model, robot, link)
+        target = derived_target(t_s, pos, recorded, link)
+    if target is not None:
+        info.update(target.as_dict())
+    done: dict[str, Any] = {"completion_time_s": None, "completion_time_source": None, "completion_time_note": None}
+    if kind == "collision":
+        done["completion_time_note"] = "not applicable: a collision task has no completion"
+    elif recorded is not None:
+        done.update({"completion_time_s": recorded, "completion_time_source": "run_info.summary.completed_s"})
+    elif target is not None and len(robot) > 1:
+        pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
+        value, reason = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, _smoothed_speed(vel, t_s))
+        done.update({"completion_time_s": value, "completion_time_note": reason,
+                     "completion_time_source": f"target ball ({target.source})" if value is not None else None})  # fmt: skip
+    else:
+        done["completion_time_note"] = ("no completion: the run info carries no summary.completed_s and the config "
+                                        "gives no [task] target_xyz_m")  # fmt: skip
+    return info, target, done
+
+
+def _smoothed_speed(vel: np.ndarray, t_s: np.ndarray, window_s: float = 0.1) -> np.ndarray:
+    """|v| (m/s) averaged over a centred ``window_s`` window (sensor noise on a recorded speed)."""
+    speed = np.linalg.norm(vel, axis=1)
+    if len(t_s) < 3:
+        return speed
+    n = max(1, round(window_s / max(float(np.median(np.diff(t_s))), 1e-9)))
+    if n <= 1:
+        return speed
+    pad = n // 2
+    padded = np.pad(np.nan_to_num(speed, nan=np.inf), (pad, n - 1 - pad), mode="edge")
+    return np.convolve(padded, np.ones(n) / n, mode="valid")
+
+
+def _cf_completion(kind: str, target: Target | None, completed_s: float | None, until_s: float) -> dict[str, Any]:
+    """A counterfactual's completion: the simulator's ``completed_s`` against the task's target."""
+    if kind == "collision":
+        return {"completion_time_s": None, "completion_time_source": None,
+                "completion_time_note": "not applicable: a collision task has no completion"}  # fmt: skip
+    if target is None:
+        return {"completion_time_s": None, "completion_time_source": None,
+                "completion_time_note": "no target to replay: no recorded completion and no [task] target_xyz_m"}  # fmt: skip
+    if completed_s is None:
+        return {"completion_time_s": None, "completion_time_source": None,
+                "completion_time_note": f"the replay did not reach the target by its end ({until_s:.2f} s)"}  # fmt: skip
+    return {"completion_time_s": completed_s, "completion_time_source": f"simulated: target ball ({target.source})",
+            "completion_time_note": None}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -434,8 +547,9 @@ def _headline(m: dict[str, Any]) -> dict[str, Any]:
 
 
 def _sensitivity(
-    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any]
-) -> dict[str, Any]:
+    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
+    guiding: Sequence[str] = (),
+) -> dict[str, Any]:  # fmt: skip
     """The recorded headline with every tracked body part shifted by +-delta along each world axis."""
     rt, model = run.run_table, run.model
     frame = rt.frame
@@ -449,7 +563,8 @@ def _sensitivity(
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
         rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded")
         est = estimate_contact_forces(model, frame, q, v, rec.pairs)
-        ev = recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n)
+        ev = _without_guiding(recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n),
+                              rec.pairs, guiding)  # fmt: skip
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
         shifts[label] = _headline(m)
@@ -479,6 +594,18 @@ def _sensitivity(
     }
 
 
+def _without_guiding(ev: Evidence, pairs: pd.DataFrame, guiding: Sequence[str]) -> Evidence:
+    """The evidence with the guiding hand's pairs never touching: on a guidance task its force
+    at the handle is the operator's input (``peak_operator_force_n``), not a contact, as in the
+    replays, where the hand is attached to the tool and pushes through the intent force."""
+    if not guiding:
+        return ev
+    drop = {str(p) for p in pairs.loc[pairs["body_part"].isin(list(guiding)), "pair"].unique()}
+    touching = {p: (np.zeros_like(m) if p in drop else m) for p, m in ev.touching.items()}
+    note = ev.note + f"; guiding parts ({', '.join(guiding)}): the operator's input, not contacts"
+    return replace(ev, touching=touching, note=note)
+
+
 def _counterfactual_blocker(model: RobotModel, primitives: Sequence[Primitive], rt: RunTable) -> str | None:
     """Why the counterfactual replays cannot run on this model (None: they can)."""
     from dsec_replay.model.primitives import MeshHull
@@ -502,17 +629,6 @@ def _robot_table(rec: Recomputed, frame: pd.DataFrame) -> pd.DataFrame:
     else:  # recorded: what the wrist sensor measures
         robot["contact_force_n"] = np.linalg.norm(robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(), axis=1)
     return robot
-
-
-def _completion(run_info: Any) -> tuple[float | None, str | None]:
-    """The recorded run's task completion time (s) from its run info, when it carries one."""
-    if isinstance(run_info, dict):
-        summary = run_info.get("summary")
-        if isinstance(summary, dict):
-            value = summary.get("completed_s")
-            if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
-                return float(value), "run_info.summary.completed_s"
-    return None, None
 
 
 def _primitive_info(prim: Primitive) -> dict[str, Any]:
@@ -545,13 +661,17 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
     rec, ctrl_info, estimate = _recorded_source(run, options, humans, law)
     robot = _robot_table(rec, frame)
     dt_s = _period_s(frame)
-    ev = recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n)
+    task, target, done = _task(rt, options, model, robot)
+    guiding = guiding_parts(model, robot, humans) if task["kind"] == "guidance" else []
+    task["guiding_parts"] = guiding
+    ev = _without_guiding(
+        recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n), rec.pairs, guiding
+    )
     sources: dict[str, Any] = {
         "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
     }
-    done, done_source = _completion(rt.header.get("run_info"))
-    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs))
-    sources["recorded"].update({"completion_time_s": done, "completion_time_source": done_source})
+    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding))
+    sources["recorded"].update(done)
     all_pairs = [rec.pairs]
     all_robot = [robot]
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
@@ -563,7 +683,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
 
         impedance = ImpedanceParams(**options.impedance)
         for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                         ee_link=ee, ft_link=ft, impedance=impedance):  # fmt: skip
+                         ee_link=ee, ft_link=ft, impedance=impedance, target=target):  # fmt: skip
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
             cq, cv = _coordinates(cf_frame, model)
@@ -580,19 +700,17 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
                       if f"fc~{p}" in cf_frame}  # fmt: skip
             evidence: Evidence = simulated_evidence(pairs_cf, forces)
             m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
-            m.update(_motion_metrics(model, cf_robot, pairs_cf))
+            m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding))
             summary = summarize(cf.result)
-            m.update({
-                "completion_time_s": summary.completed_s,
-                "completion_time_source": "simulated task" if summary.completed_s is not None else None,
-                "simulated_until_s": (int(cf_frame.index[-1]) - t0) * 1e-9,
-            })  # fmt: skip
+            until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
+            m.update(_cf_completion(task["kind"], target, summary.completed_s, until_s))
+            m["simulated_until_s"] = until_s
             sources[cf.controller] = m
             all_pairs.append(pairs_cf)
             all_robot.append(cf_robot)
     elif options.counterfactual:
         notes.append(f"no counterfactual replays: {cf_reason}")
-    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"]) if options.sensitivity else None
+    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding) if options.sensitivity else None
     regions = sorted({h.part.region for h in humans.values()})
     metrics = {
         "schema_version": SCHEMA_VERSION,
@@ -630,6 +748,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
                            "method": "generalized-momentum observer, F = (J^T)+ r at the pair's robot point",
                            "gain_per_s": estimate.gain_per_s},
         "run_info": rt.header.get("run_info"),
+        "task": task,
         "warnings": list(rt.header.get("warnings", [])),
         "notes": notes,
         "sources": sources,

@@ -39,6 +39,10 @@ class AnalyzeOptions:
         armature: reflected rotor inertia per joint (kg m^2) replacing the model's.
         impedance: fields of ``dsec_replay.sim.engine.ImpedanceParams`` replacing the replayed
             controller's defaults (``[impedance]`` in a config file).
+        task: the run's task (``[task]`` in a config file): ``kind`` (``guidance`` or
+            ``collision``, used when the run info names none), ``target_xyz_m`` (m, world),
+            ``target_radius_m`` (m, default 0.05) and ``target_link`` (default the end effector)
+            for the completion time (:mod:`dsec_replay.metrics.completion`).
         config: the ``--config`` file these options were read from (provenance only).
         controllers, counterfactual, rerun, sensitivity: what to compute.
         law: the damping-law parameters.
@@ -59,6 +63,7 @@ class AnalyzeOptions:
     time_base: str = "header"
     armature: dict[str, float] = field(default_factory=dict)
     impedance: dict[str, Any] = field(default_factory=dict)
+    task: dict[str, Any] = field(default_factory=dict)
     config: Path | None = None
 
     def __post_init__(self) -> None:
@@ -80,6 +85,7 @@ class AnalyzeOptions:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 msg = f"armature of {joint!r} must be a finite number >= 0 kg m^2, got {value!r}"
                 raise UsageError(msg)
+        _check_task(self.task)
 
     def run_dict(self) -> dict[str, Any]:
         """The reading options as plain values (metrics.json ``config``)."""
@@ -88,7 +94,7 @@ class AnalyzeOptions:
             "base": self.base, "primitives": None if self.primitives is None else str(self.primitives),
             "humans": {k: list(v) for k, v in self.humans.items()}, "msg_paths": [str(p) for p in self.msg_paths],
             "time_base": self.time_base, "armature_kgm2": dict(self.armature), "impedance": dict(self.impedance),
-            "config": None if self.config is None else str(self.config),
+            "task": dict(self.task), "config": None if self.config is None else str(self.config),
         }  # fmt: skip
 
 
@@ -97,8 +103,35 @@ RunOptions = AnalyzeOptions
 
 _TOP_KEYS = {
     "profile", "base", "controllers", "counterfactual", "rerun", "sensitivity", "humans", "law", "map", "urdf",
-    "primitives", "msg_path", "time_base", "armature", "impedance",
+    "primitives", "msg_path", "time_base", "armature", "impedance", "task",
 }  # fmt: skip
+_TASK_KEYS = {"kind", "target_xyz_m", "target_radius_m", "target_link"}
+
+
+def _check_task(task: dict[str, Any]) -> None:
+    """The ``[task]`` table's keys and values (one-line errors)."""
+    bad = set(task) - _TASK_KEYS
+    if bad:
+        msg = f"unknown [task] keys {sorted(bad)}; allowed: {sorted(_TASK_KEYS)}"
+        raise UsageError(msg)
+    if "kind" in task and task["kind"] not in ("guidance", "collision"):
+        msg = f"[task] kind must be guidance or collision, got {task['kind']!r}"
+        raise UsageError(msg)
+    xyz = task.get("target_xyz_m")
+    if xyz is not None and not (isinstance(xyz, (list, tuple)) and len(xyz) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in xyz)):
+        msg = f"[task] target_xyz_m must be a list [x, y, z] of finite numbers (m), got {xyz!r}"
+        raise UsageError(msg)
+    r = task.get("target_radius_m")
+    if r is not None and not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r > 0):
+        msg = f"[task] target_radius_m must be a finite number > 0 (m), got {r!r}"
+        raise UsageError(msg)
+    if "target_link" in task and not isinstance(task["target_link"], str):
+        msg = f"[task] target_link must be a link name, got {task['target_link']!r}"
+        raise UsageError(msg)
+    if ("target_radius_m" in task or "target_link" in task) and xyz is None:
+        msg = "[task] target_radius_m / target_link need target_xyz_m"
+        raise UsageError(msg)
 
 
 def _typed(path: Path, key: str, value: Any, kind: type | tuple[type, ...], what: str) -> Any:
@@ -180,8 +213,16 @@ def load_config(path: Path, base: AnalyzeOptions) -> AnalyzeOptions:
                 msg = f"config {path}: [impedance] {key} must be a finite number >= 0, got {v!r}"
                 raise UsageError(msg)
             imp[key] = float(v)
+    task = dict(_typed(path, "[task]", data.get("task", {}), dict, "a table"))
+    try:
+        _check_task(task)
+    except UsageError as err:
+        msg = f"config {path}: {err}"
+        raise UsageError(msg) from None
+    if "target_xyz_m" in task:
+        task["target_xyz_m"] = [float(v) for v in task["target_xyz_m"]]
     changes: dict[str, Any] = {"humans": humans, "law": law, "armature": armature, "impedance": imp,
-                               "config": Path(path)}  # fmt: skip
+                               "task": task, "config": Path(path)}  # fmt: skip
     for key, kind, what in (("profile", str, "a string"), ("base", str, "planar or fixed"),
                             ("time_base", str, "header or log"), ("counterfactual", bool, "true or false"),
                             ("rerun", bool, "true or false"), ("sensitivity", bool, "true or false")):  # fmt: skip

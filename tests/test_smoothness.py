@@ -1,4 +1,4 @@
-"""SPARC / LDLJ (dsec_replay.report.smoothness) and the controllable force (report.interaction).
+"""SPARC / LDLJ (dsec_replay.metrics.smoothness) and the controllable force (metrics.interaction).
 
 Reference values:
 * the doctest anchors of the reference implementation quoted in the research notes §3.1
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from dsec_replay.errors import InputError
-from dsec_replay.report.interaction import controllable_force_n, guidance_force
-from dsec_replay.report.smoothness import dimensionless_jerk, ee_speed, ldlj, sparc
+from dsec_replay.metrics.interaction import controllable_force_n, guidance_force
+from dsec_replay.metrics.smoothness import dimensionless_jerk, ee_speed, ldlj, sparc
 
 
 def _gaussian() -> np.ndarray:
@@ -210,8 +210,8 @@ def test_controllable_force_guards() -> None:
 
 
 def test_ee_kinematics_velocity_matches_differentiated_fk() -> None:
+    from dsec_replay.metrics.smoothness import ee_kinematics
     from dsec_replay.model.robot import RobotModel
-    from dsec_replay.report.smoothness import ee_kinematics
 
     model = RobotModel.default()  # planar base + 6-DOF arm: base_x, base_y, base_yaw, joints
     t_s = np.linspace(0.0, 0.2, 41)

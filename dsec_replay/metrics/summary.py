@@ -3,7 +3,8 @@
 Every number names what it is about: contacts name their pair, body part, region, time and the
 kind of force (``measured``, ``simulated``, ``estimated``, ``predicted``); the energy-bound
 figures are split by phase and name the pair and time of their maximum; the far-field hazard
-view is separate and names pair, time and distance of its peaks.
+view is separate and names pair, time and distance of its peaks; ``peak_danger_index`` is the
+largest Danger Index over the whole run (every pair, apart or touching), with its pair and time.
 """
 
 from __future__ import annotations
@@ -22,6 +23,24 @@ from dsec_replay.metrics.phases import (
     energy_by_phase,
 )
 from dsec_replay.physics.iso15066 import BodyModel
+
+
+def peak_danger_index(pairs: pd.DataFrame, t0_ns: int) -> dict[str, Any]:
+    """The largest Danger Index (J, pairs column ``danger_index_j``) over the whole run and every
+    pair, with its pair and time (s from ``t0_ns``); non-finite values are skipped, and all
+    three are None when no sample has a finite one."""
+    out: dict[str, Any] = {"peak_danger_index": None, "peak_danger_index_pair": None, "peak_danger_index_s": None}
+    if "danger_index_j" not in pairs or not len(pairs):
+        return out
+    di = pairs["danger_index_j"].to_numpy(dtype=float)
+    finite = np.isfinite(di)
+    if not finite.any():
+        return out
+    k = int(np.flatnonzero(finite)[np.argmax(di[finite])])
+    row = pairs.iloc[k]
+    out.update({"peak_danger_index": float(di[k]), "peak_danger_index_pair": str(row["pair"]),
+                "peak_danger_index_s": (int(row["time_ns"]) - t0_ns) * 1e-9})  # fmt: skip
+    return out
 
 
 def source_metrics(
@@ -60,6 +79,7 @@ def source_metrics(
         "max_energy_ratio_in_contact": phases["in_contact"]["max_energy_ratio"],
         "time_over_bound_in_contact_s": phases["in_contact"]["time_over_bound_s"],
         "energy_bound": phases,
+        **peak_danger_index(pairs, t0_ns),
         "hazard": hazard(pairs, t0_ns),
         "braking": braking,
         "binding_pair": binding_pair(braking),

@@ -73,8 +73,8 @@ KNOWN_METRICS: tuple[str, ...] = (
 )
 #: Nested per-source sections whose numeric values enter as ``<section>_<key>``.
 FLATTENED_SECTIONS: tuple[str, ...] = ("hazard",)
-#: Metrics where a larger value is better (smoothness); every other metric is "lower is better".
-HIGHER_IS_BETTER: frozenset[str] = frozenset({"sparc", "ldlj"})
+#: Metrics where a larger value is better (smoothness, controllable force); every other metric is "lower is better".
+HIGHER_IS_BETTER: frozenset[str] = frozenset({"sparc", "ldlj", "controllable_force_n"})
 DEFAULT_GROUP_BY: tuple[str, ...] = ("scenario", "controller")
 #: Files written by :func:`write_tables` (an existing one needs ``force``).
 OUTPUT_FILES: tuple[str, ...] = (

@@ -25,6 +25,16 @@ re-simulates the run under another law from the same initial state:
   stays at the tool for most of the run (a hand on the guidance handle) is attached to the end
   effector instead and applies the intent force, as in the guidance scenario.
 
+* task: where a target ball is given (:class:`dsec_replay.metrics.completion.Target`: from the
+  config's ``[task]`` table, or derived from the recorded completion), the replay is done when
+  the target link is inside the ball and slower than 0.05 m/s (the guidance scenario's
+  criterion), and stops 0.2 s later; its ``completed_s`` is the completion time.
+
+For a guidance run the intent force is how the operator's push is carried into the replay: an
+external force at the tool (world frame), as in the guidance scenario, not a contact with a
+body part; the replayed wrist wrench is then the recorded one wherever the replayed arm does
+not touch anything the recording did not, which is what ``peak_operator_force_n`` compares.
+
 Objects that are not body parts (for example the guidance dummy) are not in the profile and are
 not re-simulated. The counterfactual runs up to 1 s longer than the recording (inputs held) so
 that a slower controller can still reach the contact, and ends 0.3 s after its first contact with
@@ -35,8 +45,9 @@ alike.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -44,6 +55,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError
 from dsec_replay.io.runtable import RunTable
+from dsec_replay.metrics.completion import DONE_SPEED_MPS, Target
 from dsec_replay.model.distance import closest_points, shape_world_placement
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
@@ -151,6 +163,33 @@ def _min_gap(model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive]
     return out
 
 
+def is_guiding(track_m: FloatArray, ee_m: FloatArray) -> bool:
+    """Whether a body part is the guiding hand: within GUIDING_DISTANCE_M of the tool (m, world,
+    (N, 3) each) for more than half of the run."""
+    dist = np.linalg.norm(np.asarray(track_m, dtype=float) - np.asarray(ee_m, dtype=float), axis=1)
+    return float(np.mean(dist < GUIDING_DISTANCE_M)) > 0.5
+
+
+def _done(model: RobotModel, target: Target, ee_link: str) -> Callable[[float, SimState], bool]:
+    """The replay's completion: the target link inside the ball and slower than DONE_SPEED_MPS."""
+    center = np.asarray(target.xyz_m, dtype=float)
+    link = target.link or ee_link
+    prev: dict[str, Any] = {}
+
+    def done(t: float, state: SimState) -> bool:
+        if link == ee_link:
+            pos, speed = state.ee_pos_m, float(np.linalg.norm(state.ee_vel_mps))
+        else:
+            _, trans = model.link_placement(model.kinematics(state.coords[None, :]), link)
+            pos = trans[0]
+            last = prev.get("p")
+            speed = np.inf if last is None or t <= last[0] else float(np.linalg.norm(pos - last[1]) / (t - last[0]))
+            prev["p"] = (t, pos.copy())
+        return bool(np.linalg.norm(pos - center) <= target.radius_m and speed < DONE_SPEED_MPS)
+
+    return done
+
+
 def inputs_from_run_table(
     rt: RunTable,
     model: RobotModel,
@@ -193,8 +232,7 @@ def inputs_from_run_table(
         track = causal_linear_fit(raw_track, t, SMOOTHING_S)
         region = body_model.region(part.region)
         radius = part.radius_m
-        dist_ee = np.linalg.norm(track - ee, axis=1)
-        guiding = float(np.mean(dist_ee < GUIDING_DISTANCE_M)) > 0.5
+        guiding = is_guiding(track, ee)
         if not guiding:
             # the person's own motion is known up to the first contact; after it the track shows
             # the robot pushing the part, so the part's intended position is held from there
@@ -318,14 +356,21 @@ def replay(
     ee_link: str = "ee_link",
     ft_link: str = "arm_ft_link",
     impedance: ImpedanceParams | None = None,
+    target: Target | None = None,
 ) -> list[Counterfactual]:
     """Re-simulate a recorded run under each controller from the same human inputs.
 
     ``ee_link`` is the tool point of the impedance, ``ft_link`` the link of the wrist force
     sensor (the intent force is read from its wrench); both must be links of ``model``.
+    ``target``: the task's target ball, when there is one (the replays' ``completed_s``).
     """
     law = law or LawParams()
     inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link)
+    if target is not None:
+        if target.link is not None and target.link not in model.link_names:
+            msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
+            raise InputError(msg)
+        inputs = replace(inputs, done=_done(model, target, ee_link))
     out = []
     for controller in controllers:
         config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link,
