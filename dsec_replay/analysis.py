@@ -311,6 +311,11 @@ def _task(
         target = derived_target(t_s, pos, recorded, link)
     if target is not None:
         info.update(target.as_dict())
+        if len(robot) > 1:
+            # the recorded run on the replays' criterion (link in the ball, slow): like with like
+            pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
+            value, _ = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, _smoothed_speed(vel, t_s))
+            info["recorded_link_completion_s"] = value
     done: dict[str, Any] = {"completion_time_s": None, "completion_time_source": None, "completion_time_note": None}
     if kind == "collision":
         done["completion_time_note"] = "not applicable: a collision task has no completion"
@@ -683,7 +688,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
 
         impedance = ImpedanceParams(**options.impedance)
         for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                         ee_link=ee, ft_link=ft, impedance=impedance, target=target):  # fmt: skip
+                         ee_link=ee, ft_link=ft, impedance=impedance, target=target,
+                         synchronize=task["kind"] == "guidance"):  # fmt: skip
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
             cq, cv = _coordinates(cf_frame, model)

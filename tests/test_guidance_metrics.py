@@ -185,9 +185,12 @@ def test_guidance_sources_have_completion_and_controllable_force(guidance: Any) 
         assert s["completion_time_s"] is not None and s["completion_time_source"], src
         assert s["controllable_force_n"] is not None and s["controllable_force_n"] > 0.0, src
         assert s["peak_operator_force_n"] is not None, src
-    # the target is where the recorded end effector was at the recorded completion: the
-    # self-replay (DSEC-Aware on a DSEC-Aware recording) completes within 1 s of the recording
-    assert abs(m["sources"]["dsec"]["completion_time_s"] - rec["completion_time_s"]) < 1.0
+    # the target is where the recorded end effector was at the recorded completion; on the
+    # replays' criterion (tool in the ball, slow) the recorded tool arrived about 1 s before the
+    # dummy did, and the self-replay (DSEC-Aware on a DSEC-Aware recording) arrives within 0.3 s
+    link_done = m["task"]["recorded_link_completion_s"]
+    assert 0.0 < rec["completion_time_s"] - link_done < 1.5
+    assert m["sources"]["dsec"]["completion_time_s"] == pytest.approx(link_done, abs=0.3)
     # the handle hold is the operator's input, not a contact, in the recording as in the replays
     assert rec["peak_impact_force_n"] == 0.0 and m["sources"]["dsec"]["peak_impact_force_n"] == 0.0
 
@@ -198,8 +201,9 @@ def test_guidance_replays_carry_the_operators_force(guidance: Any) -> None:
     # input; the replayed wrist sensor measures it back through the replayed kinematics
     rec = guidance.metrics["sources"]["recorded"]["peak_operator_force_n"]
     assert rec > 20.0
-    for src in ("bec", "dsec"):
-        assert guidance.metrics["sources"][src]["peak_operator_force_n"] == pytest.approx(rec, rel=0.02), src
+    assert guidance.metrics["sources"]["dsec"]["peak_operator_force_n"] == pytest.approx(rec, rel=0.02)
+    # another controller gets the operator's reaction on top, never more than the recorded peak
+    assert 0.8 * rec <= guidance.metrics["sources"]["bec"]["peak_operator_force_n"] <= rec * 1.01
     # and over the whole run, not only at the peak: the median |F| of the replay's wrench
     robot = guidance.robot
     f = {s: np.linalg.norm(g[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(), axis=1)

@@ -28,7 +28,20 @@ re-simulates the run under another law from the same initial state:
 * task: where a target ball is given (:class:`dsec_replay.metrics.completion.Target`: from the
   config's ``[task]`` table, or derived from the recorded completion), the replay is done when
   the target link is inside the ball and slower than 0.05 m/s (the guidance scenario's
-  criterion), and stops 0.2 s later; its ``completed_s`` is the completion time.
+  criterion), and stops 0.2 s later; its ``completed_s`` is the completion time. A guidance
+  replay with a target is *synchronized* (:class:`ProgressClock`): the operator's inputs
+  (intent force, base command, goal) are read at the recorded instant that matches the
+  replayed tool's progress along the recorded path, not at the clock time, since an operator
+  closes the loop (a controller that resists gets the push later, one that lets the tool move
+  gets it sooner) and an open-loop push tuned to the recorded controller would carry another
+  controller's tool short of the target or far past it. The operator also reacts to a tool
+  speed that differs from the recorded one at that progress, with the guidance scenario's
+  operator law ``F = 120 N s/m (v_want - v)``, and steers back to the recorded path:
+  ``F = F_rec + 120 N s/m ((v_rec - v) + (x_rec - x) / 1 s)`` (horizontal; ``v_rec``, ``x_rec``
+  the recorded tool's velocity and place at the operator's clock; |F| at most the recorded
+  peak), the base command changed by the extra force over the scenario's 60 N s/m admittance;
+  on a self-replay the correction nearly vanishes. Such a
+  replay may last up to twice the recording. Collision replays are not synchronized.
 
 For a guidance run the intent force is how the operator's push is carried into the replay: an
 external force at the tool (world frame), as in the guidance scenario, not a contact with a
@@ -100,6 +113,14 @@ GOAL_SMOOTHING_S = 1.0
 HOLD_POSE_M = 0.03
 #: A recorded part closer than this (m) to the robot is taken to be in contact.
 CONTACT_GAP_M = 0.005
+#: The operator of a synchronized guidance replay reacts to a speed differing from the recorded
+#: one at the same progress with this gain (N s/m) and moves the base through this admittance
+#: damping (N s/m): the guidance scenario's operator model (dsec_replay/sim/data/scenarios.toml).
+OPERATOR_GAIN_NSPM = 120.0
+OPERATOR_ADMITTANCE_NSPM = 60.0
+#: ... and steers back to the recorded path, closing a place error over this time (s).
+OPERATOR_PATH_S = 1.0
+HORIZONTAL = np.array([1.0, 1.0, 0.0])
 #: Like the collision scenarios, a counterfactual ends this long (s) after its first contact.
 STOP_AFTER_CONTACT_S = 0.3
 
@@ -199,8 +220,13 @@ def inputs_from_run_table(
     ee_link: str = "ee_link",
     ft_link: str = "arm_ft_link",
     extend_s: float = 1.0,
+    synchronize: bool = False,
 ) -> SimInputs:
-    """The controller-independent inputs of a recorded run (see the module docstring)."""
+    """The controller-independent inputs of a recorded run (see the module docstring).
+
+    ``synchronize``: the operator's inputs (intent force, base command, goal) follow the
+    replay's progress along the recorded tool path, not the clock (:class:`ProgressClock`;
+    guidance replays with a target), and the run may last up to twice the recording."""
     frame = rt.frame
     if len(frame) < 2:
         msg = "the run table has fewer than two rows"
@@ -301,17 +327,43 @@ def inputs_from_run_table(
         i = int(np.clip(np.searchsorted(t, tt, side="right") - 1, 0, len(t) - 1))
         return series[i].copy()
 
+    clock = ProgressClock(t, ee) if synchronize else None
+    dt_med = max(float(np.median(np.diff(t))), 1e-6)
+    v_rec = np.gradient(_smooth(ee, max(1, round(0.1 / dt_med))), t, axis=0)
+    f_max = float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0
+    yaw_idx = model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None
+
+    def operator(tt: float, state: SimState) -> tuple[FloatArray, FloatArray]:
+        """(intent force, world; base command): recorded at the operator's clock, plus the
+        operator's reaction to a speed that differs from the recorded one at that progress."""
+        if clock is None:
+            return at(intent, tt), at(cmd, tt)
+        tau = clock.update(tt, state.ee_pos_m)
+        f_rec, c_rec = at(intent, tau), at(cmd, tau)
+        # the speed and place the recorded tool had at this progress (horizontal: the arm holds z)
+        dv = at(v_rec, tau) - np.asarray(state.ee_vel_mps, dtype=float)
+        dx = at(ee, tau) - np.asarray(state.ee_pos_m, dtype=float)
+        f = f_rec + OPERATOR_GAIN_NSPM * (dv + dx / OPERATOR_PATH_S) * HORIZONTAL
+        norm = float(np.linalg.norm(f))
+        if norm > f_max > 0.0:
+            f *= f_max / norm
+        df = f - f_rec
+        yaw = float(state.coords[yaw_idx]) if yaw_idx is not None else 0.0
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        dcmd = np.array([c * df[0] + s_ * df[1], -s_ * df[0] + c * df[1], 0.0]) / OPERATOR_ADMITTANCE_NSPM
+        return f, c_rec + (dcmd if yaw_idx is not None else 0.0)
+
     def base_cmd(tt: float, state: SimState) -> FloatArray:
-        return at(cmd, tt)
+        return operator(tt, state)[1]
 
     def intent_force(tt: float, state: SimState) -> FloatArray:
-        return at(intent, tt)
+        return operator(tt, state)[0]
 
     def ee_goal(tt: float) -> FloatArray:
-        return at(goal, tt)
+        return at(goal, tt if clock is None else clock.tau_s)
 
     return SimInputs(
-        duration_s=float(t[-1]) + extend_s,
+        duration_s=float(t[-1]) + (max(extend_s, float(t[-1])) if synchronize else extend_s),
         stop_after_contact_s=STOP_AFTER_CONTACT_S if near_any.any() else None,
         coords0=q[0].copy(),
         velocities0=v[0].copy(),
@@ -320,6 +372,50 @@ def inputs_from_run_table(
         intent_force=intent_force,
         bodies=bodies,
     )
+
+
+class ProgressClock:
+    """The operator's clock of a synchronized guidance replay: which recorded instant's push the
+    operator applies now.
+
+    The operator of a guidance task closes the loop: a controller that lets the tool move
+    faster gets the next part of the push sooner, one that resists it gets it later, and the
+    run ends where the recorded run ended, not wherever an open-loop push would carry the tool.
+    Progress is the recorded tool's travel along its overall direction (start to end, running
+    maximum); ``tau`` advances at ``1 + GAIN (tau* - tau)`` (clipped to [0, MAX_RATE]), where
+    ``tau*`` is the recorded instant at which the recorded tool first was LEAD_M ahead of the
+    replayed tool's progress. On a self-replay the replayed tool follows the recorded one and
+    ``tau`` is the clock (ahead by LEAD_M / speed, 10 ms at 0.5 m/s)."""
+
+    GAIN_PER_S = 5.0
+    MAX_RATE = 3.0
+    LEAD_M = 0.005
+
+    def __init__(self, t_s: FloatArray, tool_m: FloatArray) -> None:
+        self.t_s = np.asarray(t_s, dtype=float)
+        tool = np.asarray(tool_m, dtype=float)
+        self.origin = tool[0].copy()
+        span = tool[-1] - tool[0]
+        norm = float(np.linalg.norm(span))
+        self.axis = span / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+        self.progress_m = np.maximum.accumulate((tool - self.origin) @ self.axis)
+        self.tau_s = 0.0
+        self._last_t = 0.0
+
+    def target_s(self, tool_m: FloatArray) -> float:
+        """The recorded instant the recorded tool first was LEAD_M ahead of ``tool_m``."""
+        s = float((np.asarray(tool_m, dtype=float) - self.origin) @ self.axis) + self.LEAD_M
+        i = int(np.searchsorted(self.progress_m, s, side="left"))
+        return float(self.t_s[min(i, len(self.t_s) - 1)])
+
+    def update(self, t: float, tool_m: FloatArray) -> float:
+        """Advance the clock to replay time ``t`` (s) with the replayed tool at ``tool_m``."""
+        dt = t - self._last_t
+        if dt > 0.0:
+            rate = float(np.clip(1.0 + self.GAIN_PER_S * (self.target_s(tool_m) - self.tau_s), 0.0, self.MAX_RATE))
+            self.tau_s = min(self.tau_s + rate * dt, float(self.t_s[-1]))
+            self._last_t = t
+        return self.tau_s
 
 
 def _recorded_goal_base(frame: pd.DataFrame, t: FloatArray, base_xy: FloatArray, yaw: FloatArray) -> FloatArray | None:
@@ -357,25 +453,38 @@ def replay(
     ft_link: str = "arm_ft_link",
     impedance: ImpedanceParams | None = None,
     target: Target | None = None,
+    synchronize: bool = False,
 ) -> list[Counterfactual]:
     """Re-simulate a recorded run under each controller from the same human inputs.
 
     ``ee_link`` is the tool point of the impedance, ``ft_link`` the link of the wrist force
     sensor (the intent force is read from its wrench); both must be links of ``model``.
-    ``target``: the task's target ball, when there is one (the replays' ``completed_s``).
+    ``target``: the task's target ball, when there is one (the replays' ``completed_s``);
+    ``synchronize`` (guidance tasks, with a target): the operator's inputs follow the replay's
+    progress (:class:`ProgressClock`).
     """
     law = law or LawParams()
-    inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link)
-    if target is not None:
-        if target.link is not None and target.link not in model.link_names:
-            msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
-            raise InputError(msg)
-        inputs = replace(inputs, done=_done(model, target, ee_link))
     out = []
     for controller in controllers:
+        # the inputs carry the operator's clock (state): one set per controller
+        inputs = _inputs(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize)
         config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link,
                            impedance=impedance or ImpedanceParams())
         sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
         result = sim.run(inputs)
         out.append(Counterfactual(controller, result, sim_frame_to_run_frame(result, int(rt.frame.index[0]))))
     return out
+
+
+def _inputs(
+    rt: RunTable, model: RobotModel, body_model: BodyModel, primitives: Sequence[Primitive], ee_link: str,
+    ft_link: str, target: Target | None, synchronize: bool,
+) -> SimInputs:  # fmt: skip
+    inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link,
+                                   synchronize=synchronize and target is not None)  # fmt: skip
+    if target is not None:
+        if target.link is not None and target.link not in model.link_names:
+            msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
+            raise InputError(msg)
+        inputs = replace(inputs, done=_done(model, target, ee_link))
+    return inputs
