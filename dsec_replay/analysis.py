@@ -689,7 +689,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
         impedance = ImpedanceParams(**options.impedance)
         for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
                          ee_link=ee, ft_link=ft, impedance=impedance, target=target,
-                         synchronize=task["kind"] == "guidance"):  # fmt: skip
+                         synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance"):  # fmt: skip
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
             cq, cv = _coordinates(cf_frame, model)

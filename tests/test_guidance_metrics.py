@@ -204,11 +204,21 @@ def test_guidance_replays_carry_the_operators_force(guidance: Any) -> None:
     assert guidance.metrics["sources"]["dsec"]["peak_operator_force_n"] == pytest.approx(rec, rel=0.02)
     # another controller gets the operator's reaction on top, never more than the recorded peak
     assert 0.8 * rec <= guidance.metrics["sources"]["bec"]["peak_operator_force_n"] <= rec * 1.01
-    # and over the whole run, not only at the peak: the median |F| of the replay's wrench
-    robot = guidance.robot
-    f = {s: np.linalg.norm(g[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(), axis=1)
-         for s, g in robot.groupby("source")}  # fmt: skip
-    assert np.median(f["dsec"]) == pytest.approx(np.median(f["recorded"]), rel=0.05)
+    # and over the run, not only at the peak: the self-replay's wrist force against the recorded
+    # one on the recorded clock, up to the recorded tool's arrival (the replay stops there)
+    t0 = guidance.metrics["input"]["start_ns"]
+    end_s = guidance.metrics["task"]["recorded_link_completion_s"] - 0.3
+    cols = ["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]
+    g = {s: x for s, x in guidance.robot.groupby("source")}
+    t_rec = (g["recorded"]["time_ns"].to_numpy() - t0) * 1e-9
+    keep = t_rec < end_s
+    f_rec = g["recorded"][cols].to_numpy()[keep]
+    t_cf = (g["dsec"]["time_ns"].to_numpy() - t0) * 1e-9
+    f_cf = np.stack([np.interp(t_rec[keep], t_cf, g["dsec"][c].to_numpy()) for c in cols], axis=1)
+    rms_n = float(np.sqrt(np.mean(np.sum((f_cf - f_rec) ** 2, axis=1))))
+    assert rms_n < 3.0, rms_n  # 7 % of the 45 N peak
+    mean_rec, mean_cf = (float(np.mean(np.linalg.norm(f, axis=1))) for f in (f_rec, f_cf))
+    assert mean_cf == pytest.approx(mean_rec, rel=0.1)
 
 
 @pytest.mark.slow

@@ -41,7 +41,10 @@ re-simulates the run under another law from the same initial state:
   the recorded tool's velocity and place at the operator's clock; |F| at most the recorded
   peak), the base command changed by the extra force over the scenario's 60 N s/m admittance;
   on a self-replay the correction nearly vanishes. Such a
-  replay may last up to twice the recording. Collision replays are not synchronized.
+  replay may last up to twice the recording. Collision replays are not synchronized. In
+  a guidance replay contacts are part of the task (``sustained``: the wall slide's forearm):
+  a body part keeps following its recorded track after its first contact and the run is not
+  cut 0.3 s after it.
 
 For a guidance run the intent force is how the operator's push is carried into the replay: an
 external force at the tool (world frame), as in the guidance scenario, not a contact with a
@@ -221,8 +224,13 @@ def inputs_from_run_table(
     ft_link: str = "arm_ft_link",
     extend_s: float = 1.0,
     synchronize: bool = False,
+    sustained: bool = False,
 ) -> SimInputs:
     """The controller-independent inputs of a recorded run (see the module docstring).
+
+    ``sustained`` (guidance tasks): contacts are part of the task (a forearm the tool slides
+    along): a body part keeps following its recorded track after its first contact, and the
+    run is not cut 0.3 s after it.
 
     ``synchronize``: the operator's inputs (intent force, base command, goal) follow the
     replay's progress along the recorded tool path, not the clock (:class:`ProgressClock`;
@@ -265,7 +273,8 @@ def inputs_from_run_table(
             gap = _min_gap(model, kin, primitives, track, radius)
             touching = np.where(gap < CONTACT_GAP_M)[0]
             if touching.size:
-                track[touching[0] :] = track[touching[0]]
+                if not sustained:
+                    track[touching[0] :] = track[touching[0]]
                 near_any[touching[0] :] = True
         vel = np.gradient(track, t, axis=0)
 
@@ -364,7 +373,7 @@ def inputs_from_run_table(
 
     return SimInputs(
         duration_s=float(t[-1]) + (max(extend_s, float(t[-1])) if synchronize else extend_s),
-        stop_after_contact_s=STOP_AFTER_CONTACT_S if near_any.any() else None,
+        stop_after_contact_s=STOP_AFTER_CONTACT_S if near_any.any() and not sustained else None,
         coords0=q[0].copy(),
         velocities0=v[0].copy(),
         ee_goal_base=ee_goal,
@@ -454,6 +463,7 @@ def replay(
     impedance: ImpedanceParams | None = None,
     target: Target | None = None,
     synchronize: bool = False,
+    sustained: bool = False,
 ) -> list[Counterfactual]:
     """Re-simulate a recorded run under each controller from the same human inputs.
 
@@ -461,13 +471,14 @@ def replay(
     sensor (the intent force is read from its wrench); both must be links of ``model``.
     ``target``: the task's target ball, when there is one (the replays' ``completed_s``);
     ``synchronize`` (guidance tasks, with a target): the operator's inputs follow the replay's
-    progress (:class:`ProgressClock`).
+    progress (:class:`ProgressClock`); ``sustained`` (guidance tasks): see
+    :func:`inputs_from_run_table`.
     """
     law = law or LawParams()
     out = []
     for controller in controllers:
         # the inputs carry the operator's clock (state): one set per controller
-        inputs = _inputs(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize)
+        inputs = _inputs(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize, sustained)
         config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link,
                            impedance=impedance or ImpedanceParams())
         sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
@@ -478,10 +489,10 @@ def replay(
 
 def _inputs(
     rt: RunTable, model: RobotModel, body_model: BodyModel, primitives: Sequence[Primitive], ee_link: str,
-    ft_link: str, target: Target | None, synchronize: bool,
+    ft_link: str, target: Target | None, synchronize: bool, sustained: bool,
 ) -> SimInputs:  # fmt: skip
     inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link,
-                                   synchronize=synchronize and target is not None)  # fmt: skip
+                                   synchronize=synchronize and target is not None, sustained=sustained)  # fmt: skip
     if target is not None:
         if target.link is not None and target.link not in model.link_names:
             msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
