@@ -51,6 +51,8 @@ from dsec_replay.metrics.completion import (
     completion_time_s,
     derived_target,
     recorded_completion_s,
+    replay_completion,
+    smoothed_speed,
     task_kind,
 )
 from dsec_replay.metrics.contacts import Evidence, recorded_evidence, simulated_evidence
@@ -314,7 +316,7 @@ def _task(
         if len(robot) > 1:
             # the recorded run on the replays' criterion (link in the ball, slow): like with like
             pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
-            value, _ = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, _smoothed_speed(vel, t_s))
+            value, _ = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, smoothed_speed(vel, t_s))
             info["recorded_link_completion_s"] = value
     done: dict[str, Any] = {"completion_time_s": None, "completion_time_source": None, "completion_time_note": None}
     if kind == "collision":
@@ -323,41 +325,13 @@ def _task(
         done.update({"completion_time_s": recorded, "completion_time_source": "run_info.summary.completed_s"})
     elif target is not None and len(robot) > 1:
         pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
-        value, reason = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, _smoothed_speed(vel, t_s))
+        value, reason = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, smoothed_speed(vel, t_s))
         done.update({"completion_time_s": value, "completion_time_note": reason,
                      "completion_time_source": f"target ball ({target.source})" if value is not None else None})  # fmt: skip
     else:
         done["completion_time_note"] = ("no completion: the run info carries no summary.completed_s and the config "
                                         "gives no [task] target_xyz_m")  # fmt: skip
     return info, target, done
-
-
-def _smoothed_speed(vel: np.ndarray, t_s: np.ndarray, window_s: float = 0.1) -> np.ndarray:
-    """|v| (m/s) averaged over a centred ``window_s`` window (sensor noise on a recorded speed)."""
-    speed = np.linalg.norm(vel, axis=1)
-    if len(t_s) < 3:
-        return speed
-    n = max(1, round(window_s / max(float(np.median(np.diff(t_s))), 1e-9)))
-    if n <= 1:
-        return speed
-    pad = n // 2
-    padded = np.pad(np.nan_to_num(speed, nan=np.inf), (pad, n - 1 - pad), mode="edge")
-    return np.convolve(padded, np.ones(n) / n, mode="valid")
-
-
-def _cf_completion(kind: str, target: Target | None, completed_s: float | None, until_s: float) -> dict[str, Any]:
-    """A counterfactual's completion: the simulator's ``completed_s`` against the task's target."""
-    if kind == "collision":
-        return {"completion_time_s": None, "completion_time_source": None,
-                "completion_time_note": "not applicable: a collision task has no completion"}  # fmt: skip
-    if target is None:
-        return {"completion_time_s": None, "completion_time_source": None,
-                "completion_time_note": "no target to replay: no recorded completion and no [task] target_xyz_m"}  # fmt: skip
-    if completed_s is None:
-        return {"completion_time_s": None, "completion_time_source": None,
-                "completion_time_note": f"the replay did not reach the target by its end ({until_s:.2f} s)"}  # fmt: skip
-    return {"completion_time_s": completed_s, "completion_time_source": f"simulated: target ball ({target.source})",
-            "completion_time_note": None}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -709,7 +683,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
             m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding))
             summary = summarize(cf.result)
             until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
-            m.update(_cf_completion(task["kind"], target, summary.completed_s, until_s))
+            m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
             m["simulated_until_s"] = until_s
             sources[cf.controller] = m
             all_pairs.append(pairs_cf)

@@ -133,3 +133,34 @@ def derived_target(
     xyz = [float(np.interp(completed_s, t, p[:, k])) for k in range(3)]
     return Target((xyz[0], xyz[1], xyz[2]), radius_m, link,
                   "derived: the recorded link's position at run_info.summary.completed_s")  # fmt: skip
+
+
+def smoothed_speed(vel: np.ndarray, t_s: np.ndarray, window_s: float = 0.1) -> np.ndarray:
+    """|v| (m/s) averaged over a centred ``window_s`` window (sensor noise on a recorded speed)."""
+    speed = np.linalg.norm(vel, axis=1)
+    if len(t_s) < 3:
+        return speed
+    n = max(1, round(window_s / max(float(np.median(np.diff(t_s))), 1e-9)))
+    if n <= 1:
+        return speed
+    pad = n // 2
+    padded = np.pad(np.nan_to_num(speed, nan=np.inf), (pad, n - 1 - pad), mode="edge")
+    return np.convolve(padded, np.ones(n) / n, mode="valid")
+
+
+def replay_completion(
+    kind: str, target: Target | None, completed_s: float | None, until_s: float
+) -> dict[str, Any]:
+    """A replay's ``completion_time_s`` / ``_source`` / ``_note``: the simulator's ``completed_s``
+    (s) on the task's target; ``until_s`` where the replay ended."""
+    if kind == "collision":
+        return {"completion_time_s": None, "completion_time_source": None,
+                "completion_time_note": "not applicable: a collision task has no completion"}  # fmt: skip
+    if target is None:
+        return {"completion_time_s": None, "completion_time_source": None,
+                "completion_time_note": "no target to replay: no recorded completion and no [task] target_xyz_m"}  # fmt: skip
+    if completed_s is None:
+        return {"completion_time_s": None, "completion_time_source": None,
+                "completion_time_note": f"the replay did not reach the target by its end ({until_s:.2f} s)"}  # fmt: skip
+    return {"completion_time_s": completed_s, "completion_time_source": f"simulated: target ball ({target.source})",
+            "completion_time_note": None}  # fmt: skip
