@@ -662,7 +662,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions) -> A
 
         impedance = ImpedanceParams(**options.impedance)
         for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                         ee_link=ee, ft_link=ft, impedance=impedance, target=target,
+                         ee_link=ee, ft_link=ft, impedance=impedance,
+                         target=None if task["kind"] == "collision" else target,
                          synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance"):  # fmt: skip
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
