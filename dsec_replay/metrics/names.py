@@ -46,6 +46,7 @@ METRICS: dict[str, MetricName] = {
         MetricName("sparc", "Smoothness SPARC", "", "higher"),
         MetricName("ldlj", "Smoothness LDLJ", "", "higher"),
         MetricName("controllable_force_n", "Controllable force", "N", "higher", applies_to=("guidance",)),
+        MetricName("peak_operator_force_n", "Peak operator force", "N", "none", applies_to=("guidance",)),
     )
 }
 
