@@ -172,6 +172,22 @@ def test_cache_reused_then_invalidated(
     assert cache_key("a" * 64, cfg) == cache_key("a" * 64, json.loads(json.dumps(cfg)))
 
 
+def test_tampered_cache_is_recomputed_not_a_crash(recordings: Path, tmp_path: Path) -> None:
+    """Issue 12 finding 7: a cache edited by hand (``"sources": 5``) used to exit 1."""
+    one = [recordings / "ee_hand_bec_t000.bag"]
+    options = AnalyzeOptions(counterfactual=False, sensitivity=False)
+    [first] = run_batch(one, options, tmp_path)
+    [cached] = run_batch(one, options, tmp_path)
+    assert cached.cached
+    metrics_file = next((tmp_path / "runs").glob("*/metrics.json"))
+    doc = json.loads(metrics_file.read_text())
+    doc["sources"] = 5
+    metrics_file.write_text(json.dumps(doc))
+    [again] = run_batch(one, options, tmp_path)
+    assert not again.cached and isinstance(again.metrics["sources"], dict)
+    assert again.metrics["sources"] == first.metrics["sources"]
+
+
 def test_manifest_and_tag_keys(report_dir: Path, recordings: Path, tmp_path: Path) -> None:
     manifest = tmp_path / "subjects.csv"
     files = sorted(p.name for p in recordings.iterdir())

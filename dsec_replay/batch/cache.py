@@ -136,16 +136,23 @@ class Job:
 
 
 def load_cached(job: Job) -> dict[str, Any] | None:
-    """The cached metrics of ``job`` when its key and schema match, else None."""
+    """The cached metrics of ``job`` when its key, schema and content digest match, else None.
+
+    ``cache_key.json`` records the sha256 of the ``metrics.json`` it was stored with: a cache
+    edited by hand (or damaged) no longer matches and the run is analyzed again.
+    """
     key_file = job.folder / "cache_key.json"
     metrics_file = job.folder / "metrics.json"
     if not (key_file.is_file() and metrics_file.is_file()):
         return None
     try:
         stored = json.loads(key_file.read_text())
-        if stored.get("key") != job.key:
+        if not isinstance(stored, dict) or stored.get("key") != job.key:
             return None
-        metrics: dict[str, Any] = json.loads(metrics_file.read_text())
+        raw = metrics_file.read_bytes()
+        if stored.get("metrics_sha256") != hashlib.sha256(raw).hexdigest():
+            return None
+        metrics: dict[str, Any] = json.loads(raw)
     except (OSError, ValueError):
         return None
     if not isinstance(metrics, dict) or metrics.get("schema_version") != metrics_schema_version():
@@ -156,7 +163,9 @@ def load_cached(job: Job) -> dict[str, Any] | None:
 def store(job: Job, metrics: Mapping[str, Any], config: Mapping[str, Any]) -> None:
     """Write ``metrics.json`` then ``cache_key.json`` (the key last: a key on disk always matches)."""
     (job.folder / "cache_key.json").unlink(missing_ok=True)
-    atomic_write(job.folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    text = json.dumps(metrics, indent=2) + "\n"
+    atomic_write(job.folder / "metrics.json", text)
     record = {"key": job.key, "input_sha256": job.sha256, "config": config, "tool_version": __version__,
+              "metrics_sha256": hashlib.sha256(text.encode()).hexdigest(),
               "code_sha256": code_sha256(), "metrics_schema_version": metrics_schema_version()}  # fmt: skip
     atomic_write(job.folder / "cache_key.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
