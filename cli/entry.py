@@ -32,9 +32,14 @@ def main() -> None:
         from dsec_replay.errors import Terminated
 
         if isinstance(exc, Terminated):
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             sys.stderr.write("dsec-replay: terminated (SIGTERM): previous outputs left intact, staging removed\n")
             sys.exit(143)
         raise
+    if code in (130, 143):  # no second signal may interrupt the exit
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if code == 130:
         sys.stderr.write("dsec-replay: interrupted (SIGINT): previous outputs left intact, staging removed\n")
     sys.exit(code)

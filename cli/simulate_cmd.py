@@ -19,8 +19,8 @@ from dsec_replay.sim.scenarios import load_scenarios
 def simulate(
     scenario: Annotated[str, typer.Argument(help="Scenario id (see `dsec-replay scenarios`).")],
     controller: Annotated[str, typer.Option(help="fi, bec or dsec; a comma list runs several.")] = "dsec",
-    trials: Annotated[int, typer.Option(min=1, max=100_000, help="Number of randomized trials per controller.")] = 1,
-    seed: Annotated[int, typer.Option(min=0, max=2**63 - 1, help="Seed of the trial draws and the sensor noise (>= 0).")] = 0,
+    trials: Annotated[int, typer.Option(help="Number of randomized trials per controller (1-100000).")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the trial draws and the sensor noise (>= 0).")] = 0,
     fmt: Annotated[str, typer.Option("--format", help="bag (ROS 1), ros2 (ROS 2 bag, mcap) or mcap.")] = "bag",
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("reports/sim"),
     force: Annotated[bool, typer.Option(help="Replace existing recordings.")] = False,

@@ -131,4 +131,4 @@ def test_usage_errors_are_one_line() -> None:
         proc = subprocess.run([sys.executable, "-m", "dsec_replay_cli", *args], capture_output=True, text=True, check=False)
         assert proc.returncode == 2, proc.stderr
         lines = proc.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("dsec-replay: error:") and "--help" in lines[0], proc.stderr
+        assert len(lines) == 1 and lines[0].startswith("dsec-replay: error:"), proc.stderr

@@ -69,6 +69,10 @@ def run_info(run: TrialRun, law: LawParams, model: RobotModel) -> dict[str, obje
     }
 
 
+#: More trials than this per controller is a typo (each trial is a recording of several MB).
+MAX_TRIALS = 100_000
+
+
 def simulate_campaign(
     scenario: str,
     controllers: Sequence[str],
@@ -93,8 +97,11 @@ def simulate_campaign(
     if fmt not in FORMATS:
         msg = f"unknown format {fmt!r}; use bag, ros2 or mcap"
         raise UsageError(msg)
-    if trials < 1:
-        msg = f"--trials must be >= 1, got {trials}"
+    if not 1 <= trials <= MAX_TRIALS:
+        msg = f"--trials must be between 1 and {MAX_TRIALS}, got {trials}"
+        raise UsageError(msg)
+    if seed < 0:
+        msg = f"--seed must be >= 0, got {seed}"
         raise UsageError(msg)
     targets = [recording_path(out_dir, scenario, c, t, fmt) for c in controllers for t in range(trials)]
     existing = [p for p in targets if p.exists()]
