@@ -12,10 +12,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from dsec_replay.analysis import AnalyzeOptions, analyze_recording
-from dsec_replay.outputs import claim_output
-from dsec_replay.progress import StepClock
-from dsec_replay.run_folder import write_run
+from dsec_replay.options import AnalyzeOptions
 from dsec_replay_cli.options import parse_controllers, run_options
 
 
@@ -44,6 +41,11 @@ def analyze(
 ) -> None:
     """Recompute E_j, Ē_j, damping, impact force and Danger Index per critical pair, replay the run
     under fixed impedance, BEC and DSEC-Aware, and write tables, metrics and figures."""
+    from dsec_replay.analysis import analyze_recording
+    from dsec_replay.outputs import claim_output
+    from dsec_replay.progress import StepClock
+    from dsec_replay.run_folder import write_run
+
     options = run
     if controllers is not None:
         options = replace(options, controllers=parse_controllers(controllers))

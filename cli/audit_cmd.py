@@ -12,12 +12,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from dsec_replay.analysis import AnalyzeOptions, analyze_recording
-from dsec_replay.audit import FAIL, AuditOptions, audit_analysis, canonical
 from dsec_replay.errors import OutputExistsError, ViolationError
-from dsec_replay.outputs import claim_output
-from dsec_replay.progress import StepClock
-from dsec_replay.run_folder import write_audit
+from dsec_replay.options import AnalyzeOptions
 from dsec_replay_cli.options import run_options
 
 
@@ -68,6 +64,12 @@ def audit(
 ) -> None:
     """Audit every contact of the recorded run against ISO/TS 15066 (force, energy, speed), with the
     Danger Index, the E_j <= Ē_j record before contact and what BEC / DSEC-Aware would have done."""
+    from dsec_replay.analysis import analyze_recording
+    from dsec_replay.audit import FAIL, AuditOptions, audit_analysis, canonical
+    from dsec_replay.outputs import claim_output
+    from dsec_replay.progress import StepClock
+    from dsec_replay.run_folder import write_audit
+
     target = out if out is not None else (
         Path("reports") / path.name.removesuffix(".bag").removesuffix(".mcap") / "audit")
     if not force and ((target / "audit.json").exists() or (target / "audit.md").exists()):

@@ -4,18 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from dsec_replay.demo import demo_run
 from dsec_replay.errors import UsageError
-from dsec_replay.model.collision import default_primitives
-from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
-from dsec_replay.physics.params import LawParams
-from dsec_replay.recompute import bec_damping_column, recompute
 
 
 def demo(
@@ -23,6 +16,15 @@ def demo(
     trigger: Annotated[str, typer.Option(help="Damping trigger: kkt (default) or paper.")] = "kkt",
 ) -> None:
     """Run the physics on the default model along a built-in approach and print a table."""
+    import numpy as np
+
+    from dsec_replay.demo import demo_run
+    from dsec_replay.model.collision import default_primitives
+    from dsec_replay.model.robot import RobotModel
+    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.params import LawParams
+    from dsec_replay.recompute import bec_damping_column, recompute
+
     if not every_s > 0.0:
         raise UsageError(f"--every must be > 0 s, got {every_s}")
     if trigger not in ("kkt", "paper"):

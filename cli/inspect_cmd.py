@@ -15,7 +15,6 @@ from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.errors import EXIT_INPUT
-from dsec_replay.io.inspect import inspect_paths
 from dsec_replay_cli.options import RecordingOptions, recording_options
 
 
@@ -67,6 +66,9 @@ def _render(console: Console, rep: dict[str, Any]) -> None:
         style = "yellow" if m["how"] in ("type", "fallback") else ("red" if m["how"] == "missing" else "")
         roles.add_row(role, m["topic"] or m.get("frame") or "-", f"[{style}]{how}[/{style}]" if style else how, m["note"] or "")
     console.print(roles)
+    if not rep.get("stamps", True):
+        console.print("  time base: rates from log times (index); header stamps not read: --stamps decodes them "
+                      "for header rates and skew")  # fmt: skip
     for topic, sk in rep["skew"].items():
         if sk.get("reason"):
             console.print(f"  time base {topic}: {sk['reason']}")
@@ -96,11 +98,16 @@ def inspect(
     paths: Annotated[list[Path], typer.Argument(metavar="PATH", help="Recordings: .bag, .mcap, .db3 files or ROS 2 bag folders.")],
     run: RecordingOptions,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document (schema_version 1).")] = False,
+    stamps: Annotated[bool, typer.Option("--stamps", help="Decode every message: rates from header stamps and "
+                                         "header-vs-log skew (default: counts and rates from the index, no decoding).")
+                      ] = False,
 ) -> None:
     """Show format, topics (count, rate, jitter, gaps), matched roles, time-base skew and health."""
+    from dsec_replay.io.inspect import inspect_paths
+
     result = inspect_paths(
         paths, profile=run.profile, overrides=list(run.maps), msg_paths=list(run.msg_paths) or None,
-        time_base=run.time_base,
+        time_base=run.time_base, stamps=stamps,
     )
     if as_json:
         typer.echo(json.dumps(result.document, indent=2, allow_nan=False))

@@ -7,17 +7,20 @@ import threading
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, TextIO
+from typing import TYPE_CHECKING, Annotated, TextIO
 
 import typer
 
-from dsec_replay.batch.manifest import parse_tags
-from dsec_replay.batch.report import DEFAULT_GROUP_BY, BatchReport, budget, build_report
-from dsec_replay.batch.runner import ProgressEvent
-from dsec_replay.metrics.names import basis_label, metric_header
-from dsec_replay.metrics.tables import TABLE2_METRIC
 from dsec_replay.options import AnalyzeOptions
 from dsec_replay_cli.options import parse_controllers, run_options
+
+if TYPE_CHECKING:
+    from dsec_replay.batch.report import BatchReport
+    from dsec_replay.batch.runner import ProgressEvent
+
+#: == :data:`dsec_replay.batch.report.DEFAULT_GROUP_BY` (tested): ``dsec_replay.batch`` imports the
+#: analysis stack, which ``--help`` must not pay for.
+DEFAULT_GROUP_BY: tuple[str, ...] = ("scenario", "controller")
 
 #: Seconds without a progress line after which a plain "still analyzing" line is printed.
 QUIET_S = 30.0
@@ -74,6 +77,9 @@ class ProgressLines:
 
 
 def _summary(result: BatchReport, out: Path) -> list[str]:
+    from dsec_replay.metrics.names import basis_label, metric_header
+    from dsec_replay.metrics.tables import TABLE2_METRIC
+
     t = result.tables
     lines = [f"dsec-replay report: {len(result.results)} run(s) ({sum(r.cached for r in result.results)} from cache), "
              f"Table II {len(t.table2)} row(s), Table III {len(t.table3)} row(s) -> {out}"]  # fmt: skip
@@ -105,6 +111,9 @@ def report(
     """Analyze many recordings (cached per run) and write the paper's Table II (peak impact force per
     scenario under FI / BEC / DSEC-Aware) and Table III (BEC against DSEC-Aware per task and metric),
     mean ± std over trials, as Markdown, CSV, JSON, LaTeX (booktabs) and HTML, with the batch figure."""
+    from dsec_replay.batch.manifest import parse_tags
+    from dsec_replay.batch.report import budget, build_report
+
     keys = [k.strip() for k in group_by.split(",") if k.strip()]
     tags = parse_tags(tag or [])
     options = replace(run, rerun=False)

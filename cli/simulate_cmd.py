@@ -12,9 +12,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from dsec_replay.sim.campaign import simulate_campaign, summary_rows
-from dsec_replay.sim.scenarios import load_scenarios
-
 
 def simulate(
     scenario: Annotated[str, typer.Argument(help="Scenario id (see `dsec-replay scenarios`).")],
@@ -28,6 +25,8 @@ def simulate(
     json_out: Annotated[bool, typer.Option("--json", help="Print the per-trial summary as JSON.")] = False,
 ) -> None:
     """Simulate a scenario under fixed impedance, BEC or DSEC-Aware and write real recordings."""
+    from dsec_replay.sim.campaign import simulate_campaign, summary_rows
+
     controllers = [c.strip() for c in controller.split(",") if c.strip()]
     console = Console(stderr=True)
     start = time.perf_counter()
@@ -72,6 +71,8 @@ def simulate(
 
 def scenarios(json_out: Annotated[bool, typer.Option("--json", help="Print the definitions as JSON.")] = False) -> None:
     """List the scenarios with their parameters and randomized ranges."""
+    from dsec_replay.sim.scenarios import load_scenarios
+
     specs = load_scenarios()
     if json_out:
         typer.echo(json.dumps(specs, indent=2))

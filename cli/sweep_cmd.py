@@ -6,17 +6,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from dsec_replay.analysis import AnalyzeOptions
-from dsec_replay.sweep import Progress as ProgressCallback
-from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
+from dsec_replay.options import AnalyzeOptions
 from dsec_replay_cli.options import parse_controllers, run_options
+
+if TYPE_CHECKING:
+    from dsec_replay.sweep import Progress as ProgressCallback
 
 
 @contextmanager
@@ -57,6 +58,8 @@ def sweep(
 ) -> None:
     """Replay the run under fixed impedance, BEC and DSEC-Aware for every combination of the given
     law parameters, and write sweep.csv/json/md and sweep.png (see docs/sweep.md)."""
+    from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
+
     options = replace(run, rerun=False)
     if controllers is not None:
         options = replace(options, controllers=parse_controllers(controllers))

@@ -17,7 +17,10 @@ from typing import Any
 
 from dsec_replay.errors import InputError, PhysicsError, UsageError
 from dsec_replay.physics.params import LawParams
-from dsec_replay.sim.engine import CONTROLLERS
+
+#: The replayable controllers (== :data:`dsec_replay.sim.engine.CONTROLLERS`, tested; kept here so
+#: that the options, which the CLI needs to build ``--help``, do not import the simulator).
+CONTROLLERS: tuple[str, ...] = ("fi", "bec", "dsec")
 
 BASES = ("planar", "fixed")
 TIME_BASES = ("header", "log")

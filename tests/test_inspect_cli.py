@@ -35,7 +35,7 @@ def _topics(doc: dict[str, Any], i: int = 0) -> dict[str, dict[str, Any]]:
 
 
 def test_json_counts_rates_gaps_skew(recordings: dict[str, Path]) -> None:
-    res = _run("--json", *(str(p) for p in recordings.values()))
+    res = _run("--json", "--stamps", *(str(p) for p in recordings.values()))
     assert res.exit_code == 0, res.stderr
     doc = json.loads(res.stdout)
     assert doc["schema_version"] == 1 and len(doc["files"]) == 3
@@ -58,21 +58,44 @@ def test_json_counts_rates_gaps_skew(recordings: dict[str, Path]) -> None:
         assert rep["skew"]["/joint_states"]["skew_median_ns"] == -3_000_000
         assert rep["skew"]["/cmd_vel"]["used"] == "log"
         assert rep["health"]["indexed"] is True and rep["health"]["truncated"] is False
+        assert rep["stamps"] is True and topics["/joint_states"]["rate_source"] == "header"
+
+
+def test_json_without_stamps_reads_the_index_only(recordings: dict[str, Path]) -> None:
+    """The default: the same counts (all three formats), rates from the log times (here the
+    stamps are the log times shifted by a constant, so the rates are the same), no skew."""
+    res = _run("--json", *(str(p) for p in recordings.values()))
+    assert res.exit_code == 0, res.stderr
+    doc = json.loads(res.stdout)
+    want = synth.expected_counts(SPEC)
+    for i, fmt in enumerate(recordings):
+        rep = doc["files"][i]
+        topics = _topics(doc, i)
+        assert rep["stamps"] is False and rep["skew"] == {}, fmt
+        assert {k: v["count"] for k, v in topics.items()} == want, fmt
+        assert {k: v["decoded"] for k, v in topics.items()} == want, fmt
+        assert {v["rate_source"] for v in topics.values() if v["decodable"]} == {"log"}, fmt
+        assert topics["/joint_states"]["rate_hz"] == pytest.approx(500.0)
+        assert topics["/wrist_ft"]["max_gap_s"] == pytest.approx(0.201, abs=1e-9)
+        assert topics["/tf_static"]["rate_hz"] is None
 
 
 def test_text_report(recordings: dict[str, Path]) -> None:
-    res = _run(str(recordings["ros1-bag"]))
+    res = _run("--stamps", str(recordings["ros1-bag"]))
     assert res.exit_code == 0, res.stderr
     out = res.stdout
     assert "ros1-bag" in out and "/joint_states" in out and "500.00" in out
     assert "dsec_msgs/msg/ControllerState" in out and "fallback" in out
     assert "no header: log time used" in out
     assert str(synth.expected_counts(SPEC)["/wrist_ft"]) in out
+    assert "header stamps not read" not in out
+    fast = _run(str(recordings["ros1-bag"]))
+    assert fast.exit_code == 0 and "500.00" in fast.stdout and "header stamps not read" in fast.stdout
 
 
 def test_map_and_time_base_options(recordings: dict[str, Path]) -> None:
     p = str(recordings["mcap-ros2"])
-    res = _run("--json", "--time-base", "log", "--map", "odometry=/nowhere", p)
+    res = _run("--json", "--stamps", "--time-base", "log", "--map", "odometry=/nowhere", p)
     assert res.exit_code == 0, res.stderr
     rep = json.loads(res.stdout)["files"][0]
     assert rep["roles"]["odometry"]["how"] == "missing" and rep["roles"]["odometry"]["overridden"] is True

@@ -10,17 +10,27 @@ docs/ingestion.md "inspect")::
      skew: {topic: {requested, used, reason, skew_median_ns, skew_max_abs_ns, skew_n}},
      health: {indexed, truncated, recovered, recovered_messages, damage_offset, skipped_chunks,
               undecodable, metadata_mismatch, warnings},
-     error: null}
+     stamps, error: null}
 
 A file that cannot be read has only ``path`` and ``error`` (a one-line message). A multi-file
 run (several paths read as one, format ``multi``) also has ``parts``: ``[{path, format,
 size_bytes}]``.
 
-Rates come from the header stamps where every message has one (TF: every transform), else
-from the log (receive) times (``rate_source`` says which): ``rate_hz`` = 1 / median period,
-``jitter_ms`` = standard deviation of the periods, ``max_gap_s`` = the largest period. Zero
-periods (messages received in one burst, several transforms of one stamp) are ignored, so a
-bursty receiver does not distort the rate.
+Two ways to get the times (``stamps`` in the report says which was used):
+
+* ``stamps=False`` (``dsec-replay inspect``'s default): no payload is decoded. The log times of
+  every message come from the file's index (:meth:`~dsec_replay.io.readers.FileRecording.log_times`:
+  ROS 1 index data records, MCAP message indexes, the sqlite3 ``timestamp`` column; a recovered
+  file's chunks are read, still without decoding). Rates are from log times (``rate_source``
+  ``log``), ``decoded`` is the number of messages found (not decoded) and ``skew`` is empty.
+* ``stamps=True`` (``--stamps``): every decodable message is decoded; rates come from the header
+  stamps where every message has one (TF: every transform), else from the log times
+  (``rate_source`` says which), and ``skew`` holds the header-vs-log skew per topic.
+
+``rate_hz`` = 1 / median period, ``jitter_ms`` = standard deviation of the periods,
+``max_gap_s`` = the largest period. Zero periods (messages received in one burst, several
+transforms of one stamp) are ignored, so a bursty receiver does not distort the rate. Counts
+(``count``) come from the index either way.
 """
 
 from __future__ import annotations
@@ -36,7 +46,6 @@ import numpy as np
 from dsec_replay.errors import DsecReplayError
 from dsec_replay.io.profile import Profile, apply_overrides, load_profile, resolve_roles
 from dsec_replay.io.recording import Recording
-from dsec_replay.io.runtable import CLOCK_OFFSET_LIMIT_NS
 from dsec_replay.io.timebase import check_time_base, choose_times, header_stamp_ns, time_to_ns
 
 SCHEMA_VERSION = 1
@@ -75,13 +84,33 @@ def period_stats(times_ns: Sequence[int]) -> dict[str, float | None]:
     return {"rate_hz": rate, "jitter_ms": float(np.std(d)) / 1e6, "max_gap_s": float(d.max()) / 1e9}
 
 
-def inspect_recording(recording: Recording, profile: Profile, *, time_base: str = "header") -> dict[str, Any]:
-    """The report of one opened recording (one pass over its decodable messages)."""
+def _log_times(recording: Recording, topics: list[str]) -> dict[str, _TopicTimes]:
+    """Per topic the log times only (no payload decoded when the recording can list them)."""
+    lister = getattr(recording, "log_times", None)
+    if lister is not None:
+        found = lister(topics)
+    else:  # another Recording implementation: read the messages, use their log times only
+        found = {}
+        for m in recording.messages(topics=topics):
+            found.setdefault(m.topic, []).append(m.log_time_ns)
+    return {t: _TopicTimes(log=list(v), has_header=False) for t, v in found.items() if v}
+
+
+def inspect_recording(
+    recording: Recording, profile: Profile, *, time_base: str = "header", stamps: bool = True
+) -> dict[str, Any]:
+    """The report of one opened recording: with ``stamps`` one pass decoding its decodable
+    messages (header stamps, skew), without it log times from the index only (module docstring)."""
     check_time_base(time_base)
     times: dict[str, _TopicTimes] = {}
     warnings: list[str] = []
     decodable = [t for t, info in recording.topics.items() if info.decodable]
-    if decodable:
+    if decodable and not stamps:
+        try:
+            times = _log_times(recording, sorted(decodable))
+        except DsecReplayError as err:
+            warnings.append(f"reading stopped early: {err}")
+    elif decodable:
         try:
             for m in recording.messages(topics=sorted(decodable)):
                 tt = times.get(m.topic)
@@ -125,7 +154,7 @@ def inspect_recording(recording: Recording, profile: Profile, *, time_base: str 
                 "error": info.error,
             }
         )
-        if tt is not None and tt.log:
+        if stamps and tt is not None and tt.log:
             if tt.has_header and tt.hdr:
                 _, choice = choose_times(
                     name, np.asarray(tt.hdr_log, dtype=np.int64), np.asarray(tt.hdr, dtype=np.int64), time_base
@@ -135,6 +164,9 @@ def inspect_recording(recording: Recording, profile: Profile, *, time_base: str 
             skew[name] = choice.as_dict()
     stamped = [v["skew_median_ns"] for v in skew.values() if v["used"] == "header" and v["skew_median_ns"] is not None]
     if stamped:
+        # runtable imports pandas: only when stamps were read
+        from dsec_replay.io.runtable import CLOCK_OFFSET_LIMIT_NS
+
         offset = float(np.median(np.asarray(stamped, dtype=np.float64)))
         if abs(offset) > CLOCK_OFFSET_LIMIT_NS:
             warnings.append(
@@ -171,6 +203,7 @@ def inspect_recording(recording: Recording, profile: Profile, *, time_base: str 
             "metadata_mismatch": list(h.metadata_mismatch),
             "warnings": [*h.warnings, *warnings],
         },
+        "stamps": bool(stamps),
         "error": None,
         **extra,
     }
@@ -197,12 +230,14 @@ def inspect_paths(
     msg_paths: Sequence[Path] | None = None,
     time_base: str = "header",
     one_run: bool = False,
+    stamps: bool = True,
 ) -> InspectResult:
     """Inspect every path; an input that cannot be read is reported and the others go on.
 
     With ``one_run`` the paths are read together as ONE multi-file run
     (:func:`~dsec_replay.io.readers.open_recordings`) and reported as one entry. A folder of
-    recordings is always one run.
+    recordings is always one run. ``stamps`` as :func:`inspect_recording` (the command line's
+    default is ``stamps=False``, ``--stamps`` sets it).
 
     Raises:
         UsageError: bad time base, profile name or ``--map`` item (before any file is read).
@@ -222,7 +257,7 @@ def inspect_paths(
             if msg_paths:
                 kwargs["msg_paths"] = [Path(m) for m in msg_paths]
             with open_recordings(group, **kwargs) as rec:
-                files.append(inspect_recording(rec, prof, time_base=time_base))
+                files.append(inspect_recording(rec, prof, time_base=time_base, stamps=stamps))
         except DsecReplayError as err:
             if err.exit_code != 3:
                 raise

@@ -165,5 +165,42 @@ class McapSource(Source):
             lambda seg: f"{self.path.name}: chunk at byte {seg.offset}",
         )
 
+    def index_log_times(self, cids: set[int]) -> dict[int, list[int]] | None:
+        """Log times (ns) of the wanted channels from the chunks' message index records (one
+        ``(log_time, offset)`` entry per message): no chunk is read, no message decoded. None when
+        the file has no usable summary / message indexes or they disagree with the channel counts
+        (the caller then reads the chunks)."""
+        import numpy as np
+        from mcap.reader import make_reader
+
+        if self.health.recovered:
+            return None
+        try:
+            self._fh.seek(0)
+            summary = make_reader(self._fh).get_summary()
+        except Exception:
+            return None
+        if summary is None or summary.statistics is None:
+            return None
+        out: dict[int, list[int]] = {cid: [] for cid in cids}
+        entry = np.dtype([("t", "<u8"), ("off", "<u8")])
+        for ci in summary.chunk_indexes:
+            offsets = {c: o for c, o in ci.message_index_offsets.items() if c in out}
+            if not offsets:
+                continue
+            for cid, off in offsets.items():
+                self._fh.seek(off)
+                head = self._fh.read(15)
+                if len(head) < 15 or head[0] != 0x07 or int.from_bytes(head[9:11], "little") != cid:
+                    return None
+                n = int.from_bytes(head[11:15], "little")
+                data = self._fh.read(n)
+                if len(data) != n or n % 16:
+                    return None
+                out[cid].extend(np.frombuffer(data, dtype=entry)["t"].astype(np.int64).tolist())
+        if any(len(out[cid]) != self.channels[cid].count for cid in out if cid in self.channels):
+            return None
+        return out
+
     def close(self) -> None:
         self._fh.close()

@@ -157,6 +157,31 @@ class FileRecording:
                 self._resolver.notes.clear()
             yield Message(topic, self._types[(si, cid)], t, msg)
 
+    def log_times(self, topics: list[str] | None = None) -> dict[str, list[int]]:
+        """Log times (ns, sorted) of every message of ``topics`` (all decodable ones when None),
+        without decoding any payload: from each file's index (ROS 1 index data records, MCAP
+        message indexes, the sqlite3 ``timestamp`` column), else by reading the chunks' records
+        (recovered files: corrupt chunks skipped as :meth:`messages` does). Undecodable topics
+        are left out, as :meth:`messages` leaves them out. ``log_time_sources`` says, per file,
+        ``index`` or ``scan``."""
+        wanted = set(self.topics) if topics is None else set(topics)
+        out: dict[str, list[int]] = {}
+        self.log_time_sources: list[str] = []
+        for si, src in enumerate(self._sources):
+            cids = {cid for cid, ch in src.channels.items() if ch.topic in wanted and (si, cid) in self._decoders}
+            if not cids:
+                continue
+            index = getattr(src, "index_log_times", None)
+            per_cid = index(cids) if index is not None else None
+            self.log_time_sources.append("scan" if per_cid is None else "index")
+            if per_cid is None:
+                per_cid = {cid: [] for cid in cids}
+                for t, cid, _data in src.raw(cids, None, None):
+                    per_cid[cid].append(int(t))
+            for cid, times in per_cid.items():
+                out.setdefault(src.channels[cid].topic, []).extend(times)
+        return {topic: sorted(times) for topic, times in out.items() if times}
+
     def close(self) -> None:
         for s in self._sources:
             s.close()
@@ -520,6 +545,20 @@ class MultiRecording:
                 yield m
         finally:
             self._merge_health()
+
+    def log_times(self, topics: list[str] | None = None) -> dict[str, list[int]]:
+        """Log times (ns, sorted) per topic of every file, without decoding (see
+        :meth:`FileRecording.log_times`)."""
+        wanted = list(self.topics) if topics is None else [t for t in topics if t in self.topics]
+        out: dict[str, list[int]] = {}
+        try:
+            for i, part in enumerate(self.parts):
+                mine = [t for t in wanted if self._owner[t] == i]
+                if mine:
+                    out.update(part.log_times(mine))
+        finally:
+            self._merge_health()
+        return out
 
     def close(self) -> None:
         for p in self.parts:

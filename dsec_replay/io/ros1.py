@@ -166,5 +166,55 @@ class Ros1Source(Source):
             lambda ch: f"chunk at byte {ch.pos}",
         )
 
+    def index_log_times(self, cids: set[int]) -> dict[int, list[int]] | None:
+        """Log times (ns) of the wanted connections from the index data records that follow each
+        chunk (one ``(time, offset)`` entry per message): no chunk is decompressed, no message
+        decoded. None when the file was recovered by a scan or an index record is missing, torn
+        or disagrees with the chunk's counts (the caller then reads the chunks)."""
+        if self.health.recovered:
+            return None
+        out: dict[int, list[int]] = {cid: [] for cid in cids}
+        try:
+            for ch in self._chunks:
+                if not ch.counts or cids.isdisjoint(ch.counts):
+                    continue
+                if ch.partial:
+                    return None
+                for cid, times in _chunk_index(self._fh, ch).items():
+                    if cid in out:
+                        out[cid].extend(times)
+        except (ChunkError, TornRecord, KeyError, struct.error, UnicodeDecodeError):
+            return None
+        return out
+
     def close(self) -> None:
         self._fh.close()
+
+
+def _chunk_index(f: BinaryIO, chunk: Ros1Chunk) -> dict[int, list[int]]:
+    """The index data records (op 0x04, version 1) after ``chunk``: connection -> log times (ns).
+
+    Raises:
+        ChunkError: a record is not an index data record or disagrees with ``chunk.counts``.
+        TornRecord: the records run past the end of the file.
+    """
+    import numpy as np
+
+    f.seek(chunk.data_pos + chunk.data_len)
+    want = len(chunk.counts)
+    buf = f.read(sum(12 * n + 64 for n in chunk.counts.values()))
+    out: dict[int, list[int]] = {}
+    pos = 0
+    while len(out) < want:
+        rec, dpos, dlen, end = ros1_record(buf, pos)
+        if rec.get("op") != b"\x04" or struct.unpack("<I", rec["ver"])[0] != 1:
+            raise ChunkError("no index data record after the chunk")
+        (cid,) = struct.unpack("<I", rec["conn"])
+        (count,) = struct.unpack("<I", rec["count"])
+        if count != chunk.counts.get(cid) or dlen != 12 * count:
+            raise ChunkError("index data record disagrees with the chunk info")
+        entries = np.frombuffer(buf, dtype=np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("off", "<u4")]),
+                                count=count, offset=dpos)  # fmt: skip
+        out[int(cid)] = (entries["sec"].astype(np.int64) * 1_000_000_000 + entries["nsec"]).tolist()
+        pos = end
+    return out

@@ -121,6 +121,21 @@ class Db3Source(Source):
         except sqlite3.DatabaseError as err:
             self.health.warnings.append(f"{self.path.name}: reading stopped, database error ({err})")
 
+    def index_log_times(self, cids: set[int]) -> dict[int, list[int]] | None:
+        """Log times (ns) of the wanted topics from the ``timestamp`` column (the ``data`` column
+        is not read). None on a database error (the caller then reads the rows)."""
+        out: dict[int, list[int]] = {cid: [] for cid in cids}
+        if not cids:
+            return out
+        sql = (f"SELECT topic_id, timestamp FROM messages WHERE topic_id IN ({','.join('?' * len(cids))}) "
+               "ORDER BY timestamp, id")  # fmt: skip
+        try:
+            for tid, t in self._con.execute(sql, sorted(cids)):
+                out[int(tid)].append(int(t))
+        except sqlite3.DatabaseError:
+            return None
+        return out
+
     def close(self) -> None:
         con = getattr(self, "_con", None)
         if con is not None:
