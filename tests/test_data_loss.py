@@ -119,3 +119,16 @@ def test_flipped_stamp_bit_is_dropped_not_a_12_day_run(tmp_path: Path) -> None:
     assert m["input"]["duration_s"] == pytest.approx(1.332, abs=0.01)
     res = runner.invoke(app, ["analyze", str(bad), "--out", str(tmp_path / "b"), "--no-counterfactual", "--strict"])
     assert res.exit_code == 3 and "clock: " in res.output
+
+
+def test_run_table_longer_than_the_index_is_a_clock_problem() -> None:
+    from types import SimpleNamespace
+
+    from dsec_replay.io.runtable import _index_span_problem
+
+    rec = SimpleNamespace(start_ns=0, end_ns=10 * 10**9)  # the index: 10 s of messages
+    ok = np.array([0, 10_500_000_000], dtype=np.int64)  # within max(1 s, 10 %)
+    assert _index_span_problem(rec, ok) is None  # type: ignore[arg-type]
+    bad = np.array([0, 12 * 10**9], dtype=np.int64)
+    note = _index_span_problem(rec, bad)  # type: ignore[arg-type]
+    assert note is not None and note.startswith("clock: the run table spans 12.000 s") and "10.000 s" in note

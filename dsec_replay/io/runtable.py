@@ -575,6 +575,9 @@ def build_run_table(
 
     health = recording.health
     part_health = getattr(recording, "part_health", None)
+    index_span = _index_span_problem(recording, grid)
+    if index_span is not None:
+        warnings.append(index_span)
     run_info: Any = None
     if "run_info" in ss.texts:
         try:
@@ -623,6 +626,20 @@ def build_run_table(
         "warnings": [*(f"recording: {w}" for w in health.warnings), *warnings],
     }
     return RunTable(frame, header, urdf_text)
+
+
+def _index_span_problem(recording: Recording, grid: IntArray) -> str | None:
+    """A ``clock:`` warning when the run table lasts longer than the file's own index says its
+    messages do (log times; beyond max(1 s, 10 %)): stamps the clock check could not place."""
+    start, end = getattr(recording, "start_ns", None), getattr(recording, "end_ns", None)
+    if grid.size < 2 or not isinstance(start, int) or not isinstance(end, int) or end <= start:
+        return None
+    table_s = float(grid[-1] - grid[0]) * 1e-9
+    index_s = float(end - start) * 1e-9
+    if table_s > index_s + max(1.0, 0.1 * index_s):
+        return (f"clock: the run table spans {table_s:.3f} s but the file's index holds {index_s:.3f} s of "
+                "messages: some stamps are wrong")  # fmt: skip
+    return None
 
 
 def _wrench_info(profile: Profile, ss: StreamSet) -> dict[str, Any] | None:
