@@ -135,6 +135,26 @@ def missing_types(store: Typestore, msgtype: str) -> list[str]:
     return missing
 
 
+def _check_standard_fields(types: dict[str, Any], standard: Typestore) -> None:
+    """Refuse an embedded definition of a standard type that lacks one of its standard fields or
+    gives it another type (a damaged or foreign definition: the readers downstream use the
+    standard fields by name). Added fields are accepted (a newer version of the type).
+
+    Raises:
+        UndecodableError: naming the type and the first differing field.
+    """
+    for name, tree in types.items():
+        known = standard.fielddefs.get(name)
+        if known is None:
+            continue
+        have = dict(tree[1])
+        for fname, fdesc in known[1]:
+            if fname not in have:
+                raise UndecodableError(f"embedded definition of {name} lacks the standard field {fname!r}")
+            if have[fname] != fdesc:
+                raise UndecodableError(f"embedded definition of {name} gives field {fname!r} another type")
+
+
 def _register_each(store: Typestore, types: dict[str, Any]) -> None:
     """Register types one by one, skipping those that conflict with the store."""
     try:
@@ -190,6 +210,7 @@ class TypeResolver:
                 return fallback
             # A schema that is present but empty: a message without fields (std_msgs/Empty).
         types = parse_definition(msgtype, d.fmt, d.text)
+        _check_standard_fields(types, self._fallback_store(d.encoding))
         store = self._embedded.get(d.encoding)
         if store is None:
             store = get_typestore(Stores.EMPTY)

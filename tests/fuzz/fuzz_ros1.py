@@ -1,0 +1,30 @@
+"""Fuzz the ROS 1 bag reader (records, index, chunks, connection headers, message data).
+
+``python tests/fuzz/fuzz_ros1.py -atheris_runs=N [CORPUS_DIR]`` (docs/fuzzing.md).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from tests.fuzz.common import run_atheris, write
+from tests.fuzz.recording_common import prime, read_all
+from tests.fuzz.seeds import ros1_seeds
+
+MAGIC = b"#ROSBAG V2.0\n"
+
+
+def one_input(data: bytes) -> None:
+    """One input: the bytes of a ``.bag`` file (the magic is added when missing, so that the
+    fuzzer spends its time past the sniffing)."""
+    if not data.startswith(MAGIC):
+        data = MAGIC + data
+    read_all(write("fuzz.bag", data))
+
+
+if __name__ == "__main__":
+    run_atheris(one_input, ros1_seeds, ["dsec_replay", "rosbags"], prime)
