@@ -15,6 +15,7 @@ import os
 import subprocess
 import sys
 import time
+import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
@@ -35,6 +36,9 @@ HARNESSES: dict[str, tuple[Callable[[bytes], None], Callable[[], list[bytes]]]] 
 }
 #: A hang is an input that takes longer than this (the contract: < 5 s for < 64 kB).
 DEADLINE_S = 5.0
+#: Largest Python allocation peak one input may cause (a 64 kB input that declares a 2 GiB
+#: record must not allocate it).
+MAX_ALLOC_BYTES = 256 * 2**20
 #: Integers a mutation writes over 4 or 8 bytes (lengths, counts, offsets).
 _BIG = (0, 1, 0x7F, 0xFF, 0x7FFF_FFFF, 0x8000_0000, 0xFFFF_FFFF)
 
@@ -72,15 +76,35 @@ def mutated(draw: st.DrawFn, pool: list[bytes]) -> bytes:
     return bytes(buf[:MAX_INPUT_BYTES])
 
 
-def _timed(one_input: Callable[[bytes], None], data: bytes) -> None:
+def _timed(one_input: Callable[[bytes], None], data: bytes, memory: bool = True) -> None:
+    """One input under the contract's time bound and (``memory``) its allocation bound (Python
+    allocations, traced: this slows the parsers 2-10x, so the random-bytes runs skip it)."""
+    if not memory:
+        t0 = time.perf_counter()
+        one_input(data)
+        took = time.perf_counter() - t0
+        assert took < DEADLINE_S, f"{len(data)} bytes took {took:.1f} s (hang)"
+        return
+    tracing = tracemalloc.is_tracing()
+    if not tracing:
+        tracemalloc.start()
+    tracemalloc.reset_peak()
+    base = tracemalloc.get_traced_memory()[0]
     t0 = time.perf_counter()
-    one_input(data)
-    took = time.perf_counter() - t0
+    try:
+        one_input(data)
+    finally:
+        took = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1] - base
+        if not tracing:
+            tracemalloc.stop()
     assert took < DEADLINE_S, f"{len(data)} bytes took {took:.1f} s (hang)"
+    assert peak < MAX_ALLOC_BYTES, f"{len(data)} bytes allocated {peak / 2**20:.0f} MiB at peak"
 
 
-# Examples per parser: the recording readers are the slow ones (~20-50 ms an input).
-_MUTATIONS = {"ros1": 250, "mcap": 250, "cdr": 300, "metadata": 150, "urdf": 300, "toml": 300}
+# Examples per parser: the recording readers are the slow ones (~20-50 ms an input, 2-3x that
+# with the allocations traced). The mutated seeds (where 2^31 lengths are written) are traced.
+_MUTATIONS = {"ros1": 150, "mcap": 150, "cdr": 300, "metadata": 60, "urdf": 200, "toml": 150}
 _RANDOM = {"ros1": 50, "mcap": 50, "cdr": 200, "metadata": 50, "urdf": 100, "toml": 150}
 
 
@@ -89,6 +113,7 @@ def test_mutated_seeds(parser: str) -> None:
     one_input, make_seeds = HARNESSES[parser]
     pool = make_seeds()
     assert pool, "no seeds"
+    one_input(pool[0])  # warm-up: imports and caches outside the timed inputs
 
     @_settings(_MUTATIONS[parser])
     @given(mutated(pool))
@@ -100,12 +125,13 @@ def test_mutated_seeds(parser: str) -> None:
 
 @pytest.mark.parametrize("parser", sorted(HARNESSES))
 def test_random_bytes(parser: str) -> None:
-    one_input, _seeds = HARNESSES[parser]
+    one_input, make_seeds = HARNESSES[parser]
+    one_input(make_seeds()[0])  # warm-up
 
     @_settings(_RANDOM[parser])
     @given(st.binary(max_size=4096))
     def run(data: bytes) -> None:
-        _timed(one_input, data)
+        _timed(one_input, data, memory=False)
 
     run()
 
@@ -115,7 +141,9 @@ def test_seeds_parse(parser: str) -> None:
     """The unmutated seeds go through the harness (a harness that rejects everything would
     make the fuzzing pointless: checked by the recordings decoding their messages)."""
     one_input, make_seeds = HARNESSES[parser]
-    for data in make_seeds():
+    pool = make_seeds()
+    one_input(pool[0])  # warm-up
+    for data in pool:
         _timed(one_input, data)
 
 
@@ -135,7 +163,8 @@ REGRESSION_CASES = [(p.parent.name, p) for parser in sorted(HARNESSES) for p in 
 @pytest.mark.parametrize(("parser", "path"), REGRESSION_CASES, ids=[f"{a}/{p.name}" for a, p in REGRESSION_CASES])
 def test_regressions(parser: str, path: Path) -> None:
     """Every crash the long runs found, replayed against the fixed parser."""
-    one_input, _seeds = HARNESSES[parser]
+    one_input, make_seeds = HARNESSES[parser]
+    one_input(make_seeds()[0])  # warm-up
     _timed(one_input, path.read_bytes())
 
 

@@ -35,6 +35,32 @@ from dsec_replay.io.recovery import (
 from dsec_replay.io.typestore import Definition, Source, SourceChannel, norm_type
 
 
+class _Capped:
+    """A read-only view of an open file whose ``read(n)`` never asks for more than what is left.
+
+    The mcap library reads a record with ``stream.read(declared_length)``, and a buffered
+    file's ``read(n)`` allocates ``n`` bytes before reading: a damaged length of 2^31 in a 20 kB
+    file would allocate 2 GiB. Capped, it reads what is there and the record fails to parse.
+    """
+
+    def __init__(self, fh: Any, size: int) -> None:
+        self._fh = fh
+        self._size = size
+
+    def read(self, n: int | None = -1) -> bytes:
+        left = max(0, self._size - self._fh.tell())
+        return bytes(self._fh.read(left if n is None or n < 0 else min(n, left)))
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return int(self._fh.seek(offset, whence))
+
+    def tell(self) -> int:
+        return int(self._fh.tell())
+
+    def seekable(self) -> bool:
+        return True
+
+
 def _definition(channel: Any, schema: Any) -> Definition:
     if schema is None:
         return Definition("", str(channel.message_encoding))
@@ -95,7 +121,7 @@ class McapSource(Source):
 
         try:
             self._fh.seek(0)
-            reader = make_reader(self._fh)
+            reader = make_reader(_Capped(self._fh, size))  # type: ignore[arg-type]  # duck-typed IO
             header = reader.get_header()
             summary = reader.get_summary()
         except Exception as err:
@@ -140,7 +166,7 @@ class McapSource(Source):
         if summary.metadata_indexes:
             try:
                 self._fh.seek(0)
-                for md in make_reader(self._fh).iter_metadata():
+                for md in make_reader(_Capped(self._fh, size)).iter_metadata():  # type: ignore[arg-type]
                     tables.metadata[str(md.name)] = dict(md.metadata)
             except Exception:
                 self.health.warnings.append(f"{self.path.name}: metadata records not readable")

@@ -55,6 +55,20 @@ class TornRecord(Exception):
 # --------------------------------------------------------------------------- decompression
 
 
+def _read_bounded(read: Callable[[int], bytes], bound: int) -> bytes:
+    """``read(n)`` pieces (64 KiB doubling to 16 MiB) until the end or more than ``bound`` bytes."""
+    parts: list[bytes] = []
+    total, step = 0, 1 << 16
+    while total <= bound:
+        piece = read(min(step, bound + 1 - total))
+        if not piece:
+            break
+        parts.append(piece)
+        total += len(piece)
+        step = min(step * 2, 1 << 24)
+    return b"".join(parts)
+
+
 def decompress(compression: str, data: bytes | memoryview, declared: int | None, limit: int) -> bytes:
     """Decompress one chunk with an output bound (against decompression bombs).
 
@@ -70,6 +84,9 @@ def decompress(compression: str, data: bytes | memoryview, declared: int | None,
     if declared is not None and declared > limit:
         raise ChunkError(f"declared uncompressed size {declared} B exceeds the limit of {limit} B")
     comp = compression.lower()
+    # lz4's max_length and zstd's read(n) allocate n bytes up front: read in growing pieces up
+    # to the declared size (one byte more detects a chunk larger than declared) or the limit.
+    bound = limit if declared is None else declared
     try:
         if comp in ("", "none"):
             out = data if isinstance(data, bytes) else bytes(data)
@@ -82,14 +99,21 @@ def decompress(compression: str, data: bytes | memoryview, declared: int | None,
             import lz4.frame
 
             ldec = lz4.frame.LZ4FrameDecompressor()
-            out = ldec.decompress(bytes(data), max_length=limit + 1)
-            if len(out) <= limit and not ldec.eof:
+            pending = [bytes(data)]
+
+            def lz4_read(n: int) -> bytes:
+                if ldec.eof:
+                    return b""
+                return bytes(ldec.decompress(pending.pop() if pending else b"", max_length=n))
+
+            out = _read_bounded(lz4_read, bound)
+            if len(out) <= bound and not ldec.eof:
                 raise ChunkError("lz4 frame is incomplete")
         elif comp == "zstd":
             import zstandard
 
             with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(bytes(data))) as reader:
-                out = reader.read(limit + 1)
+                out = _read_bounded(reader.read, bound)
         else:
             raise ChunkError(f"compression {compression!r} is not supported")
     except ChunkError:

@@ -82,7 +82,7 @@ def one_input(data: bytes) -> None:
         dec(memoryview(data[1:]))
     except FINDINGS:
         raise
-    except Exception:  # noqa: S110 - the reader's contract: counted as a decode failure
+    except Exception:
         pass
 
 

@@ -33,8 +33,8 @@ def seeds() -> list[bytes]:
 
 
 def _prime() -> None:
-    import dsec_replay.io.profile  # noqa: F401
-    import dsec_replay.model.collision  # noqa: F401
+    import dsec_replay.io.profile
+    import dsec_replay.model.collision
     import dsec_replay.options  # noqa: F401
 
 

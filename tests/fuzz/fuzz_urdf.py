@@ -32,7 +32,7 @@ def one_input(data: bytes) -> None:
 
 
 def _prime() -> None:
-    import dsec_replay.model.collision  # noqa: F401
+    import dsec_replay.model.collision
     import dsec_replay.model.robot  # noqa: F401
 
 

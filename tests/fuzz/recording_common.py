@@ -33,7 +33,7 @@ def read_all(path: Path) -> None:
 
 def prime() -> None:
     """Import (under instrumentation) and warm what :func:`read_all` uses."""
-    import dsec_replay.io.readers  # noqa: F401
+    import dsec_replay.io.readers
     import dsec_replay.io.runtable  # noqa: F401
 
     _profile()
