@@ -24,7 +24,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.fuzz import fuzz_cdr, fuzz_mcap, fuzz_metadata, fuzz_ros1, fuzz_toml, fuzz_urdf, seeds
-from tests.fuzz.common import MAX_INPUT_BYTES, REGRESSIONS, ROOT, regression_inputs
+from tests.fuzz.common import MAX_ALLOC_BYTES, MAX_INPUT_BYTES, REGRESSIONS, ROOT, regression_inputs
 
 HARNESSES: dict[str, tuple[Callable[[bytes], None], Callable[[], list[bytes]]]] = {
     "ros1": (fuzz_ros1.one_input, seeds.ros1_seeds),
@@ -36,9 +36,6 @@ HARNESSES: dict[str, tuple[Callable[[bytes], None], Callable[[], list[bytes]]]] 
 }
 #: A hang is an input that takes longer than this (the contract: < 5 s for < 64 kB).
 DEADLINE_S = 5.0
-#: Largest Python allocation peak one input may cause (a 64 kB input that declares a 2 GiB
-#: record must not allocate it).
-MAX_ALLOC_BYTES = 256 * 2**20
 #: Integers a mutation writes over 4 or 8 bytes (lengths, counts, offsets).
 _BIG = (0, 1, 0x7F, 0xFF, 0x7FFF_FFFF, 0x8000_0000, 0xFFFF_FFFF)
 

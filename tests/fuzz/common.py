@@ -40,15 +40,31 @@ def write(name: str, data: bytes) -> Path:
     return path
 
 
+#: Largest Python allocation peak one input may cause (a 64 kB input that declares a 2 GiB
+#: record must not allocate it: the buffer is virtual memory, so libFuzzer's -rss_limit_mb
+#: does not see it; traced with tracemalloc when ``DSEC_FUZZ_TRACE_ALLOC=1``).
+MAX_ALLOC_BYTES = 256 * 2**20
+
+
 def guarded(fn: Callable[[], object]) -> None:
     """Run one entry point: a DsecReplayError is an accepted outcome, anything else escapes."""
+    import tracemalloc
+
     from dsec_replay.errors import DsecReplayError
 
+    tracing = tracemalloc.is_tracing()
+    if tracing:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
     try:
         fn()
     except DsecReplayError as err:
         if "\n" in str(err):
             raise AssertionError(f"error message is not one line: {err!r}") from err
+    if tracing:
+        peak = tracemalloc.get_traced_memory()[1] - base
+        if peak > MAX_ALLOC_BYTES:
+            raise AssertionError(f"one input allocated {peak / 2**20:.0f} MiB at peak")
 
 
 def regression_inputs(parser: str) -> Iterator[Path]:
@@ -86,5 +102,9 @@ def run_atheris(
         for mod in instrument:
             __import__(mod)
         prime()
+    if os.environ.get("DSEC_FUZZ_TRACE_ALLOC") == "1":
+        import tracemalloc
+
+        tracemalloc.start()
     atheris.Setup(args, one_input)
     atheris.Fuzz()

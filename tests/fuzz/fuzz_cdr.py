@@ -24,7 +24,7 @@ from typing import Any
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from tests.fuzz.common import run_atheris, write
+from tests.fuzz.common import guarded, run_atheris, write
 from tests.fuzz.seeds import recording
 
 #: Exceptions a decoder must never raise, even though the reader would catch them.
@@ -78,12 +78,16 @@ def one_input(data: bytes) -> None:
         return
     decs = decoders()
     _name, dec = decs[data[0] % len(decs)]
-    try:
-        dec(memoryview(data[1:]))
-    except FINDINGS:
-        raise
-    except Exception:
-        pass
+
+    def run() -> None:
+        try:
+            dec(memoryview(data[1:]))
+        except FINDINGS:
+            raise
+        except Exception:
+            pass  # the reader's contract: counted as a decode failure, warned once
+
+    guarded(run)  # (the allocation bound, when traced)
 
 
 def _prime() -> None:
