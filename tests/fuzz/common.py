@@ -7,7 +7,9 @@ Contract (docs/fuzzing.md): each input either parses, or the entry point raises 
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterator
@@ -30,6 +32,7 @@ def scratch(name: str) -> Path:
     if _TMP is None:
         base = "/dev/shm" if os.path.isdir("/dev/shm") else None
         _TMP = Path(tempfile.mkdtemp(prefix="dsec-fuzz-", dir=base))
+        atexit.register(shutil.rmtree, _TMP, True)
     return _TMP / name
 
 
