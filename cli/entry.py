@@ -7,6 +7,7 @@ traceback. Exit codes: README "Exit codes" and :mod:`dsec_replay.errors`.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from types import FrameType
@@ -35,11 +36,21 @@ def main() -> None:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             sys.stderr.write("dsec-replay: terminated (SIGTERM): previous outputs left intact, staging removed\n")
-            sys.exit(143)
+            _exit_now(143)
         raise
     if code in (130, 143):  # no second signal may interrupt the exit
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if code == 130:
         sys.stderr.write("dsec-replay: interrupted (SIGINT): previous outputs left intact, staging removed\n")
+        _exit_now(130)
     sys.exit(code)
+
+
+def _exit_now(code: int) -> None:
+    """Exit with ``code`` after an interrupt. Every ``finally`` (staging, locks) has run by now;
+    ``os._exit`` keeps CPython from re-raising the signal at shutdown (it does when the interrupt
+    passed through C-level evaluation on its way, and the process would die of SIGINT, not 130)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
