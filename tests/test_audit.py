@@ -165,11 +165,15 @@ def test_cut_inside_contact_is_inconclusive(tmp_path: Path) -> None:
     assert any("recording damaged" in r for r in ev["reasons"])
 
 
-def test_cut_before_contact_is_pass_with_note(tmp_path: Path) -> None:
+def test_cut_before_contact_is_inconclusive_not_pass(tmp_path: Path) -> None:
+    # The cut lost the contact (1.03 s on): what follows a cut is lost data, so no PASS
+    # (issue 12: a damaged copy of a FAIL recording used to audit PASS this way).
     analysis = analyze_recording(_cut(tmp_path, 0.6), AnalyzeOptions(counterfactual=False))
     doc = canonical(audit_analysis(analysis))
-    assert doc["events"] == [] and doc["overall"]["verdict"] == "PASS"
+    assert doc["events"] == [] and doc["overall"]["verdict"] == "INCONCLUSIVE"
+    assert doc["input"]["data_loss"] is True and "cut short" in doc["input"]["lost"][0]["what"]
     assert any("no contact" in n for n in doc["overall"]["notes"])
+    assert any("cannot PASS" in n for n in doc["overall"]["notes"])
 
 
 def test_cli_fail_on_violation_and_force(tmp_path: Path) -> None:

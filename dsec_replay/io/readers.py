@@ -82,6 +82,7 @@ class FileRecording:
         self._decoders: dict[tuple[int, int], Decoder] = {}
         self._types: dict[tuple[int, int], str] = {}
         self.decode_failures: dict[str, int] = {}
+        self._decode_lost: dict[str, dict[str, Any]] = {}
         grouped: dict[str, dict[str, Any]] = {}
         for si, src in enumerate(sources):
             for cid, ch in src.channels.items():
@@ -151,6 +152,14 @@ class FileRecording:
                         f"topic {topic}: message at {t} ns could not be decoded ({str(err)[:100]}); "
                         "such messages are skipped"
                     )
+                # A skipped message is lost data (issue 12 corpus: an absurd length inside
+                # joint states used to drop messages without a lost-data record).
+                lost = self._decode_lost.get(topic)
+                if lost is None:
+                    lost = {"start_ns": t, "end_ns": t, "what": f"topic {topic}: messages that cannot be decoded"}
+                    self._decode_lost[topic] = lost
+                    self.health.lost.append(lost)
+                lost["start_ns"], lost["end_ns"] = min(lost["start_ns"], t), max(lost["end_ns"], t)
                 continue
             if self._resolver.notes:
                 self.health.warnings.extend(f"topic {topic}: {n}" for n in self._resolver.notes)

@@ -422,6 +422,9 @@ class ScanResult:
         truncated: the file ends inside a record or without its index/footer.
         skipped_chunks: corrupt chunks skipped.
         warnings: one-line warnings.
+        lost: lost-data records (skipped chunks; the data cut off by a truncation).
+        data_complete: the data section was read to its end (MCAP DataEnd/footer, ROS 1 chunk
+            infos): a truncation after it loses no message.
     """
 
     chunks: list[object] = field(default_factory=list)
@@ -430,6 +433,7 @@ class ScanResult:
     skipped_chunks: int = 0
     warnings: list[str] = field(default_factory=list)
     lost: list[dict[str, Any]] = field(default_factory=list)
+    data_complete: bool = False
 
 
 def note_recovery(health: Health, path: Path, res: ScanResult, recovered: int, why: str) -> None:
@@ -440,6 +444,11 @@ def note_recovery(health: Health, path: Path, res: ScanResult, recovered: int, w
     if health.damage_offset is None and res.damage_offset is not None:
         health.damage_offset = res.damage_offset
     health.skipped_chunks += res.skipped_chunks
+    if res.truncated and not res.data_complete:
+        # What followed the cut is unknown (a contact may be there): lost data, not just a flag
+        # (issue 12 corpus: an MCAP cut inside its last chunk used to audit PASS).
+        at = res.damage_offset if res.damage_offset is not None else "?"
+        res.lost.append(_lost(None, f"the file is cut short at byte {at}: the messages after it are lost"))
     health.lost.extend({**lost, "what": f"{path.name}: {lost['what']}"} for lost in res.lost)
     health.recovered_messages = (health.recovered_messages or 0) + recovered
     where = f", damage at byte {res.damage_offset}" if res.damage_offset is not None else ""
@@ -522,6 +531,7 @@ def scan_ros1(fh: BinaryIO, file_size: int, limit: int) -> tuple[ScanResult, dic
                 res.warnings.append(f"unreadable connection record at byte {pos}")
         elif op in (b"\x04", b"\x06"):
             saw_index = saw_index or op == b"\x06"
+            res.data_complete = saw_index
         elif op not in (b"\x03", b"\x02"):
             res.damage_offset, res.truncated = pos, True
             res.warnings.append(f"unknown record at byte {pos}: the rest of the file is skipped")
@@ -817,7 +827,7 @@ def scan_mcap(fh: BinaryIO, file_size: int, limit: int) -> tuple[ScanResult, Mca
                 if loose is not None:
                     loose.length = end - loose.offset
         elif opcode == OP_FOOTER:
-            footer = True
+            footer = res.data_complete = True
             fh.seek(end)
             if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
                 res.truncated, res.damage_offset = True, end
@@ -825,6 +835,7 @@ def scan_mcap(fh: BinaryIO, file_size: int, limit: int) -> tuple[ScanResult, Mca
             break
         elif opcode == OP_DATA_END:
             close_loose()
+            res.data_complete = True
         pos = end
     close_loose()
     if not footer:

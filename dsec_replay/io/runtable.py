@@ -485,6 +485,19 @@ def build_run_table(
             role_hints[role] = role_hint(role, recording, profile)
     if "joint_states" in role_hints:
         warnings.append(f"role joint_states cannot be filled: {role_hints['joint_states']}")
+    # Recorded data the run cannot use is lost data (the audit cannot PASS over it), said once:
+    # a role's own topic declaring another type (issue 12 corpus: a wrench topic declared as
+    # JointState used to drop the wrench silently), and messages holding NaN/inf values.
+    data_lost: list[dict[str, Any]] = []
+    for role, m in matches.items():
+        if m.how == "missing" and m.note and " has type " in m.note:
+            data_lost.append({"start_ns": None, "end_ns": None, "what": f"role {role} not filled: {m.note}"})
+            if role != "joint_states":
+                warnings.append(f"role {role} not filled: {m.note}")
+    for s in ss.streams.values():
+        if s.bad_values is not None:
+            count, lo, hi = s.bad_values
+            data_lost.append({"start_ns": lo, "end_ns": hi, "what": f"{s.topic}: {count} messages with NaN/inf or missing values"})
     grid, grid_info = _grid(ss, rate_hz, profile, role_hints.get("joint_states"))
     n = grid.size
     data: dict[str, Any] = {}
@@ -615,7 +628,7 @@ def build_run_table(
             "recovered_messages": health.recovered_messages,
             "damage_offset": health.damage_offset,
             "skipped_chunks": health.skipped_chunks,
-            "lost": [dict(x) for x in health.lost],
+            "lost": [*(dict(x) for x in health.lost), *data_lost],
             "reader_warnings": list(health.warnings),
             **({"files": part_health()} if callable(part_health) else {}),
         },

@@ -85,6 +85,8 @@ class Stream:
         frame_ids: (N,) ``header.frame_id`` per sample (None for unstamped types).
         labels: string fields of the first message (e.g. a controller's pair names).
         notes: one-line remarks (duplicates dropped, missing joints...).
+        bad_values: (messages, first_ns, last_ns) of the kept messages whose recorded values
+            are NaN/inf (None: none); the run table reports them as lost data.
     """
 
     name: str
@@ -100,6 +102,7 @@ class Stream:
     frame_ids: list[str] | None = None
     labels: dict[str, list[str]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    bad_values: tuple[int, int, int] | None = None
 
     @property
     def frame(self) -> pd.DataFrame:
@@ -181,6 +184,23 @@ def _floats(x: Any) -> NDArray[np.float64]:
         return np.zeros(0)
 
 
+def _no_inf(cols: dict[str, FloatArray]) -> None:
+    """inf values become NaN (missing): no inf reaches the run table."""
+    for k, v in cols.items():
+        a = np.asarray(v, dtype=np.float64)
+        if np.isinf(a).any():
+            cols[k] = np.where(np.isinf(a), np.nan, a)
+
+
+def _row_not_finite(rows: Sequence[Any]) -> NDArray[np.bool_]:
+    """(N,) True where a message's recorded values hold a NaN/inf (rows: tuples or arrays)."""
+    out = np.zeros(len(rows), dtype=bool)
+    for i, r in enumerate(rows):
+        a = np.asarray(r, dtype=np.float64)
+        out[i] = a.size > 0 and not np.isfinite(a).all()
+    return out
+
+
 def _sorted_unique(times: IntArray) -> tuple[NDArray[np.intp], int, bool]:
     """Index that sorts ``times`` (stable) and keeps the last of equal times.
 
@@ -227,11 +247,16 @@ class _Collector:
     def columns(self) -> dict[str, FloatArray]:
         raise NotImplementedError
 
+    def not_finite(self) -> NDArray[np.bool_]:
+        """(messages,) True where the recorded values hold a NaN/inf (not a value filled in)."""
+        return np.zeros(len(self.log), dtype=bool)
+
     def finish(self, time_base: str) -> Stream:
         log = np.asarray(self.log, dtype=np.int64)
         hdr = np.asarray(self.hdr, dtype=np.int64) if self.has_header and len(self.hdr) == len(self.log) else None
         times, choice = choose_times(self.topic, log, hdr, time_base)
         cols = self.columns()
+        _no_inf(cols)
         notes: list[str] = []
         bad, clock_note = clock_outliers(self.topic, log, times, choice.used)
         if clock_note is not None:
@@ -254,6 +279,13 @@ class _Collector:
             frame_ids=[self.frame_ids[i] for i in idx] if hdr is not None else None,
             notes=notes,
         )
+        # A recorded NaN/inf used to reach the run table silently (issue 12 corpus): say so, and
+        # carry the span so the audit counts it as lost data.
+        nf = self.not_finite()
+        if len(nf) == len(times) and nf[idx].any():
+            kept = stream.times_ns[nf[idx]]
+            stream.bad_values = (int(kept.size), int(kept.min()), int(kept.max()))
+            notes.append(f"{self.topic}: {kept.size} of {idx.size} messages hold NaN/inf or lack values (missing there)")
         self.decorate(stream)
         return stream
 
@@ -277,6 +309,10 @@ class _Fields(_Collector):
     def columns(self) -> dict[str, FloatArray]:
         arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names))
         return {c: arr[:, k] for k, c in enumerate(self.names)}
+
+    def not_finite(self) -> NDArray[np.bool_]:
+        arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names))
+        return np.asarray(~np.isfinite(arr).all(axis=1), dtype=bool)
 
 
 class _Wrench(_Fields):
@@ -442,6 +478,9 @@ class _IndexedPoint(_Collector):
         arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), 3)
         return {f"{self.prefix}_{a}": arr[:, k] for k, a in enumerate("xyz")}
 
+    def not_finite(self) -> NDArray[np.bool_]:
+        return _row_not_finite(self.rows)
+
     def finish(self, time_base: str) -> Stream:
         stream = super().finish(time_base)
         if self.skipped:
@@ -484,6 +523,17 @@ class _JointStates(_Collector):
             if prefix == "q":
                 self.missing, self.extra = mapped.missing, mapped.extra
         return out
+
+    def not_finite(self) -> NDArray[np.bool_]:
+        """Also messages without positions or without a joint the usual messages have (a damaged
+        name): their rows are NaN (issue 12 corpus)."""
+        bad = _row_not_finite(self.pos) | _row_not_finite(self.vel) | _row_not_finite(self.eff)
+        bad |= np.fromiter((len(p) == 0 for p in self.pos), dtype=bool, count=len(self.pos))
+        if self.names:
+            usual = set(Counter(self.names).most_common(1)[0][0])
+            odd = {k: not usual <= set(k) for k in set(self.names)}
+            bad |= np.fromiter((odd[k] for k in self.names), dtype=bool, count=len(self.names))
+        return bad
 
     def finish(self, time_base: str) -> Stream:
         stream = super().finish(time_base)
@@ -782,15 +832,21 @@ def extract_streams(
     wanted = sorted(set(by_topic) | set(tfs) | set(text_topics))
     if wanted:
         for m in recording.messages(topics=wanted):
-            cols = by_topic.get(m.topic)
-            if cols is not None:
-                for c in cols:
-                    c.add(m)
-                continue
-            tf = tfs.get(m.topic)
-            if tf is not None:
-                tf.add(m)
-                continue
+            try:
+                cols = by_topic.get(m.topic)
+                if cols is not None:
+                    for c in cols:
+                        c.add(m)
+                    continue
+                tf = tfs.get(m.topic)
+                if tf is not None:
+                    tf.add(m)
+                    continue
+            except AttributeError as err:
+                # The message's definition lacks a field its type has (a damaged or edited
+                # embedded definition): one line, not a traceback (issue 12 corpus).
+                what = f"topic {m.topic} ({m.msgtype}) has no field {err.name or err}"
+                raise InputError(f"{what}: its message definition does not match its type") from err
             role = text_topics.get(m.topic)
             if role is not None and role not in texts:
                 texts[role] = str(getattr(m.msg, "data", ""))
