@@ -38,6 +38,13 @@ FIXTURES = {
 
 Make = Callable[[Path, Path], Path]
 
+#: (byte offset, bit) flips that found bugs under seeds 1 and 2 (issue 12 corpus).
+REGRESSION_FLIPS = {
+    "bag": ((908142, 6),),
+    "mcap": ((720196, 7), (723843, 6)),
+    "ros2": ((956445, 1),),
+}
+
 
 @dataclass(frozen=True)
 class Case:
@@ -235,6 +242,12 @@ def _byte_cases(source: str, rng: random.Random) -> Iterator[Case]:
         # one joint name inside a joint states message: arm_elbow_joInt
         at = data.find(b"arm_elbow_joint", len(data) // 3)
         yield Case(f"{source}-flip-jointname", source, "flip", flip_bit(lambda _l, p=at + 12: p, 5))
+
+    # flips other seeds found bugs with, kept in every seed: a record header in a ROS 1 chunk
+    # (a message hidden from the index counts), the MCAP summary (a channel's messages hidden,
+    # a field renamed: now caught by the summary CRC)
+    for pos, bit in REGRESSION_FLIPS.get(source, ()):
+        yield Case(f"{source}-regress-flip-{pos}.{bit}", source, "flip", flip_bit(lambda _l, p=pos: p, bit))
 
     # zeroed chunks and blocks
     for ci, ch in enumerate(lay.chunks):

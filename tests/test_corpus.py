@@ -93,7 +93,9 @@ class Outcome:
 
 def _load(path: Path, source: str, start_ns: int | None = None) -> Outcome:
     try:
-        rt = load_run(path, AnalyzeOptions()).run_table
+        run = load_run(path, AnalyzeOptions())
+        rt = run.run_table
+        rt.joint_positions(run.model.coordinate_names)  # the replay's next step: joints map by name
     except DsecReplayError as err:
         return Outcome(None, 0.0, {}, False, err)
     t = rt.times_s
@@ -147,6 +149,8 @@ def _check_success(case: Case, got: Outcome) -> None:
     ]
     missing = [n for n in base.header["streams"] if n not in got.header["streams"]]
     assert not (fewer or missing) or said, f"silent loss: {fewer} {missing}"
+    gone = [c for c in base.nan_cols if c not in got.nan_cols]  # e.g. a field renamed by a flip
+    assert not gone or said, f"columns silently gone: {gone[:5]}"
     more_nan = [c for c, n in got.nan_cols.items() if n > base.nan_cols.get(c, 0) and base.nan_cols.get(c, 0) == 0]
     assert not more_nan or said, f"silent NaN in {more_nan[:5]}"
     if case.source in EVENT and got.event_values < base.event_values:  # the audit must not PASS

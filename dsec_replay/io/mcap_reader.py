@@ -17,6 +17,8 @@ decoded).
 
 from __future__ import annotations
 
+import struct
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -89,6 +91,22 @@ class McapSource(Source):
         self.start_ns = min(s.start_ns for s in with_msgs) if with_msgs else None
         self.end_ns = max(s.end_ns for s in with_msgs) if with_msgs else None
 
+    def _summary_crc_ok(self, size: int) -> bool:
+        """The footer's summary CRC (0: not written) matches the summary section. A flipped bit
+        there used to rename a field or hide a topic's messages silently (issue 12 corpus)."""
+        foot = size - len(MCAP_MAGIC) - 29
+        if foot < len(MCAP_MAGIC):
+            return True
+        self._fh.seek(foot)
+        rec = self._fh.read(29)
+        if len(rec) < 29 or rec[0] != 0x02:
+            return True
+        start, _offsets, crc = struct.unpack_from("<QQI", rec, 9)
+        if not crc or not 0 < start <= foot:
+            return True
+        self._fh.seek(start)
+        return zlib.crc32(self._fh.read(foot + 25 - start)) == crc
+
     def _from_summary(self, size: int) -> tuple[McapTables | None, list[McapSegment]]:
         """Tables and chunk segments from the summary; (None, []) when it cannot be used."""
         from mcap.reader import make_reader
@@ -102,6 +120,9 @@ class McapSource(Source):
             self.health.warnings.append(f"{self.path.name}: summary not readable ({type(err).__name__})")
             return None, []
         if summary is None:
+            return None, []
+        if not self._summary_crc_ok(size):
+            self.health.warnings.append(f"{self.path.name}: summary CRC mismatch (damaged index)")
             return None, []
         tables = McapTables(profile=str(header.profile))
         tables.schemas = dict(summary.schemas)

@@ -488,7 +488,7 @@ def build_run_table(
     # Recorded data the run cannot use is lost data (the audit cannot PASS over it), said once:
     # a role's own topic declaring another type (issue 12 corpus: a wrench topic declared as
     # JointState used to drop the wrench silently), and messages holding NaN/inf values.
-    data_lost: list[dict[str, Any]] = []
+    data_lost: list[dict[str, Any]] = list(ss.lost)
     for role, m in matches.items():
         if m.how == "missing" and m.note and " has type " in m.note:
             data_lost.append({"start_ns": None, "end_ns": None, "what": f"role {role} not filled: {m.note}"})

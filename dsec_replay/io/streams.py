@@ -127,6 +127,8 @@ class StreamSet:
         joint_missing: model joints found in no JointState message.
         joint_extra: JointState names that are not model joints.
         notes: one-line remarks.
+        lost: lost-data records (``{start_ns, end_ns, what}``) of role topics that gave fewer
+            messages than the recording declares for them (damaged index).
     """
 
     streams: dict[str, Stream]
@@ -136,6 +138,7 @@ class StreamSet:
     joint_missing: tuple[str, ...] = ()
     joint_extra: tuple[str, ...] = ()
     notes: list[str] = field(default_factory=list)
+    lost: list[dict[str, Any]] = field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -854,6 +857,7 @@ def extract_streams(
     choices: dict[str, TimeChoice] = {}
     missing: tuple[str, ...] = ()
     extra: tuple[str, ...] = ()
+    lost = _short_topics(recording, by_topic, notes)
     for name, col in collectors.items():
         if not col.log:
             notes.append(f"role {name}: topic {col.topic} has no decodable message")
@@ -873,7 +877,27 @@ def extract_streams(
     for topic, role in text_topics.items():
         if role not in texts:
             notes.append(f"role {role}: topic {topic} has no decodable message")
-    return StreamSet(streams, buffer, texts, choices, missing, extra, notes)
+    return StreamSet(streams, buffer, texts, choices, missing, extra, notes, lost)
+
+
+def _short_topics(
+    recording: Recording, by_topic: dict[str, list[_Collector]], notes: list[str]
+) -> list[dict[str, Any]]:
+    """Role topics that gave fewer messages than the recording declares (a damaged index that
+    hides messages: issue 12 corpus); not when skipped chunks or a cut already explain it."""
+    health = recording.health
+    if health.skipped_chunks or health.truncated:
+        return []
+    failures: dict[str, int] = getattr(recording, "decode_failures", {}) or {}
+    lost = []
+    for topic, cols in by_topic.items():
+        info = recording.topics.get(topic)
+        got = len(cols[0].log) + failures.get(topic, 0)
+        if info is not None and got < info.count:
+            what = f"topic {topic}: {info.count - got} of {info.count} declared messages could not be read"
+            notes.append(what)
+            lost.append({"start_ns": None, "end_ns": None, "what": what})  # where is unknown
+    return lost
 
 
 def frame_id_counts(stream: Stream) -> Counter[str]:
