@@ -282,6 +282,31 @@ def _byte_cases(source: str, rng: random.Random) -> Iterator[Case]:
                        overwrite(lambda _l, p=ch.data_start - 8: p, struct.pack("<Q", 1 << 50)))
 
 
+def metadata_edit(edit: Callable[[str], str]) -> Make:
+    """A ROS 2 bag folder whose metadata.yaml is edited (the storage file intact)."""
+
+    def make(src: Path, tmp: Path) -> Path:
+        dst, _ = _copy(src, tmp)
+        meta = dst / "metadata.yaml"
+        meta.write_text(edit(meta.read_text()))
+        return dst
+
+    return make
+
+
+def _metadata_cases() -> Iterator[Case]:
+    edits: dict[str, Callable[[str], str]] = {
+        "half": lambda t: t[: len(t) // 2],
+        "empty": lambda _t: "",
+        "not-yaml": lambda t: "{[" + t,
+        "counts-doubled": lambda t: t.replace("message_count: ", "message_count: 1"),
+        "count-absurd": lambda t: t.replace("message_count: ", "message_count: 99999999999999999999", 1),
+        "no-files": lambda t: t.replace("relative_file_paths", "relative_file_pathz"),
+    }
+    for name, fn in edits.items():
+        yield Case(f"ros2-metadata-{name}", "ros2", "metadata", metadata_edit(fn))
+
+
 def _bag_field_pos(path: Path, ch: Chunk, name: bytes) -> int | None:
     data = path.read_bytes()
     pos = data.find(name, ch.start, ch.data_start)
@@ -574,6 +599,8 @@ def cases(seed: int = 0) -> list[Case]:
     for i, source in enumerate(FIXTURES):
         rng = random.Random(seed * 101 + i)
         out.extend(_byte_cases(source, rng))
+        if source == "ros2":
+            out.extend(_metadata_cases())
         if source != "ros2":
             out.extend(_structured_cases(source, seed))
     names = [c.name for c in out]

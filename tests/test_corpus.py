@@ -225,3 +225,20 @@ def test_damaged_input_cli(seed: int, case: Case, tmp_path: Path, tmp_path_facto
     if res.returncode == 0:
         verdict = json.loads((tmp_path / "out" / "audit.json").read_text())["overall"]["verdict"]
         assert not (base == "FAIL" and verdict == "PASS"), res.stderr
+
+
+def test_same_seed_same_bytes(tmp_path: Path) -> None:
+    """Deterministic by seed: names and bytes (a random flip, a random cut, two re-writes)."""
+    assert [c.name for c in cases(0)] == [c.name for c in cases(0)] != [c.name for c in cases(1)]
+    picks = [c for c in cases(0) if c.kind in ("flip", "truncate") and c.name[-1].isdigit()][:2]
+    picks += [c for c in cases(0) if c.name in ("mcap-dup-some", "bag-reorder-window")]
+    assert len(picks) == 4
+    for c in picks:
+        (tmp_path / "a" / c.name).mkdir(parents=True)
+        (tmp_path / "b" / c.name).mkdir(parents=True)
+        a = c.make(FIXTURES[c.source], tmp_path / "a" / c.name)
+        b = c.make(FIXTURES[c.source], tmp_path / "b" / c.name)
+        fa, fb = (sorted(p.rglob("*.*")) if p.is_dir() else [p] for p in (a, b))
+        assert [f.read_bytes() for f in fa] == [f.read_bytes() for f in fb], c.name
+        if FIXTURES[c.source].is_file():
+            assert fa[0].read_bytes() != FIXTURES[c.source].read_bytes(), c.name  # really damaged
