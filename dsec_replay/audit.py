@@ -485,10 +485,10 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     lost = lost_spans(health, int(analysis.run_table.frame.index[0]))
     if lost and overall == PASS:
         overall = INCONCLUSIVE
-        notes.append(f"the recording lost data ({len(lost)} chunk(s) skipped): a contact in what was lost "
+        notes.append(f"the recording lost data ({len(lost)} loss(es): skipped chunks, a cut, undecodable or missing values): a contact in what was lost "
                      f"cannot be excluded, so the run cannot PASS; first: {_lost_note(lost[0])}")  # fmt: skip
     elif lost:
-        notes.append(f"the recording lost data ({len(lost)} chunk(s) skipped); first: {_lost_note(lost[0])}")
+        notes.append(f"the recording lost data ({len(lost)} loss(es): skipped chunks, a cut, undecodable or missing values); first: {_lost_note(lost[0])}")
     if not events:
         notes.append(f"no contact: no body part came within {CONTACT_GAP_M * 1e3:.0f} mm of the robot")
     m = analysis.metrics
