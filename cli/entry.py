@@ -24,9 +24,17 @@ def main() -> None:
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
     try:
+        from dsec_replay import guard
+
+        budget = guard.budget_for(sys.argv[1:])
+        guard.install(budget)
         from dsec_replay_cli.app import run
 
-        code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
+        try:
+            code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
+        except MemoryError:
+            sys.stderr.write(f"dsec-replay: error: {guard.memory_message(budget)}\n")
+            code = 3
     except KeyboardInterrupt:
         code = 130
     except BaseException as exc:
