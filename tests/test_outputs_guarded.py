@@ -162,3 +162,44 @@ def test_budget_derived_from_the_input_size(tmp_path: Path, monkeypatch: pytest.
     assert b.memory_mb == pytest.approx(guard.BASE_MEMORY_MB + guard.MEMORY_PER_CPU * cpus + 3.0 * guard.MEMORY_PER_INPUT)
     monkeypatch.setenv("DSEC_REPLAY_MAX_SECONDS", "0")
     assert guard.budget_for([str(f)]).seconds is None
+
+
+CONFIGS = [  # issue 12 findings 7-9: each used to exit 1, run anyway, or write invalid JSON
+    "law = 5", "humans = 3", "controllers = 5", '[humans]\nright_hand = "abc"', "[humans]\nright_hand = [1.0]",
+    '[law]\ne_max_j = "abc"', "[law]\nregion_overrides = 5", "[law.region_overrides]\nhand = 3",
+    "[law.region_overrides.hand]\ne_max_j = 20.0", 'counterfactual = "no"', "[law]\nbec_bound_j = inf",
+    "[law]\nv_eps_mps = nan", 'base = "wobbly"', 'controllers = [",,,"]', "strict = 1",
+]
+
+
+@pytest.mark.parametrize("text", CONFIGS)
+def test_wrong_config_values_are_one_line_exit_2(text: str, tmp_path: Path) -> None:
+    if not BAG.exists():
+        pytest.skip("fixtures missing: run `make fixtures`")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text + "\n")
+    res = runner.invoke(app, ["analyze", str(BAG), "--out", str(tmp_path / "o"), "--config", str(cfg), *FAST])
+    assert res.exit_code == 2, (text, res.output)
+    errors = [ln for ln in res.output.splitlines() if ln.startswith("dsec-replay: error:")]
+    assert len(errors) == 1 and len(errors[0]) < 400, res.output  # one short line (no 10 KB array)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["analyze", "{bag}", "--human", "right_hand=-1e308,0,1"], "coordinates must be finite"),
+    (["analyze", "{bag}", "--human", "wobble=1,0,1"], "--human wobble"),
+    (["analyze", "{bag}", "--controllers", ",,,"], "--controllers"),
+    (["inspect", "{bag}", "--msg-path", "/nonexistent"], "--msg-path /nonexistent"),
+])  # fmt: skip
+def test_bad_command_lines_exit_2_in_one_line(args: list[str], needle: str, tmp_path: Path) -> None:
+    if not BAG.exists():
+        pytest.skip("fixtures missing: run `make fixtures`")
+    argv = [a.replace("{bag}", str(BAG)) for a in args]
+    if argv[0] == "analyze":
+        argv += ["--out", str(tmp_path / "o"), *FAST]
+    proc = subprocess.run([sys.executable, "-m", "dsec_replay_cli", *argv], capture_output=True, text=True,
+                          timeout=120, check=False)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines[-1].startswith("dsec-replay: error:") and needle in lines[-1]
+    assert "Warning" not in proc.stderr and "Traceback" not in proc.stderr
