@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,8 +98,11 @@ def cache_key(sha256: str, config: Mapping[str, Any]) -> str:
 
 
 def run_name(path: Path, sha256: str) -> str:
-    """``<name>-<sha8>``: the cache folder of one recording under ``<out>/runs/``."""
-    return f"{stem(path)}-{sha256[:8]}"
+    """``<name>-<sha8>``: the cache folder of one recording under ``<out>/runs/``; the name is the
+    recording's stem with every character outside ``[A-Za-z0-9._-]`` replaced by ``_`` and no
+    leading dot (a file name from a third party never becomes markup, a hidden or a parent folder)."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", stem(path)).lstrip(".") or "run"
+    return f"{safe[:80]}-{sha256[:8]}"
 
 
 def clean_json(obj: Any) -> Any:
