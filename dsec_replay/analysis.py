@@ -680,10 +680,13 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         from dsec_replay.sim.engine import ImpedanceParams
 
         impedance = ImpedanceParams(**options.impedance)
-        for cf in replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
+        replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
                          ee_link=ee, ft_link=ft, impedance=impedance,
                          target=None if task["kind"] == "collision" else target,
-                         synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance"):  # fmt: skip
+                         synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
+        clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
+                                        for cf in replays))  # fmt: skip
+        for cf in replays:
             cf_frame = cf.frame
             dt_cf = _period_s(cf_frame)
             cq, cv = _coordinates(cf_frame, model)
@@ -708,7 +711,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             sources[cf.controller] = m
             all_pairs.append(pairs_cf)
             all_robot.append(cf_robot)
-            clock.step(f"replay {cf.controller}", f"simulated to {m['simulated_until_s']:.2f} s")
+            clock.step(f"physics {cf.controller}")
     elif options.counterfactual:
         notes.append(f"no counterfactual replays: {cf_reason}")
     sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding) if options.sensitivity else None
