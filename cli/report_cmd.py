@@ -103,6 +103,9 @@ def report(
     manifest: Annotated[Path | None, typer.Option(help="CSV with columns file,<key>... mapping files to keys.")] = None,
     out: Annotated[Path, typer.Option(help="Output folder (tables, report.html, runs/ cache).")] = Path("reports/batch"),
     jobs: Annotated[int, typer.Option(help="Worker processes for the analyses.")] = 1,
+    executor: Annotated[str, typer.Option(help="local (a process pool of --jobs) or dask (a dask.distributed "
+                                          "cluster, --scheduler).")] = "local",
+    scheduler: Annotated[str | None, typer.Option(help="The Dask scheduler's address, e.g. tcp://host:8786.")] = None,
     controllers: Annotated[str | None, typer.Option(help="Counterfactual controllers, comma separated "
                                                          "(default fi,bec,dsec).")] = None,
     no_counterfactual: Annotated[bool, typer.Option("--no-counterfactual", help="Skip the re-simulations.")] = False,
@@ -125,7 +128,8 @@ def report(
     try:
         result = build_report(
             paths, options, out, group_by=keys, tags=tags, manifest=manifest, jobs=jobs, force=force,
-            progress=lines.step, on_discovered=lines.discovered, on_writing=lines.writing,
+            progress=lines.step, on_discovered=lines.discovered, on_writing=lines.writing, executor=executor,
+            scheduler=scheduler,
         )  # fmt: skip
     finally:
         lines.close()

@@ -190,6 +190,8 @@ def build_report(
     progress: ProgressFn | None = None,
     on_discovered: Callable[[int], None] | None = None,
     on_writing: Callable[[], None] | None = None,
+    executor: str = "local",
+    scheduler: str | None = None,
 ) -> BatchReport:
     """The whole ``report`` command: discover, analyze (cached), tabulate, write the outputs.
 
@@ -204,7 +206,8 @@ def build_report(
         on_discovered(len(recordings))
     with claim_output(out, recordings, force=force, kind="files"):
         start = time.perf_counter()
-        results = run_batch(recordings, options, out, jobs=jobs, progress=progress,
+        results = run_batch(recordings, options, out, jobs=jobs, progress=progress, executor=executor,
+                            scheduler=scheduler,
                             options_for=lambda p: options_for_row(options, manifest_row(rows, p)))  # fmt: skip
         report = aggregate(results, group_by, tags=tags, manifest=rows, config=options_config(options),
                            wall_s=time.perf_counter() - start)  # fmt: skip

@@ -1,14 +1,22 @@
-"""Analyze many recordings: a local process pool, the per-run cache, progress events.
+"""Analyze many recordings: a local process pool or a Dask cluster, the per-run cache, progress.
 
 The analysis (:mod:`dsec_replay.analysis`, Pinocchio and the simulator) is imported inside the
 worker only, so importing this module (and ``dsec-replay report --help``) stays light.
+
+Executors: ``local`` (a :class:`~concurrent.futures.ProcessPoolExecutor` of ``jobs`` processes,
+or this process for ``jobs = 1``) and ``dask`` (a ``dask.distributed`` cluster at ``scheduler``,
+e.g. ``tcp://10.0.0.5:8786``, through ``Client.get_executor()``: the same worker function and the
+same cache, so the results are byte-identical to a local run; the recordings' paths must be
+readable by the workers, e.g. on shared storage). Caching and writing happen here, never on a
+worker.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -78,6 +86,36 @@ def analyze_one(path: str, options: AnalyzeOptions) -> tuple[dict[str, Any], flo
     return result, time.perf_counter() - start
 
 
+EXECUTORS = ("local", "dask")
+
+
+@contextmanager
+def executor_for(kind: str, workers: int, scheduler: str | None) -> Iterator[Executor]:
+    """A ``concurrent.futures`` executor: a local process pool, or a Dask cluster's executor."""
+    if kind == "local":
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            yield pool
+        return
+    try:
+        from distributed import Client
+    except ImportError as err:  # pragma: no cover - declared dependency
+        msg = "--executor dask needs the 'distributed' package (pip install distributed)"
+        raise UsageError(msg) from err
+    if not scheduler:
+        msg = "--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786, from `dask scheduler`)"
+        raise UsageError(msg)
+    try:
+        client = Client(scheduler, timeout="20s", set_as_default=False)
+    except (OSError, TimeoutError) as err:
+        msg = f"--scheduler {scheduler}: cannot connect ({err}); is `dask scheduler` running there?"
+        raise UsageError(msg) from err
+    try:
+        with client.get_executor(pure=False) as pool:
+            yield pool
+    finally:
+        client.close()
+
+
 def plan(recordings: Sequence[Path], configs: Sequence[dict[str, Any]], out: Path) -> list[Job]:
     """The cache folder and key of every recording."""
     jobs = []
@@ -97,6 +135,8 @@ def run_batch(
     progress: ProgressFn | None = None,
     options_for: Callable[[Path], AnalyzeOptions] | None = None,
     heartbeat_s: float = HEARTBEAT_S,
+    executor: str = "local",
+    scheduler: str | None = None,
 ) -> list[RunResult]:
     """Analyze every recording (or reuse its cached metrics) and return the results in order.
 
@@ -105,7 +145,9 @@ def run_batch(
         options: the analysis options (the same for every run unless ``options_for`` gives a
             recording its own, e.g. from the manifest's run-option columns).
         out: the report folder; per-run caches go to ``out/runs/<name>-<sha8>/``.
-        jobs: worker processes (1: in this process).
+        jobs: worker processes (1: in this process); with ``executor="dask"`` the number of runs
+            kept in flight is the cluster's business (``jobs`` only caps the heartbeat's list).
+        executor, scheduler: ``local`` or ``dask`` (``scheduler``: the cluster's address).
         progress: called with a :class:`ProgressEvent` after each run (cached ones first) and,
             with a pool, every ``heartbeat_s`` while runs are in flight.
 
@@ -115,6 +157,9 @@ def run_batch(
     """
     if jobs < 1:
         msg = f"--jobs must be >= 1, got {jobs}"
+        raise UsageError(msg)
+    if executor not in EXECUTORS:
+        msg = f"--executor must be local or dask, got {executor!r}"
         raise UsageError(msg)
     start = time.perf_counter()
     per_run = [options if options_for is None else options_for(p) for p in recordings]
@@ -144,12 +189,12 @@ def run_batch(
         emit(ProgressEvent("done", len(results), total, job.path.name, seconds, False,
                            elapsed_s=time.perf_counter() - start))  # fmt: skip
 
-    if jobs == 1 or len(todo) <= 1:
+    if executor == "local" and (jobs == 1 or len(todo) <= 1):
         for i in todo:
             finish(i, *analyze_one(str(planned[i].path), per_run[i]))
-    else:
+    elif todo:
         workers = min(jobs, len(todo))
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with executor_for(executor, workers, scheduler) as pool:
             futures: dict[Future[tuple[dict[str, Any], float]], int] = {
                 pool.submit(analyze_one, str(planned[i].path), per_run[i]): i for i in todo
             }
