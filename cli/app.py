@@ -112,13 +112,6 @@ def run(argv: list[str] | None = None) -> int:
         return int(getattr(err, "exit_code", 2)) or 2
     except typer.Abort:
         raise KeyboardInterrupt from None
-    except MemoryError:
-        raise  # the entry point names the memory budget
-    except ImportError as err:
-        if "failed to map segment" in str(err) or "cannot allocate memory" in str(err).lower():
-            raise MemoryError(str(err)) from err  # a shared library could not be mapped: the address space is full
-        typer.echo(f"dsec-replay: internal error (a bug, please report it): ImportError: {err}", err=True)
-        return EXIT_INTERNAL
     except Exception as err:
         typer.echo(f"dsec-replay: internal error (a bug, please report it): {type(err).__name__}: "
                    f"{' '.join(str(err).split())}", err=True)  # fmt: skip

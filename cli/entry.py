@@ -30,11 +30,7 @@ def main() -> None:
         guard.install(budget)
         from dsec_replay_cli.app import run
 
-        try:
-            code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
-        except MemoryError:
-            sys.stderr.write(f"dsec-replay: error: {guard.memory_message(budget)}\n")
-            code = 3
+        code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
     except KeyboardInterrupt:
         code = 130
     except BaseException as exc:

@@ -1,4 +1,4 @@
-"""Wall-clock and memory guards of a command, derived from the size of its inputs.
+"""The wall-clock guard of a command, derived from the size of its inputs.
 
 A damaged or hostile input must not make a command hang or eat the machine. The guards are
 generous (measured: the quick start needs 12 s and 0.43 GB RSS; a 10 s guidance run with every
@@ -6,19 +6,16 @@ replay about 5 min on a loaded 2-core machine) and scale with what the command r
 
 * wall clock: ``BASE_SECONDS + SECONDS_PER_MB x input MB`` (SIGALRM raises
   :class:`GuardExceeded`, which unwinds like any error: staging removed, exit 3);
-* memory: ``BASE_MEMORY_MB + MEMORY_PER_CPU x CPUs + MEMORY_PER_INPUT x input MB`` of private
-  writable memory (``RLIMIT_DATA``: heap, mmapped arrays and thread stacks, not the address space
-  malloc arenas merely reserve); an allocation beyond it is a MemoryError, reported as one line,
-  exit 3.
-
-``DSEC_REPLAY_MAX_SECONDS`` and ``DSEC_REPLAY_MAX_MEMORY_MB`` override them (``0``: no guard).
-The guards are installed by the process entry point only (never inside a library caller).
+``DSEC_REPLAY_MAX_SECONDS`` overrides it (``0``: no guard). Installed by the process entry point
+only (never inside a library caller). There is no memory limit: with one (``RLIMIT_DATA``/``AS``)
+native libraries such as OpenBLAS abort the process on a failed allocation (exit 1, no cleanup)
+instead of raising, so a limit would turn "too big" into a crash; memory is bounded at its causes
+instead (bounded decompression, capped reads of declared lengths, bounded trial counts).
 """
 
 from __future__ import annotations
 
 import os
-import resource
 import signal
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,9 +26,6 @@ from dsec_replay.errors import InputError
 
 BASE_SECONDS = 1800.0
 SECONDS_PER_MB = 120.0
-BASE_MEMORY_MB = 4096.0
-MEMORY_PER_CPU = 128.0
-MEMORY_PER_INPUT = 8.0
 
 
 class GuardExceeded(InputError):
@@ -40,11 +34,10 @@ class GuardExceeded(InputError):
 
 @dataclass(frozen=True)
 class Budget:
-    """What a command may use: seconds and MB of private memory (None: unguarded)."""
+    """What a command may use: seconds of wall clock (None: unguarded)."""
 
     input_mb: float
     seconds: float | None
-    memory_mb: float | None
 
 
 def input_size_mb(args: Sequence[str]) -> float:
@@ -76,15 +69,12 @@ def budget_for(args: Sequence[str]) -> Budget:
     """The budget of a command whose arguments are ``args`` (see the module docstring)."""
     mb = input_size_mb(args)
     seconds = _override("DSEC_REPLAY_MAX_SECONDS")
-    memory = _override("DSEC_REPLAY_MAX_MEMORY_MB")
     seconds = BASE_SECONDS + SECONDS_PER_MB * mb if seconds is None else seconds
-    cpus = os.cpu_count() or 1
-    memory = BASE_MEMORY_MB + MEMORY_PER_CPU * cpus + MEMORY_PER_INPUT * mb if memory is None else memory
-    return Budget(mb, seconds if seconds > 0 else None, memory if memory > 0 else None)
+    return Budget(mb, seconds if seconds > 0 else None)
 
 
 def install(budget: Budget) -> None:
-    """Arm the wall-clock alarm and lower the data-size limit (never raise it)."""
+    """Arm the wall-clock alarm."""
     if budget.seconds is not None:
 
         def expired(signum: int, frame: FrameType | None) -> None:
@@ -94,16 +84,3 @@ def install(budget: Budget) -> None:
 
         signal.signal(signal.SIGALRM, expired)
         signal.setitimer(signal.ITIMER_REAL, budget.seconds)
-    if budget.memory_mb is not None:
-        soft, hard = resource.getrlimit(resource.RLIMIT_DATA)
-        want = int(budget.memory_mb * 1e6)
-        if hard != resource.RLIM_INFINITY:
-            want = min(want, hard)
-        if soft == resource.RLIM_INFINITY or want < soft:
-            resource.setrlimit(resource.RLIMIT_DATA, (want, hard))
-
-
-def memory_message(budget: Budget) -> str:
-    """The one line of an allocation beyond the memory budget."""
-    return (f"out of memory within the budget of {budget.memory_mb or 0:.0f} MB (derived from {budget.input_mb:.1f} MB "
-            "of input; DSEC_REPLAY_MAX_MEMORY_MB overrides, 0 disables)")  # fmt: skip

@@ -134,11 +134,8 @@ def test_usage_errors_are_one_line() -> None:
         assert len(lines) == 1 and lines[0].startswith("dsec-replay: error:"), proc.stderr
 
 
-@pytest.mark.parametrize(("env", "needle"), [
-    ({"DSEC_REPLAY_MAX_SECONDS": "2"}, "wall-clock budget of 2 s"),
-    ({"DSEC_REPLAY_MAX_MEMORY_MB": "300"}, "out of memory within the budget of 300 MB"),
-])  # fmt: skip
-def test_wall_clock_and_memory_guards(work: Path, env: dict[str, str], needle: str) -> None:
+@pytest.mark.parametrize(("env", "needle"), [({"DSEC_REPLAY_MAX_SECONDS": "2"}, "wall-clock budget of 2 s")])
+def test_wall_clock_guard(work: Path, env: dict[str, str], needle: str) -> None:
     """Issue 12 deliver 2: a command past its budget ends in one line, exit 3, nothing half-written."""
     cmd = [sys.executable, "-m", "dsec_replay_cli", "analyze", str(work / "dir" / "run.bag"), "--out", str(work / "g")]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False, env={**os.environ, **env})
@@ -152,14 +149,11 @@ def test_budget_derived_from_the_input_size(tmp_path: Path, monkeypatch: pytest.
     from dsec_replay import guard
 
     monkeypatch.delenv("DSEC_REPLAY_MAX_SECONDS", raising=False)
-    monkeypatch.delenv("DSEC_REPLAY_MAX_MEMORY_MB", raising=False)
     f = tmp_path / "x.bag"
     f.write_bytes(b"\0" * 3_000_000)
     b = guard.budget_for(["analyze", str(f), "--out", str(tmp_path / "nope")])
     assert b.input_mb == pytest.approx(3.0)
     assert b.seconds == pytest.approx(guard.BASE_SECONDS + 3.0 * guard.SECONDS_PER_MB)
-    cpus = os.cpu_count() or 1
-    assert b.memory_mb == pytest.approx(guard.BASE_MEMORY_MB + guard.MEMORY_PER_CPU * cpus + 3.0 * guard.MEMORY_PER_INPUT)
     monkeypatch.setenv("DSEC_REPLAY_MAX_SECONDS", "0")
     assert guard.budget_for([str(f)]).seconds is None
 
