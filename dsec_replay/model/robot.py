@@ -105,6 +105,33 @@ class Kinematics:
     mass_matrix: FloatArray
 
 
+@dataclass(frozen=True)
+class KinematicTree:
+    """The joint tree of a model as arrays (joint 0 is the universe).
+
+    Attributes:
+        parent: parent joint id of every joint.
+        jtype: 0 universe, 1 revolute, 2 prismatic, 3 planar base.
+        axis: unit axis of a revolute or prismatic joint, in its joint frame.
+        place_r / place_t: placement of every joint frame in its parent's (rotation, m).
+        idx_v: first velocity index of every joint.
+        q_plain / v_plain / q_cos / q_sin / v_trig: the map from coordinates to Pinocchio's q
+            (copied entries; cos/sin pairs of angles), as :meth:`RobotModel.to_pinocchio_q`.
+    """
+
+    parent: NDArray[np.int64]
+    jtype: NDArray[np.int64]
+    axis: FloatArray
+    place_r: FloatArray
+    place_t: FloatArray
+    idx_v: NDArray[np.int64]
+    q_plain: NDArray[np.int64]
+    v_plain: NDArray[np.int64]
+    q_cos: NDArray[np.int64]
+    q_sin: NDArray[np.int64]
+    v_trig: NDArray[np.int64]
+
+
 class RobotModel:
     """A URDF robot loaded into Pinocchio, with a planar or fixed base.
 
@@ -524,6 +551,51 @@ class RobotModel:
             grav[i] = pin.computeGeneralizedGravity(model, data, qs[i])
         mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), -1, -2)
         return Kinematics(rot, pos, jac, mass), bias, grav
+
+    def kinematic_tree(self) -> KinematicTree | None:
+        """The joint tree as arrays for the compiled simulator (:mod:`dsec_replay.sim.kernel`),
+        or None when a joint's motion is not a pure rotation, a pure translation or the planar
+        base (the simulator then runs its reference implementation)."""
+        model = self._model
+        nj = model.njoints
+        data = model.createData()
+        q0 = pin.neutral(model)
+        pin.computeJointJacobians(model, data, q0)
+        jtype = np.zeros(nj, dtype=np.int64)
+        axis = np.zeros((nj, 3))
+        place_r = np.tile(np.eye(3), (nj, 1, 1))
+        place_t = np.zeros((nj, 3))
+        idx_v = np.zeros(nj, dtype=np.int64)
+        parent = np.zeros(nj, dtype=np.int64)
+        for jid in range(1, nj):
+            joint = model.joints[jid]
+            parent[jid] = int(model.parents[jid])
+            place_r[jid] = np.asarray(model.jointPlacements[jid].rotation)
+            place_t[jid] = np.asarray(model.jointPlacements[jid].translation)
+            idx_v[jid] = int(joint.idx_v)
+            if joint.shortname() == "JointModelPlanar":
+                jtype[jid] = 3
+                continue
+            # the motion subspace in the joint frame: (linear; angular) of the one DOF
+            s = np.reshape(pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL), (6, model.nv))[:, joint.idx_v]
+            lin, ang = s[:3], s[3:]
+            if np.linalg.norm(ang) > 0.5 and np.linalg.norm(lin) < 1e-12:
+                jtype[jid], axis[jid] = 1, ang / np.linalg.norm(ang)
+            elif np.linalg.norm(lin) > 0.5 and np.linalg.norm(ang) < 1e-12:
+                jtype[jid], axis[jid] = 2, lin / np.linalg.norm(lin)
+            else:
+                return None
+        return KinematicTree(parent, jtype, axis, place_r, place_t, idx_v, *self._q_layout)
+
+    def mass_bias_gravity(self, q_pin: FloatArray, velocities: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Upper triangle of M(q) (the lower one is not filled), b(q, v) and g(q) for one state,
+        from a Pinocchio configuration (``to_pinocchio_q``); the compiled simulator's dynamics."""
+        model, data = self._model, self._data
+        return (
+            pin.crba(model, data, q_pin),
+            pin.nonLinearEffects(model, data, q_pin, velocities),
+            pin.computeGeneralizedGravity(model, data, q_pin),
+        )
 
     def integrate_batch(self, coords: FloatArray, velocities: FloatArray, dt_s: float) -> FloatArray:
         """:meth:`integrate` for T states at once, with the planar base's SE(2) exponential in closed form."""
