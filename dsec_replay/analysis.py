@@ -63,7 +63,8 @@ from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
 from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
-from dsec_replay.sim.counterfactual import is_guiding, replay
+from dsec_replay.sim.counterfactual import is_guiding, replay, simulator_settings
+from dsec_replay.sim.engine import ImpedanceParams
 from dsec_replay.sim.evaluate import summarize
 from dsec_replay.tracks import causal_linear_fit
 
@@ -677,8 +678,6 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     if options.counterfactual and cf_reason is None:
         ee = end_effector_link(model)
         ft = sensor_link(model, rt) or ee
-        from dsec_replay.sim.engine import ImpedanceParams
-
         impedance = ImpedanceParams(**options.impedance)
         replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
                          ee_link=ee, ft_link=ft, impedance=impedance,
@@ -745,6 +744,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         "config": {
             **options.run_dict(), "controllers": list(options.controllers),
             "counterfactual": options.counterfactual, "sensitivity": options.sensitivity,
+            "simulator": simulator_settings(ImpedanceParams(**options.impedance)),
             "law": law.as_dict(), "law_as_given": options.law.as_dict(),
             "bounds": {r: law.derivation(body_model.region(r)) for r in regions},
             "humans": {k: list(v_) for k, v_ in options.humans.items()},

@@ -61,6 +61,8 @@ alike.
 
 from __future__ import annotations
 
+import bisect
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -82,6 +84,7 @@ from dsec_replay.sim.engine import (
     Body,
     Controller,
     ImpedanceParams,
+    Kernel,
     SimConfig,
     SimInputs,
     SimResult,
@@ -254,6 +257,7 @@ def inputs_from_run_table(
     ee_base = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1], rel[:, 2]], axis=1)
 
     parts = rt.human_parts()
+    t_list = t.tolist()  # the per-step callbacks look times up with bisect (numpy's scalar calls cost microseconds)
     bodies: list[Body] = []
     near_any = np.zeros(len(t), dtype=bool)
     for name, part in parts.items():
@@ -279,7 +283,7 @@ def inputs_from_run_table(
         vel = np.gradient(track, t, axis=0)
 
         def path(tt: float, tr: FloatArray = track, vl: FloatArray = vel) -> tuple[FloatArray, FloatArray]:
-            i = int(np.searchsorted(t, tt))
+            i = bisect.bisect_left(t_list, tt)  # np.searchsorted(t, tt), without numpy's per-call cost
             if i <= 0:
                 return tr[0].copy(), vl[0].copy()
             if i >= len(t):
@@ -332,8 +336,10 @@ def inputs_from_run_table(
         for i in range(len(t)):
             intent[i] = intent[i - 1] if (near_any[i] and i > 0) else f_world[i]
 
+    last_index = len(t_list) - 1
+
     def at(series: FloatArray, tt: float) -> FloatArray:
-        i = int(np.clip(np.searchsorted(t, tt, side="right") - 1, 0, len(t) - 1))
+        i = min(max(bisect.bisect_right(t_list, tt) - 1, 0), last_index)
         return series[i].copy()
 
     clock = ProgressClock(t, ee) if synchronize else None
@@ -342,7 +348,19 @@ def inputs_from_run_table(
     f_max = float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0
     yaw_idx = model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None
 
+    memo: list[object] = [None, None, None]  # (time, state, result) of the last call
+
     def operator(tt: float, state: SimState) -> tuple[FloatArray, FloatArray]:
+        """(intent force, world; base command) at one instant, computed once per control step
+        (base_cmd and intent_force ask for the same instant and state; the clock's update is
+        idempotent at a repeated instant, so this is the same value)."""
+        if memo[0] == tt and memo[1] is state:
+            return memo[2]  # type: ignore[return-value]
+        out = _operator(tt, state)
+        memo[:] = [tt, state, out]
+        return out
+
+    def _operator(tt: float, state: SimState) -> tuple[FloatArray, FloatArray]:
         """(intent force, world; base command): recorded at the operator's clock, plus the
         operator's reaction to a speed that differs from the recorded one at that progress."""
         if clock is None:
@@ -464,6 +482,7 @@ def replay(
     target: Target | None = None,
     synchronize: bool = False,
     sustained: bool = False,
+    kernel: Kernel = "compiled",
 ) -> list[Counterfactual]:
     """Re-simulate a recorded run under each controller from the same human inputs.
 
@@ -472,7 +491,8 @@ def replay(
     ``target``: the task's target ball, when there is one (the replays' ``completed_s``);
     ``synchronize`` (guidance tasks, with a target): the operator's inputs follow the replay's
     progress (:class:`ProgressClock`); ``sustained`` (guidance tasks): see
-    :func:`inputs_from_run_table`.
+    :func:`inputs_from_run_table`. ``kernel``: the simulator's implementation
+    (:class:`~dsec_replay.sim.engine.SimConfig`; the reference is for verification).
     """
     law = law or LawParams()
     out = []
@@ -480,11 +500,21 @@ def replay(
         # the inputs carry the operator's clock (state): one set per controller
         inputs = _inputs(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize, sustained)
         config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link,
-                           impedance=impedance or ImpedanceParams())
+                           impedance=impedance or ImpedanceParams(), kernel=kernel)
         sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
         result = sim.run(inputs)
         out.append(Counterfactual(controller, result, sim_frame_to_run_frame(result, int(rt.frame.index[0]))))
     return out
+
+
+def simulator_settings(impedance: ImpedanceParams | None = None) -> dict[str, object]:
+    """The replays' numerical settings and arm impedance, for provenance (metrics.json)."""
+    cfg = SimConfig(impedance=impedance or ImpedanceParams())
+    return {
+        "kernel": cfg.kernel, "dt_s": cfg.dt_s, "substeps_max": cfg.substeps, "substep_resolution": cfg.substep_resolution,
+        "min_substeps": cfg.min_substeps, "contact_margin_m": cfg.contact_margin_m,
+        "impedance": dataclasses.asdict(cfg.impedance),
+    }  # fmt: skip
 
 
 def _inputs(
