@@ -1,27 +1,30 @@
-"""Benchmark: simulated seconds per wall second of the closed-loop simulator.
+"""Benchmark: simulated seconds per second of the closed-loop simulator, compiled vs reference.
 
-For each controller (fi, bec, dsec) on the default model and each scenario (ee_hand, guidance):
+For each scenario of the fixtures (``dsec_replay/sim/data/scenarios.toml``: ee_hand,
+elbow_body, platform_foot, unexpected_obstacle, guidance, wall_slide) and each controller (fi,
+bec, dsec), on the default model at the paper's 1 kHz control rate:
 
-* single: trial 0 alone (``Simulator.run_batch`` with one run);
-* batch: trials 0..N-1 (N = 16 by default) in one lockstep batch; the throughput is per trial,
-  i.e. the sum of the trials' simulated seconds over the batch's wall time.
+* ``reference``: trial 0 with ``SimConfig(kernel="reference")``, the plain-Python numpy engine
+  (the engine before the compiled step: the baseline, measured in the same run);
+* ``compiled``: trial 0 with the default compiled step (sim/kernel.py), after one warm-up run
+  (numba loads or compiles the kernel once per process);
+* ``batch``: trials 0..N-1 (``--batch``) through ``Simulator.run_batch``; per-trial throughput.
 
-The simulated time of a run is its logged span (collision runs stop 0.3 s after the first
-contact; guidance runs stop 0.2 s after completion, or are cut at ``--guidance-s`` simulated
-seconds to keep the benchmark short: the throughput is that of the first seconds of the task,
-which include the contact with the dummy). The settings are those of ``run_trials`` (1 kHz
-control, at most 100 contact substeps, omega h <= 0.01).
+Each figure is simulated s per wall s ("x real time") and per CPU s of the process (the machine
+here is shared: CPU time is what one core delivers; wall time includes waiting for it). The
+reference's deviation is checked on the way: the largest relative difference of a contact's peak
+force (and of every logged column, relative to its range) between compiled and reference, which
+the issue bounds at 1 %. Guidance-type runs are capped at ``--cap-s`` simulated seconds to keep the
+reference short (the throughput is that of the first seconds, contacts included).
 
-As a by-product the benchmark checks that trial 0 simulated alone and inside the batch gives a
-bit-identical result table (the engine's lockstep claim) and prints the verdict.
-
-Usage: ``python bench/bench_sim.py [--batch 16] [--guidance-s 6] [--repeat 1]``. Runs in one process.
+Usage: ``python bench/bench_sim.py [--batch 8] [--cap-s 4] [--scenarios ee_hand,guidance]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 
 import numpy as np
@@ -32,77 +35,76 @@ from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.engine import CONTROLLERS, SimConfig, SimInputs, SimResult, Simulator
 from dsec_replay.sim.runner import region_table
-from dsec_replay.sim.scenarios import build_inputs
-
-SCENARIOS = ("ee_hand", "guidance")
+from dsec_replay.sim.scenarios import build_inputs, load_scenarios
 
 
-def _simulated_s(result: SimResult, dt_s: float) -> float:
-    """Simulated span (s) of a run: number of logged control steps times the period."""
-    return len(result.frame) * dt_s
-
-
-def _inputs(scenario: str, trials: range, cap_s: float | None) -> list[SimInputs]:
-    """Inputs of ``trials`` of ``scenario`` (seed 0), their duration capped at ``cap_s`` (s) if given."""
+def _inputs(scenario: str, trials: range, cap_s: float) -> list[SimInputs]:
     model, body = RobotModel.default(), load_body_model()
-    out: list[SimInputs] = []
+    out = []
     for t in trials:
         inp = build_inputs(scenario, model, body, trial=t, seed=0).inputs
-        if cap_s is not None and inp.duration_s > cap_s:
-            inp = dataclasses.replace(inp, duration_s=cap_s)
-        out.append(inp)
+        out.append(dataclasses.replace(inp, duration_s=min(cap_s, inp.duration_s)))
     return out
 
 
-def _timed(sim: Simulator, batch: list[SimInputs], repeat: int) -> tuple[float, list[SimResult]]:
-    """Best wall time (s) over ``repeat`` runs of the batch, and the results of the last run."""
-    best = np.inf
-    results: list[SimResult] = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        results = sim.run_batch(batch)
-        best = min(best, time.perf_counter() - start)
-    return float(best), results
+def _timed(sim: Simulator, batch: list[SimInputs]) -> tuple[float, float, list[SimResult]]:
+    wall, cpu = time.perf_counter(), time.process_time()
+    results = sim.run_batch(batch)
+    return time.perf_counter() - wall, time.process_time() - cpu, results
+
+
+def _deviation(a: SimResult, b: SimResult) -> tuple[float, float]:
+    """(largest relative peak-force difference over contacts, largest column error / column range)."""
+    pa, pb = a.contacts["peak_force_n"].to_numpy(), b.contacts["peak_force_n"].to_numpy()
+    peak = float(np.max(np.abs(pa - pb) / np.maximum(np.abs(pb), 1e-9))) if len(pa) == len(pb) and len(pa) else 0.0
+    if len(pa) != len(pb):
+        peak = float("inf")
+    n = min(len(a.frame), len(b.frame))
+    x, y = a.frame.to_numpy()[:n], b.frame.to_numpy()[:n]
+    col = float(np.max(np.max(np.abs(x - y), axis=0) / np.maximum(np.max(np.abs(y), axis=0), 1e-3)))
+    return peak, col
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, default=16, help="trials in the lockstep batch")
-    parser.add_argument("--guidance-s", type=float, default=6.0, help="cap on simulated guidance time (s); 0: none")
-    parser.add_argument("--repeat", type=int, default=1, help="repeat each measurement, keep the best")
+    parser.add_argument("--batch", type=int, default=8, help="trials per batch (compiled)")
+    parser.add_argument("--cap-s", type=float, default=4.0, help="cap on simulated time per run (s)")
+    parser.add_argument("--scenarios", default=",".join(load_scenarios()), help="comma-separated scenarios")
     args = parser.parse_args(argv)
     model, prims, body = RobotModel.default(), default_primitives(), load_body_model()
     law = LawParams()
-    cap = args.guidance_s if args.guidance_s > 0 else None
-    rows: list[tuple[str, str, float, float, float, float, bool]] = []
-    identical_all = True
-    for scenario in SCENARIOS:
-        batch_inputs = _inputs(scenario, range(args.batch), cap if scenario == "guidance" else None)
+    table = region_table(body, law, model.total_mass_kg)
+    print(f"Simulator: simulated s per wall s and per CPU s (default model, 1 kHz control, runs capped at {args.cap_s} s; "
+          f"batch = {args.batch} trials; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start)")  # fmt: skip
+    print()
+    print("| Scenario | Controller | sim s | reference x RT (wall / CPU) | compiled x RT (wall / CPU) | "
+          "compiled / reference (CPU) | batch x RT per trial (wall / CPU) | peak-force deviation | max column deviation |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    worst = 0.0
+    ratios: list[float] = []
+    slowest = np.inf
+    for scenario in args.scenarios.split(","):
+        runs = _inputs(scenario, range(args.batch), args.cap_s)
         for controller in CONTROLLERS:
-            config = SimConfig(controller=controller, law=law)
-            sim = Simulator(model, prims, config, region_table(body, law, model.total_mass_kg))
-            wall_1, single = _timed(sim, batch_inputs[:1], args.repeat)
-            wall_n, many = _timed(sim, batch_inputs, args.repeat)
-            sim_1 = _simulated_s(single[0], config.dt_s)
-            sim_n = sum(_simulated_s(r, config.dt_s) for r in many)
-            a, b = single[0].frame, many[0].frame
-            identical = a.shape == b.shape and bool(np.array_equal(a.to_numpy(), b.to_numpy(), equal_nan=True))
-            identical = identical and single[0].contacts.equals(many[0].contacts)
-            identical_all &= identical
-            rows.append((scenario, controller, sim_1, wall_1, sim_n, wall_n, identical))
-    print(f"Simulated seconds per wall second (default model, 1 kHz control; batch = {args.batch} trials in lockstep, "
-          f"per-trial throughput; guidance capped at {cap} s simulated)")  # fmt: skip
+            compiled = Simulator(model, prims, SimConfig(controller=controller, law=law), table)
+            reference = Simulator(model, prims, SimConfig(controller=controller, law=law, kernel="reference"), table)
+            compiled.run(runs[0])  # warm-up: numba loads (or compiles) the kernel once per process
+            w_r, c_r, [res_r] = _timed(reference, runs[:1])
+            w_c, c_c, [res_c] = _timed(compiled, runs[:1])
+            w_b, c_b, many = _timed(compiled, runs)
+            sim_s = len(res_c.frame) * 1e-3
+            sim_b = sum(len(r.frame) for r in many) * 1e-3
+            peak, col = _deviation(res_c, res_r)
+            worst = max(worst, peak)
+            ratios.append(c_r / c_c)
+            slowest = min(slowest, sim_s / c_c)
+            print(f"| {scenario} | {controller} | {sim_s:.2f} | {sim_s / w_r:.2f} / {sim_s / c_r:.2f} | "
+                  f"{sim_s / w_c:.1f} / {sim_s / c_c:.1f} | {c_r / c_c:.0f}x | {sim_b / w_b:.1f} / {sim_b / c_b:.1f} | "
+                  f"{peak:.1e} | {col:.1e} |")  # fmt: skip
     print()
-    print("| Scenario | Controller | Single: sim s | wall s | sim s / wall s | Batch: sim s (sum) | wall s | "
-          "sim s / wall s | Batch / single | Trial 0 identical |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for scenario, controller, sim_1, wall_1, sim_n, wall_n, identical in rows:
-        r1 = sim_1 / wall_1
-        rn = sim_n / wall_n
-        print(f"| {scenario} | {controller} | {sim_1:.2f} | {wall_1:.2f} | {r1:.3f} | {sim_n:.2f} | {wall_n:.2f} | "
-              f"{rn:.3f} | {rn / r1:.2f}x | {'yes' if identical else 'NO'} |")  # fmt: skip
-    print()
-    print(f"Single and batched trial 0 bit-identical in every case: {'yes' if identical_all else 'NO'}")
+    print(f"Compiled vs reference (CPU): median {np.median(ratios):.0f}x, min {np.min(ratios):.0f}x; "
+          f"slowest compiled case {slowest:.1f}x real time (CPU); largest peak-force deviation {worst:.1e} "
+          f"({'within' if worst <= 0.01 else 'OUTSIDE'} the 1 % bound)")  # fmt: skip
     return 0
 
 

@@ -21,6 +21,27 @@ from dsec_replay.sim.contact import HuntCrossley
 from dsec_replay.sim.spec import CONTACT_COLUMNS, SimInputs, SimResult, SimState
 
 
+class Packed:
+    """Arrays packed into one flat buffer, each a slot with its offset and shape: the kernels get
+    three arrays instead of dozens (numba's dispatch costs ~0.1 us per argument and call), and
+    ``self[k]`` is slot k's view (the same memory the kernels read and write)."""
+
+    def __init__(self, n_slots: int, dtype: type, slots: dict[int, np.ndarray]) -> None:
+        if sorted(slots) != list(range(n_slots)):
+            msg = f"packed buffer: slots {sorted(set(range(n_slots)) - set(slots))} missing"
+            raise PhysicsError(msg)
+        arrays: list[np.ndarray] = [np.ascontiguousarray(np.asarray(slots[k]), dtype=dtype) for k in range(n_slots)]
+        self.offsets = np.concatenate([[0], np.cumsum([a.size for a in arrays])]).astype(np.int64)
+        self.flat = np.concatenate([a.ravel() for a in arrays]) if arrays else np.zeros(0, dtype=dtype)
+        self.dims = np.zeros((n_slots, 3), dtype=np.int64)
+        for k, a in enumerate(arrays):
+            self.dims[k, : a.ndim] = a.shape
+        self._views = [self.flat[self.offsets[k] : self.offsets[k + 1]].reshape(a.shape) for k, a in enumerate(arrays)]
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self._views[k]
+
+
 def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     """Simulate one run with the compiled kernel (see the module docstring)."""
     sim = c.sim
@@ -72,57 +93,66 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             body_law[i] = K.LAW_LINEAR
     needs_lam_min = cfg.controller == "bec" and law.bec_weighting == "identity" and law.bec_d_max is None
 
-    # ---- buffers
+    # ---- the initial state (as the reference), computed with plain arrays, then packed
     nj = len(tree.parent)
-    rot = np.empty((nj, 3, 3))
-    pos = np.empty((nj, 3))
-    jac = np.empty((6, nv))
-    q_pin = np.empty(model.nq)
-    ee_r = np.empty((3, 3))
-    ee_p = np.empty(3)
-    j_ee = np.empty((3, nv))
-    j_ang = np.empty((3, nv))
-    ee_v = np.empty(3)
     ee_jid, ee_rf, ee_tf = int(sim.ee_frame[0]), np.ascontiguousarray(sim.ee_frame[1]), np.ascontiguousarray(sim.ee_frame[2])
-    ft_rf, ft_tf = np.ascontiguousarray(sim.ft_frame[1]), np.ascontiguousarray(sim.ft_frame[2])
-
-    def kin(q: np.ndarray, v: np.ndarray) -> None:
-        K.kinematics(
-            q, tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v, tree.q_plain, tree.v_plain,
-            tree.q_cos, tree.q_sin, tree.v_trig, ee_jid, ee_rf, ee_tf, sim.ee_mask, v, rot, pos, jac, q_pin, ee_r, ee_p, j_ee, j_ang, ee_v,
-        )  # fmt: skip
-
-    # ---- initial state (as the reference)
-    q = np.asarray(inp.coords0, dtype=float).copy()
-    v = np.zeros(nv) if inp.velocities0 is None else np.asarray(inp.velocities0, dtype=float).copy()
-    q_posture = q[c.arm_idx].copy()
-    body_pos = np.array([b.path(0.0)[0] for b in bodies], dtype=float).reshape(nb, 3)
-    body_vel = np.zeros((nb, 3))
-    kin(q, v)
+    ci[K.CI_EE_JID] = ee_jid
+    ci[K.CI_N_GROUPS] = lay.n_groups
+    q0 = np.asarray(inp.coords0, dtype=float).copy()
+    v0 = np.zeros(nv) if inp.velocities0 is None else np.asarray(inp.velocities0, dtype=float).copy()
+    rot, pos, jac = np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((6, nv))
+    ee_r, ee_p0, j_ee, j_ang, ee_v0 = np.empty((3, 3)), np.empty(3), np.empty((3, nv)), np.empty((3, nv)), np.empty(3)
+    K.kinematics(
+        q0, tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v, tree.q_plain, tree.v_plain,
+        tree.q_cos, tree.q_sin, tree.v_trig, ee_jid, ee_rf, ee_tf, sim.ee_mask, v0, rot, pos, jac, np.empty(model.nq),
+        ee_r, ee_p0, j_ee, j_ang, ee_v0,
+    )  # fmt: skip
     prim_z = sim.primitive_heights_at(lay, rot, pos)
     base_r0 = np.eye(3)
     if base[2] >= 0:
-        cy, sy = np.cos(q[base[2]]), np.sin(q[base[2]])
+        cy, sy = np.cos(q0[base[2]]), np.sin(q0[base[2]])
         base_r0[:2, :2] = [[cy, -sy], [sy, cy]]
-    r_des_base = np.ascontiguousarray(base_r0.T @ ee_r)
     attached = np.array([b.attach_to_ee_m is not None for b in bodies], dtype=bool)
     attach_axes = np.array([b.follow_axes for b in bodies], dtype=bool).reshape(nb, 3)
     attach_off = np.array([b.attach_to_ee_m or (0.0, 0.0, 0.0) for b in bodies], dtype=float).reshape(nb, 3)
+    body_pos0 = np.array([b.path(0.0)[0] for b in bodies], dtype=float).reshape(nb, 3)
     for ia in np.flatnonzero(attached):
-        body_pos[ia] = np.where(attach_axes[ia], ee_p + attach_off[ia], body_pos[ia])
-    kin_rb = c.kinematic | c.until_contact
-    released = np.zeros(nb, dtype=bool)
-    hold_pos = np.zeros((nb, 3))
-    fallback = np.tile(np.array([1.0, 0.0, 0.0]), (n_pairs, 1))
-    memory = np.zeros(4)
-    prev_energy = np.zeros(n_pairs)
-    prev_rate = np.zeros(n_pairs)
-    last_force = np.zeros(n_pairs)
-    last_dir = np.zeros((n_pairs, 3))
-    last_point = np.zeros((n_pairs, 3))
-    peak = np.zeros(n_pairs)
-    v_rel = np.zeros(n_pairs)
-    hits = np.zeros(n_pairs, dtype=np.int64)
+        body_pos0[ia] = np.where(attach_axes[ia], ee_p0 + attach_off[ia], body_pos0[ia])
+    n_float, n_int = K.workspace_sizes(nv, n_pairs, len(lay.prims), nb, len(c.mon), lay.n_groups)
+    fbuf = Packed(K.F_N, np.float64, {
+        K.F_BASE_GAIN: c.base_gain, K.F_BASE_LIM: c.base_lim, K.F_LIMITS: sim.limits, K.F_FT_RF: sim.ft_frame[1],
+        K.F_FT_TF: sim.ft_frame[2], K.F_PRIM_ROT: lay.prim_rot, K.F_PRIM_OFF: lay.prim_off, K.F_PRIM_HALF_LEN: lay.half_len,
+        K.F_PRIM_RADIUS: lay.radius, K.F_PRIM_HALF_EXT: lay.half_extents, K.F_PRIM_MASKS: lay.masks, K.F_PRIM_Z: prim_z,
+        K.F_E_MAX: c.e_max, K.F_E_MIN: c.e_min, K.F_LAM: c.lam, K.F_K_C: c.k_c, K.F_M_H: c.m_h, K.F_K_CONTACT: c.k_contact,
+        K.F_K_LIN: c.k_lin, K.F_SENSED: c.sensed_pair, K.F_BODY_RADIUS: lay.body_radius, K.F_BODY_MASS: c.body_mass,
+        K.F_LAW_PARAMS: body_law_params, K.F_COUPLING_K: c.coupling_k, K.F_COUPLING_D: c.coupling_d,
+        K.F_RESISTANCE: c.resistance, K.F_AXES_FREE: c.axes_free, K.F_Q_POSTURE: q0[c.arm_idx],
+        K.F_R_DES_BASE: base_r0.T @ ee_r, K.F_ROT: rot, K.F_POS: pos, K.F_JAC: jac, K.F_EE_R: ee_r, K.F_EE_P: ee_p0,
+        K.F_J_EE: j_ee, K.F_J_ANG: j_ang, K.F_EE_V: ee_v0, K.F_PATH_POS: np.zeros((nb, 3)), K.F_PATH_VEL: np.zeros((nb, 3)),
+        K.F_Q: q0, K.F_V: v0, K.F_BODY_POS: body_pos0, K.F_BODY_VEL: np.zeros((nb, 3)), K.F_HOLD_POS: np.zeros((nb, 3)),
+        K.F_MEMORY: np.zeros(4), K.F_FALLBACK: np.tile(np.array([1.0, 0.0, 0.0]), (n_pairs, 1)),
+        K.F_PREV_ENERGY: np.zeros(n_pairs), K.F_PREV_RATE: np.zeros(n_pairs), K.F_LAST_FORCE: np.zeros(n_pairs),
+        K.F_LAST_DIR: np.zeros((n_pairs, 3)), K.F_LAST_POINT: np.zeros((n_pairs, 3)), K.F_PEAK: np.zeros(n_pairs),
+        K.F_V_REL: np.zeros(n_pairs), K.F_WORK: np.zeros(n_float), K.F_TREE_AXIS: tree.axis,
+        K.F_TREE_PLACE_R: tree.place_r, K.F_TREE_PLACE_T: tree.place_t, K.F_EE_RF: ee_rf, K.F_EE_TF: ee_tf,
+        K.F_EE_MASK: sim.ee_mask, K.F_Q_PIN: np.zeros(model.nq), K.F_ATTACH_OFF: attach_off,
+    })  # fmt: skip
+    ibuf = Packed(K.I_N, np.int64, {
+        K.I_ARM_IDX: c.arm_idx, K.I_BASE_IDX: c.base_idx, K.I_PRIM_JOINT: lay.prim_joint, K.I_PRIM_BOX: lay.is_box,
+        K.I_PRIM_PLANAR_ONLY: lay.planar_only, K.I_PAIR_PRIM: lay.pair_prim, K.I_PAIR_BODY: lay.pair_body,
+        K.I_PAIR_GROUP: lay.group, K.I_MON: c.mon, K.I_DAMPED: c.damped, K.I_PAIR_CONTACT: lay.contact,
+        K.I_BODY_LAW: body_law, K.I_UNTIL_CONTACT: c.until_contact, K.I_KIN_RB: c.kinematic | c.until_contact,
+        K.I_RELEASED: np.zeros(nb), K.I_HITS: np.zeros(n_pairs), K.I_IWORK: np.zeros(n_int), K.I_TREE_PARENT: tree.parent,
+        K.I_TREE_JTYPE: tree.jtype, K.I_TREE_IDX_V: tree.idx_v, K.I_Q_PLAIN: tree.q_plain, K.I_V_PLAIN: tree.v_plain,
+        K.I_Q_COS: tree.q_cos, K.I_Q_SIN: tree.q_sin, K.I_V_TRIG: tree.v_trig, K.I_ATTACHED: attached,
+        K.I_ATTACH_AXES: attach_axes,
+    })  # fmt: skip
+    # the views Python reads and writes between the compiled calls (the same memory)
+    q, v, q_pin = fbuf[K.F_Q], fbuf[K.F_V], fbuf[K.F_Q_PIN]
+    ee_p, ee_v = fbuf[K.F_EE_P], fbuf[K.F_EE_V]
+    body_pos, body_vel = fbuf[K.F_BODY_POS], fbuf[K.F_BODY_VEL]
+    path_pos, path_vel = fbuf[K.F_PATH_POS], fbuf[K.F_PATH_VEL]
+    memory, peak, v_rel, hits = fbuf[K.F_MEMORY], fbuf[K.F_PEAK], fbuf[K.F_V_REL], ibuf[K.I_HITS]
     columns = sim.log_columns(bodies, lay, c.mon)
     log = np.empty((n_steps // cfg.decimate + 1, len(columns)))
     n_logged = 0
@@ -130,8 +160,6 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     open_events: dict[int, dict[str, object]] = {}
     first_contact: float | None = None
     done_at: float | None = None
-    path_pos = np.empty((nb, 3))
-    path_vel = np.empty((nb, 3))
     zeros3 = np.zeros(3)
     has_base = bool(c.base_idx.size)
     names_b = [b.name for b in bodies]
@@ -139,23 +167,8 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     intent_force, ee_goal_base, base_cmd, done = inp.intent_force, inp.ee_goal_base, inp.base_cmd, inp.done
     decimate = cfg.decimate
     mass_bias_gravity = model.mass_bias_gravity
-    # the arguments that are the same objects at every step, bound once
-    fixed = (
-        ci, cf, c.arm_idx, c.base_idx, c.base_gain, c.base_lim, sim.limits, ft_rf, ft_tf,
-        lay.prim_joint, lay.prim_rot, lay.prim_off, lay.is_box, lay.half_len, lay.radius, lay.half_extents,
-        lay.masks, lay.planar_only, prim_z, lay.pair_prim, lay.pair_body, lay.group, lay.n_groups, c.mon,
-        c.damped, lay.contact, c.e_max, c.e_min, c.lam, c.k_c, c.m_h, c.k_contact, c.k_lin, c.sensed_pair,
-        lay.body_radius, c.body_mass, body_law, body_law_params, c.coupling_k, c.coupling_d, c.resistance,
-        c.axes_free, q_posture, r_des_base, c.until_contact,
-        rot, pos, jac, ee_r, ee_p, j_ee, j_ang, ee_v, path_pos, path_vel,
-        q, v, body_pos, body_vel, kin_rb, released, hold_pos, memory, fallback, prev_energy, prev_rate,
-        last_force, last_dir, last_point, peak, v_rel, hits,
-    )  # fmt: skip
-    starting = (
-        q, tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v, tree.q_plain, tree.v_plain,
-        tree.q_cos, tree.q_sin, tree.v_trig, ee_jid, ee_rf, ee_tf, sim.ee_mask, v, rot, pos, jac, q_pin, ee_r, ee_p, j_ee,
-        j_ang, ee_v, path_pos, path_vel, kin_rb, released, hold_pos, attached, attach_axes, attach_off, body_pos, body_vel,
-    )  # fmt: skip
+    packed = (ci, cf, fbuf.flat, fbuf.offsets, fbuf.dims, ibuf.flat, ibuf.offsets, ibuf.dims)
+    prepared = (ci, fbuf.flat, fbuf.offsets, fbuf.dims, ibuf.flat, ibuf.offsets, ibuf.dims)
     step_kernel = K.step
     prepare = K.prepare
 
@@ -165,7 +178,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             pp, pv = path(t)
             path_pos[i] = pp
             path_vel[i] = pv
-        prepare(*starting)
+        prepare(*prepared)
         m_upper, bias, grav = mass_bias_gravity(q_pin, v)
         bp = body_pos.copy()
         bv = body_vel.copy()
@@ -175,7 +188,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         cmd = np.asarray(base_cmd(t, state), dtype=float) if has_base else zeros3
         lam_min = float(np.linalg.eigvalsh(np.triu(m_upper) + np.triu(m_upper, 1).T)[0]) if needs_lam_min else 0.0
         logging = step % decimate == 0
-        vmax = step_kernel(*fixed, m_upper, bias, grav, t, f_h, goal, cmd, lam_min, log[n_logged] if logging else log[0], logging)
+        vmax = step_kernel(*packed, m_upper, bias, grav, t, f_h, goal, cmd, lam_min, log[n_logged] if logging else log[0], logging)
         if logging:
             n_logged += 1
         # ---- contact events and stopping
