@@ -15,7 +15,9 @@ import pandas as pd
 
 from dsec_replay.errors import PhysicsError
 from dsec_replay.model.robot import KinematicTree
-from dsec_replay.sim import kernel as K
+from dsec_replay.sim import kernel
+from dsec_replay.sim import kernel_kinematics as kinematics
+from dsec_replay.sim import kernel_layout as K
 from dsec_replay.sim.constants import RunConstants
 from dsec_replay.sim.contact import HuntCrossley
 from dsec_replay.sim.spec import CONTACT_COLUMNS, SimInputs, SimResult, SimState
@@ -102,7 +104,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     v0 = np.zeros(nv) if inp.velocities0 is None else np.asarray(inp.velocities0, dtype=float).copy()
     rot, pos, jac = np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((6, nv))
     ee_r, ee_p0, j_ee, j_ang, ee_v0 = np.empty((3, 3)), np.empty(3), np.empty((3, nv)), np.empty((3, nv)), np.empty(3)
-    K.kinematics(
+    kinematics.kinematics(
         q0, tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v, tree.q_plain, tree.v_plain,
         tree.q_cos, tree.q_sin, tree.v_trig, ee_jid, ee_rf, ee_tf, sim.ee_mask, v0, rot, pos, jac, np.empty(model.nq),
         ee_r, ee_p0, j_ee, j_ang, ee_v0,
@@ -169,8 +171,8 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     mass_bias_gravity = model.mass_bias_gravity
     packed = (ci, cf, fbuf.flat, fbuf.offsets, fbuf.dims, ibuf.flat, ibuf.offsets, ibuf.dims)
     prepared = (ci, fbuf.flat, fbuf.offsets, fbuf.dims, ibuf.flat, ibuf.offsets, ibuf.dims)
-    step_kernel = K.step
-    prepare = K.prepare
+    step_kernel = kernel.step
+    prepare = kinematics.prepare
 
     for step in range(n_steps + 1):
         t = step * dt

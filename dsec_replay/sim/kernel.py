@@ -4,22 +4,17 @@
 vectorized over a lockstep batch; this module computes the same quantities with scalar loops
 compiled by numba, for one run, so that a control step costs microseconds instead of the
 ~1,400 numpy calls of the reference (the profile in docs/performance.md). The two are tested
-against each other (tests/test_sim_kernel.py): same formulas, same order of operations where it
-matters, equal to rounding.
+against each other (tests/test_sim_kernel.py): same formulas, equal to rounding.
 
-Two entry points per control step, called by :mod:`dsec_replay.sim.compiled`:
+Per control step, :mod:`dsec_replay.sim.compiled` calls
+:func:`dsec_replay.sim.kernel_kinematics.prepare` (forward kinematics, the bodies' placement),
+Pinocchio (mass matrix, bias torques), the run's Python callbacks, then :func:`step`: everything
+else of a control step (closest points, the control torque, the law (BEC or DSEC-Aware),
+actuator limits, impact force and Danger Index, the contact substeps with the bodies, the
+configuration update and the logged row). Scratch arrays come from one workspace per run
+(:func:`dsec_replay.sim.kernel_layout.workspace_sizes`): a step allocates nothing.
 
-* :func:`kinematics` — forward kinematics (joint placements), the stacked world Jacobian in
-  Pinocchio's WORLD convention, the end effector's pose, Jacobians and velocity, and the
-  Pinocchio configuration vector (for Pinocchio's mass matrix and bias torques, which stay
-  Pinocchio's: they are one call of a few microseconds);
-* :func:`step` — everything else of a control step: closest points, the control torque, the
-  law (BEC or DSEC-Aware), actuator limits, impact force and Danger Index, the contact substeps
-  with the bodies, the configuration update and the logged row.
-
-Conventions are those of :mod:`dsec_replay.sim.engine` (world frame, SI units). Integer and
-float settings travel in two small arrays (``ci``, ``cf``) whose slots are named by the
-``CI_*`` / ``CF_*`` constants below.
+Conventions are those of :mod:`dsec_replay.sim.engine` (world frame, SI units).
 """
 
 from __future__ import annotations
@@ -29,356 +24,118 @@ import math
 import numpy as np
 from numba import njit
 
-# joint types of the forward kinematics
-J_UNIVERSE, J_REVOLUTE, J_PRISMATIC, J_PLANAR = 0, 1, 2, 3
-
-# integer settings (ci)
-CI_NV, CI_CONTROLLER, CI_TRIGGER, CI_BEC_BOUND_DISTANCE, CI_BEC_MASS, CI_MIN_SUB, CI_MAX_SUB = range(7)
-CI_IX, CI_IY, CI_IW, CI_HAS_DSEC_DMAX, CI_HAS_BEC_DMAX, CI_FT_JID, CI_EE_JID, CI_N_GROUPS, CI_N = range(7, 16)
-# float settings (cf)
-CF_DT, CF_K_TRANS, CF_D_TRANS, CF_K_ROT, CF_D_ROT, CF_JOINT_D, CF_POSTURE, CF_TOTAL_MASS = range(8)
-CF_DSEC_DMAX, CF_BEC_DMAX, CF_V_EPS, CF_BEC_BOUND, CF_SUB_RES, CF_MARGIN, CF_N = range(8, 15)
-# slots of the packed float (F_*) and int (I_*) buffers: every fixed argument of the kernels
-F_BASE_GAIN = 0
-F_BASE_LIM = 1
-F_LIMITS = 2
-F_FT_RF = 3
-F_FT_TF = 4
-F_PRIM_ROT = 5
-F_PRIM_OFF = 6
-F_PRIM_HALF_LEN = 7
-F_PRIM_RADIUS = 8
-F_PRIM_HALF_EXT = 9
-F_PRIM_MASKS = 10
-F_PRIM_Z = 11
-F_E_MAX = 12
-F_E_MIN = 13
-F_LAM = 14
-F_K_C = 15
-F_M_H = 16
-F_K_CONTACT = 17
-F_K_LIN = 18
-F_SENSED = 19
-F_BODY_RADIUS = 20
-F_BODY_MASS = 21
-F_LAW_PARAMS = 22
-F_COUPLING_K = 23
-F_COUPLING_D = 24
-F_RESISTANCE = 25
-F_AXES_FREE = 26
-F_Q_POSTURE = 27
-F_R_DES_BASE = 28
-F_ROT = 29
-F_POS = 30
-F_JAC = 31
-F_EE_R = 32
-F_EE_P = 33
-F_J_EE = 34
-F_J_ANG = 35
-F_EE_V = 36
-F_PATH_POS = 37
-F_PATH_VEL = 38
-F_Q = 39
-F_V = 40
-F_BODY_POS = 41
-F_BODY_VEL = 42
-F_HOLD_POS = 43
-F_MEMORY = 44
-F_FALLBACK = 45
-F_PREV_ENERGY = 46
-F_PREV_RATE = 47
-F_LAST_FORCE = 48
-F_LAST_DIR = 49
-F_LAST_POINT = 50
-F_PEAK = 51
-F_V_REL = 52
-F_WORK = 53
-F_TREE_AXIS = 54
-F_TREE_PLACE_R = 55
-F_TREE_PLACE_T = 56
-F_EE_RF = 57
-F_EE_TF = 58
-F_EE_MASK = 59
-F_Q_PIN = 60
-F_ATTACH_OFF = 61
-F_N = 62
-I_ARM_IDX = 0
-I_BASE_IDX = 1
-I_PRIM_JOINT = 2
-I_PRIM_BOX = 3
-I_PRIM_PLANAR_ONLY = 4
-I_PAIR_PRIM = 5
-I_PAIR_BODY = 6
-I_PAIR_GROUP = 7
-I_MON = 8
-I_DAMPED = 9
-I_PAIR_CONTACT = 10
-I_BODY_LAW = 11
-I_UNTIL_CONTACT = 12
-I_KIN_RB = 13
-I_RELEASED = 14
-I_HITS = 15
-I_IWORK = 16
-I_TREE_PARENT = 17
-I_TREE_JTYPE = 18
-I_TREE_IDX_V = 19
-I_Q_PLAIN = 20
-I_V_PLAIN = 21
-I_Q_COS = 22
-I_Q_SIN = 23
-I_V_TRIG = 24
-I_ATTACHED = 25
-I_ATTACH_AXES = 26
-I_N = 27
-# controllers
-C_FI, C_BEC, C_DSEC = 0, 1, 2
-# contact laws per body
-LAW_NONE, LAW_LINEAR, LAW_HUNT_CROSSLEY = 0, 1, 2
-
-COINCIDENT_TOLERANCE_M = 1e-9  # as model/distance.py
-STABILITY_FRACTION = 0.5  # as physics/damping.py
-INVERSE_MASS_EPS_PER_KG = 1e-9  # as physics/energy.py
-#: Gap (m) beyond which a pair, plus twice its closing over a step, cannot touch within the step.
-SUBSTEP_REACH_M = 0.05
-
-
-@njit(cache=True)
-def _mv(a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """a @ x for a small matrix (numba's @ needs SciPy's BLAS)."""
-    out = np.zeros(a.shape[0])
-    for i in range(a.shape[0]):
-        acc = 0.0
-        for j in range(a.shape[1]):
-            acc += a[i, j] * x[j]
-        out[i] = acc
-    return out
-
-
-@njit(cache=True)
-def _mtv(a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """a.T @ x for a small matrix."""
-    out = np.zeros(a.shape[1])
-    for j in range(a.shape[1]):
-        acc = 0.0
-        for i in range(a.shape[0]):
-            acc += a[i, j] * x[i]
-        out[j] = acc
-    return out
-
-
-@njit(cache=True)
-def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a @ b for small matrices."""
-    out = np.zeros((a.shape[0], b.shape[1]))
-    for i in range(a.shape[0]):
-        for j in range(b.shape[1]):
-            acc = 0.0
-            for k in range(a.shape[1]):
-                acc += a[i, k] * b[k, j]
-            out[i, j] = acc
-    return out
-
-
-@njit(cache=True)
-def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix of ``angle`` (rad) about the unit ``axis`` (Rodrigues)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    c, s = math.cos(angle), math.sin(angle)
-    t = 1.0 - c
-    out = np.empty((3, 3))
-    out[0, 0] = c + x * x * t
-    out[0, 1] = x * y * t - z * s
-    out[0, 2] = x * z * t + y * s
-    out[1, 0] = y * x * t + z * s
-    out[1, 1] = c + y * y * t
-    out[1, 2] = y * z * t - x * s
-    out[2, 0] = z * x * t - y * s
-    out[2, 1] = z * y * t + x * s
-    out[2, 2] = c + z * z * t
-    return out
-
-
-@njit(cache=True)
-def kinematics(
-    coords: np.ndarray,
-    parent: np.ndarray,
-    jtype: np.ndarray,
-    axis: np.ndarray,
-    place_r: np.ndarray,
-    place_t: np.ndarray,
-    idx_v: np.ndarray,
-    q_plain: np.ndarray,
-    v_plain: np.ndarray,
-    q_cos: np.ndarray,
-    q_sin: np.ndarray,
-    v_trig: np.ndarray,
-    ee_jid: int,
-    ee_rf: np.ndarray,
-    ee_tf: np.ndarray,
-    ee_mask: np.ndarray,
-    v: np.ndarray,
-    rot: np.ndarray,
-    pos: np.ndarray,
-    jac: np.ndarray,
-    q_pin: np.ndarray,
-    ee_r: np.ndarray,
-    ee_p: np.ndarray,
-    j_ee: np.ndarray,
-    j_ang: np.ndarray,
-    ee_v: np.ndarray,
-) -> None:
-    """Joint placements ``rot``/``pos`` (nj, 3, 3)/(nj, 3), world Jacobian ``jac`` (6, nv), the
-    Pinocchio configuration ``q_pin`` (nq,) and the end effector: rotation, position, translational
-    and angular Jacobians (3, nv) and velocity (3,), all written in place."""
-    nj = parent.shape[0]
-    nv = coords.shape[0]
-    rot[0] = np.eye(3)
-    pos[0] = 0.0
-    jac[:, :] = 0.0
-    for j in range(1, nj):
-        p = parent[j]
-        rp = _mm(rot[p], place_r[j])
-        tp = pos[p] + _mv(rot[p], place_t[j])
-        iv = idx_v[j]
-        kind = jtype[j]
-        if kind == J_REVOLUTE:
-            rot[j] = _mm(rp, _rotation_about(axis[j], coords[iv]))
-            pos[j] = tp
-            w = _mv(rot[j], axis[j])
-            jac[3, iv], jac[4, iv], jac[5, iv] = w[0], w[1], w[2]
-            o = pos[j]
-            jac[0, iv] = o[1] * w[2] - o[2] * w[1]
-            jac[1, iv] = o[2] * w[0] - o[0] * w[2]
-            jac[2, iv] = o[0] * w[1] - o[1] * w[0]
-        elif kind == J_PRISMATIC:
-            rot[j] = rp
-            pos[j] = tp + _mv(rp, axis[j] * coords[iv])
-            u = _mv(rp, axis[j])
-            jac[0, iv], jac[1, iv], jac[2, iv] = u[0], u[1], u[2]
-        else:  # planar: (x, y) in the parent joint frame, then yaw about z
-            c, s = math.cos(coords[iv + 2]), math.sin(coords[iv + 2])
-            rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            rot[j] = _mm(rp, rz)
-            pos[j] = tp + _mv(rp, np.array([coords[iv], coords[iv + 1], 0.0]))
-            r = rot[j]
-            for k in range(3):
-                jac[k, iv] = r[k, 0]
-                jac[k, iv + 1] = r[k, 1]
-            w = r[:, 2].copy()
-            jac[3, iv + 2], jac[4, iv + 2], jac[5, iv + 2] = w[0], w[1], w[2]
-            o = pos[j]
-            jac[0, iv + 2] = o[1] * w[2] - o[2] * w[1]
-            jac[1, iv + 2] = o[2] * w[0] - o[0] * w[2]
-            jac[2, iv + 2] = o[0] * w[1] - o[1] * w[0]
-    for k in range(q_plain.shape[0]):
-        q_pin[q_plain[k]] = coords[v_plain[k]]
-    for k in range(q_cos.shape[0]):
-        q_pin[q_cos[k]] = math.cos(coords[v_trig[k]])
-        q_pin[q_sin[k]] = math.sin(coords[v_trig[k]])
-    ee_r[:, :] = _mm(rot[ee_jid], ee_rf)
-    ee_p[:] = pos[ee_jid] + _mv(rot[ee_jid], ee_tf)
-    _point_jacobian(jac, ee_mask, ee_p, j_ee)
-    for a in range(3):
-        for i in range(nv):
-            j_ang[a, i] = jac[3 + a, i] * ee_mask[i]
-    for a in range(3):
-        acc = 0.0
-        for i in range(nv):
-            acc += j_ee[a, i] * v[i]
-        ee_v[a] = acc
-
-
-@njit(cache=True)
-def place_bodies(
-    path_pos: np.ndarray,
-    path_vel: np.ndarray,
-    kin_rb: np.ndarray,
-    released: np.ndarray,
-    hold_pos: np.ndarray,
-    attached: np.ndarray,
-    attach_axes: np.ndarray,
-    attach_off: np.ndarray,
-    ee_p: np.ndarray,
-    ee_v: np.ndarray,
-    body_pos: np.ndarray,
-    body_vel: np.ndarray,
-) -> None:
-    """The bodies at the start of a step, given their paths: kinematic ones on their path,
-    released ones pulled towards where they were released, attached ones at the end effector
-    along their follow axes (``path_pos``/``path_vel`` become the coupling targets)."""
-    for b in range(body_pos.shape[0]):
-        if kin_rb[b]:
-            body_pos[b] = path_pos[b]
-            body_vel[b] = path_vel[b]
-        if released[b]:
-            path_pos[b] = hold_pos[b]
-            path_vel[b] = 0.0
-        if attached[b]:
-            for k in range(3):
-                if attach_axes[b, k]:
-                    body_pos[b, k] = ee_p[k] + attach_off[b, k]
-                    body_vel[b, k] = ee_v[k]
-                else:
-                    body_pos[b, k] = path_pos[b, k]
-                    body_vel[b, k] = path_vel[b, k]
-
-
-@njit(cache=True)
-def _prepare_impl(
-    coords: np.ndarray,
-    parent: np.ndarray,
-    jtype: np.ndarray,
-    axis: np.ndarray,
-    place_r: np.ndarray,
-    place_t: np.ndarray,
-    idx_v: np.ndarray,
-    q_plain: np.ndarray,
-    v_plain: np.ndarray,
-    q_cos: np.ndarray,
-    q_sin: np.ndarray,
-    v_trig: np.ndarray,
-    ee_jid: int,
-    ee_rf: np.ndarray,
-    ee_tf: np.ndarray,
-    ee_mask: np.ndarray,
-    v: np.ndarray,
-    rot: np.ndarray,
-    pos: np.ndarray,
-    jac: np.ndarray,
-    q_pin: np.ndarray,
-    ee_r: np.ndarray,
-    ee_p: np.ndarray,
-    j_ee: np.ndarray,
-    j_ang: np.ndarray,
-    ee_v: np.ndarray,
-    path_pos: np.ndarray,
-    path_vel: np.ndarray,
-    kin_rb: np.ndarray,
-    released: np.ndarray,
-    hold_pos: np.ndarray,
-    attached: np.ndarray,
-    attach_axes: np.ndarray,
-    attach_off: np.ndarray,
-    body_pos: np.ndarray,
-    body_vel: np.ndarray,
-) -> None:
-    """The start of a control step in one call: :func:`kinematics`, then :func:`place_bodies`."""
-    kinematics(
-        coords, parent, jtype, axis, place_r, place_t, idx_v, q_plain, v_plain, q_cos, q_sin, v_trig, ee_jid, ee_rf, ee_tf,
-        ee_mask, v, rot, pos, jac, q_pin, ee_r, ee_p, j_ee, j_ang, ee_v,
-    )  # fmt: skip
-    place_bodies(path_pos, path_vel, kin_rb, released, hold_pos, attached, attach_axes, attach_off, ee_p, ee_v, body_pos, body_vel)
-
-
-@njit(cache=True)
-def _point_jacobian(jac: np.ndarray, mask: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
-    """Translational Jacobian (3, nv) of the world point ``p`` on a body moved by ``mask``'s DOFs."""
-    for i in range(jac.shape[1]):
-        m = mask[i]
-        wx, wy, wz = jac[3, i] * m, jac[4, i] * m, jac[5, i] * m
-        out[0, i] = jac[0, i] * m + (wy * p[2] - wz * p[1])
-        out[1, i] = jac[1, i] * m + (wz * p[0] - wx * p[2])
-        out[2, i] = jac[2, i] * m + (wx * p[1] - wy * p[0])
+from dsec_replay.sim.kernel_kinematics import _point_jacobian
+from dsec_replay.sim.kernel_layout import (
+    C_BEC,
+    C_DSEC,
+    CF_BEC_BOUND,
+    CF_BEC_DMAX,
+    CF_D_ROT,
+    CF_D_TRANS,
+    CF_DSEC_DMAX,
+    CF_DT,
+    CF_JOINT_D,
+    CF_K_ROT,
+    CF_K_TRANS,
+    CF_MARGIN,
+    CF_POSTURE,
+    CF_SUB_RES,
+    CF_TOTAL_MASS,
+    CF_V_EPS,
+    CI_BEC_BOUND_DISTANCE,
+    CI_BEC_MASS,
+    CI_CONTROLLER,
+    CI_FT_JID,
+    CI_HAS_BEC_DMAX,
+    CI_HAS_DSEC_DMAX,
+    CI_IW,
+    CI_IX,
+    CI_IY,
+    CI_MAX_SUB,
+    CI_MIN_SUB,
+    CI_N_GROUPS,
+    CI_NV,
+    CI_TRIGGER,
+    COINCIDENT_TOLERANCE_M,
+    F_AXES_FREE,
+    F_BASE_GAIN,
+    F_BASE_LIM,
+    F_BODY_MASS,
+    F_BODY_POS,
+    F_BODY_RADIUS,
+    F_BODY_VEL,
+    F_COUPLING_D,
+    F_COUPLING_K,
+    F_E_MAX,
+    F_E_MIN,
+    F_EE_P,
+    F_EE_R,
+    F_EE_V,
+    F_FALLBACK,
+    F_FT_RF,
+    F_FT_TF,
+    F_HOLD_POS,
+    F_J_ANG,
+    F_J_EE,
+    F_JAC,
+    F_K_C,
+    F_K_CONTACT,
+    F_K_LIN,
+    F_LAM,
+    F_LAST_DIR,
+    F_LAST_FORCE,
+    F_LAST_POINT,
+    F_LAW_PARAMS,
+    F_LIMITS,
+    F_M_H,
+    F_MEMORY,
+    F_PATH_POS,
+    F_PATH_VEL,
+    F_PEAK,
+    F_POS,
+    F_PREV_ENERGY,
+    F_PREV_RATE,
+    F_PRIM_HALF_EXT,
+    F_PRIM_HALF_LEN,
+    F_PRIM_MASKS,
+    F_PRIM_OFF,
+    F_PRIM_RADIUS,
+    F_PRIM_ROT,
+    F_PRIM_Z,
+    F_Q,
+    F_Q_POSTURE,
+    F_R_DES_BASE,
+    F_RESISTANCE,
+    F_ROT,
+    F_SENSED,
+    F_V,
+    F_V_REL,
+    F_WORK,
+    I_ARM_IDX,
+    I_BASE_IDX,
+    I_BODY_LAW,
+    I_DAMPED,
+    I_HITS,
+    I_IWORK,
+    I_KIN_RB,
+    I_MON,
+    I_PAIR_BODY,
+    I_PAIR_CONTACT,
+    I_PAIR_GROUP,
+    I_PAIR_PRIM,
+    I_PRIM_BOX,
+    I_PRIM_JOINT,
+    I_PRIM_PLANAR_ONLY,
+    I_RELEASED,
+    I_UNTIL_CONTACT,
+    INVERSE_MASS_EPS_PER_KG,
+    LAW_HUNT_CROSSLEY,
+    STABILITY_FRACTION,
+    SUBSTEP_REACH_M,
+    v1,
+    v2,
+    v3,
+)
 
 
 @njit(cache=True)
@@ -445,6 +202,8 @@ def _energy_rate_damping(
         damping = min(max(required, 0.0), d_max)
     feasible = (not want) or (moving and required <= d_max)
     return damping, feasible
+
+
 
 
 @njit(cache=True)
@@ -1112,38 +871,6 @@ def _step_impl(
     return vmax
 
 
-@njit(cache=True, inline="always")
-def _v1(buf: np.ndarray, off: np.ndarray, k: int) -> np.ndarray:
-    return buf[off[k] : off[k + 1]]
-
-
-@njit(cache=True, inline="always")
-def _v2(buf: np.ndarray, off: np.ndarray, dims: np.ndarray, k: int) -> np.ndarray:
-    return buf[off[k] : off[k + 1]].reshape((dims[k, 0], dims[k, 1]))
-
-
-@njit(cache=True, inline="always")
-def _v3(buf: np.ndarray, off: np.ndarray, dims: np.ndarray, k: int) -> np.ndarray:
-    return buf[off[k] : off[k + 1]].reshape((dims[k, 0], dims[k, 1], dims[k, 2]))
-
-
-@njit(cache=True)
-def prepare(ci: np.ndarray, fb: np.ndarray, fo: np.ndarray, fd: np.ndarray, ib: np.ndarray, io: np.ndarray, idim: np.ndarray) -> None:
-    """The start of a control step (:func:`kinematics`, then :func:`place_bodies`) on the packed
-    buffers (see :class:`dsec_replay.sim.compiled.Packed`)."""
-    _prepare_impl(
-        _v1(fb, fo, F_Q), _v1(ib, io, I_TREE_PARENT), _v1(ib, io, I_TREE_JTYPE), _v2(fb, fo, fd, F_TREE_AXIS),
-        _v3(fb, fo, fd, F_TREE_PLACE_R), _v2(fb, fo, fd, F_TREE_PLACE_T), _v1(ib, io, I_TREE_IDX_V), _v1(ib, io, I_Q_PLAIN),
-        _v1(ib, io, I_V_PLAIN), _v1(ib, io, I_Q_COS), _v1(ib, io, I_Q_SIN), _v1(ib, io, I_V_TRIG), ci[CI_EE_JID],
-        _v2(fb, fo, fd, F_EE_RF), _v1(fb, fo, F_EE_TF), _v1(fb, fo, F_EE_MASK), _v1(fb, fo, F_V), _v3(fb, fo, fd, F_ROT),
-        _v2(fb, fo, fd, F_POS), _v2(fb, fo, fd, F_JAC), _v1(fb, fo, F_Q_PIN), _v2(fb, fo, fd, F_EE_R), _v1(fb, fo, F_EE_P),
-        _v2(fb, fo, fd, F_J_EE), _v2(fb, fo, fd, F_J_ANG), _v1(fb, fo, F_EE_V), _v2(fb, fo, fd, F_PATH_POS),
-        _v2(fb, fo, fd, F_PATH_VEL), _v1(ib, io, I_KIN_RB), _v1(ib, io, I_RELEASED), _v2(fb, fo, fd, F_HOLD_POS),
-        _v1(ib, io, I_ATTACHED), _v2(ib, io, idim, I_ATTACH_AXES), _v2(fb, fo, fd, F_ATTACH_OFF), _v2(fb, fo, fd, F_BODY_POS),
-        _v2(fb, fo, fd, F_BODY_VEL),
-    )  # fmt: skip
-
-
 @njit(cache=True)
 def step(
     ci: np.ndarray, cf: np.ndarray, fb: np.ndarray, fo: np.ndarray, fd: np.ndarray, ib: np.ndarray, io: np.ndarray,
@@ -1152,31 +879,22 @@ def step(
 ) -> float:  # fmt: skip
     """One control step (:func:`_step_impl`) on the packed buffers; returns max |v| after it."""
     return _step_impl(
-        ci, cf, _v1(ib, io, I_ARM_IDX), _v1(ib, io, I_BASE_IDX), _v1(fb, fo, F_BASE_GAIN), _v1(fb, fo, F_BASE_LIM),
-        _v1(fb, fo, F_LIMITS), _v2(fb, fo, fd, F_FT_RF), _v1(fb, fo, F_FT_TF), _v1(ib, io, I_PRIM_JOINT),
-        _v3(fb, fo, fd, F_PRIM_ROT), _v2(fb, fo, fd, F_PRIM_OFF), _v1(ib, io, I_PRIM_BOX), _v1(fb, fo, F_PRIM_HALF_LEN),
-        _v1(fb, fo, F_PRIM_RADIUS), _v2(fb, fo, fd, F_PRIM_HALF_EXT), _v2(fb, fo, fd, F_PRIM_MASKS),
-        _v1(ib, io, I_PRIM_PLANAR_ONLY), _v2(fb, fo, fd, F_PRIM_Z), _v1(ib, io, I_PAIR_PRIM), _v1(ib, io, I_PAIR_BODY),
-        _v1(ib, io, I_PAIR_GROUP), ci[CI_N_GROUPS], _v1(ib, io, I_MON), _v1(ib, io, I_DAMPED), _v1(ib, io, I_PAIR_CONTACT),
-        _v1(fb, fo, F_E_MAX), _v1(fb, fo, F_E_MIN), _v1(fb, fo, F_LAM), _v1(fb, fo, F_K_C), _v1(fb, fo, F_M_H),
-        _v1(fb, fo, F_K_CONTACT), _v1(fb, fo, F_K_LIN), _v1(fb, fo, F_SENSED), _v1(fb, fo, F_BODY_RADIUS),
-        _v1(fb, fo, F_BODY_MASS), _v1(ib, io, I_BODY_LAW), _v2(fb, fo, fd, F_LAW_PARAMS), _v1(fb, fo, F_COUPLING_K),
-        _v1(fb, fo, F_COUPLING_D), _v1(fb, fo, F_RESISTANCE), _v2(fb, fo, fd, F_AXES_FREE), _v1(fb, fo, F_Q_POSTURE),
-        _v2(fb, fo, fd, F_R_DES_BASE), _v1(ib, io, I_UNTIL_CONTACT), _v3(fb, fo, fd, F_ROT), _v2(fb, fo, fd, F_POS),
-        _v2(fb, fo, fd, F_JAC), _v2(fb, fo, fd, F_EE_R), _v1(fb, fo, F_EE_P), _v2(fb, fo, fd, F_J_EE),
-        _v2(fb, fo, fd, F_J_ANG), _v1(fb, fo, F_EE_V), _v2(fb, fo, fd, F_PATH_POS), _v2(fb, fo, fd, F_PATH_VEL),
-        _v1(fb, fo, F_Q), _v1(fb, fo, F_V), _v2(fb, fo, fd, F_BODY_POS), _v2(fb, fo, fd, F_BODY_VEL), _v1(ib, io, I_KIN_RB),
-        _v1(ib, io, I_RELEASED), _v2(fb, fo, fd, F_HOLD_POS), _v1(fb, fo, F_MEMORY), _v2(fb, fo, fd, F_FALLBACK),
-        _v1(fb, fo, F_PREV_ENERGY), _v1(fb, fo, F_PREV_RATE), _v1(fb, fo, F_LAST_FORCE), _v2(fb, fo, fd, F_LAST_DIR),
-        _v2(fb, fo, fd, F_LAST_POINT), _v1(fb, fo, F_PEAK), _v1(fb, fo, F_V_REL), _v1(ib, io, I_HITS), _v1(fb, fo, F_WORK),
-        _v1(ib, io, I_IWORK), m_upper, bias, grav, t, f_h, goal_base, cmd, lam_min, row, log,
+        ci, cf, v1(ib, io, I_ARM_IDX), v1(ib, io, I_BASE_IDX), v1(fb, fo, F_BASE_GAIN), v1(fb, fo, F_BASE_LIM),
+        v1(fb, fo, F_LIMITS), v2(fb, fo, fd, F_FT_RF), v1(fb, fo, F_FT_TF), v1(ib, io, I_PRIM_JOINT),
+        v3(fb, fo, fd, F_PRIM_ROT), v2(fb, fo, fd, F_PRIM_OFF), v1(ib, io, I_PRIM_BOX), v1(fb, fo, F_PRIM_HALF_LEN),
+        v1(fb, fo, F_PRIM_RADIUS), v2(fb, fo, fd, F_PRIM_HALF_EXT), v2(fb, fo, fd, F_PRIM_MASKS),
+        v1(ib, io, I_PRIM_PLANAR_ONLY), v2(fb, fo, fd, F_PRIM_Z), v1(ib, io, I_PAIR_PRIM), v1(ib, io, I_PAIR_BODY),
+        v1(ib, io, I_PAIR_GROUP), ci[CI_N_GROUPS], v1(ib, io, I_MON), v1(ib, io, I_DAMPED), v1(ib, io, I_PAIR_CONTACT),
+        v1(fb, fo, F_E_MAX), v1(fb, fo, F_E_MIN), v1(fb, fo, F_LAM), v1(fb, fo, F_K_C), v1(fb, fo, F_M_H),
+        v1(fb, fo, F_K_CONTACT), v1(fb, fo, F_K_LIN), v1(fb, fo, F_SENSED), v1(fb, fo, F_BODY_RADIUS),
+        v1(fb, fo, F_BODY_MASS), v1(ib, io, I_BODY_LAW), v2(fb, fo, fd, F_LAW_PARAMS), v1(fb, fo, F_COUPLING_K),
+        v1(fb, fo, F_COUPLING_D), v1(fb, fo, F_RESISTANCE), v2(fb, fo, fd, F_AXES_FREE), v1(fb, fo, F_Q_POSTURE),
+        v2(fb, fo, fd, F_R_DES_BASE), v1(ib, io, I_UNTIL_CONTACT), v3(fb, fo, fd, F_ROT), v2(fb, fo, fd, F_POS),
+        v2(fb, fo, fd, F_JAC), v2(fb, fo, fd, F_EE_R), v1(fb, fo, F_EE_P), v2(fb, fo, fd, F_J_EE),
+        v2(fb, fo, fd, F_J_ANG), v1(fb, fo, F_EE_V), v2(fb, fo, fd, F_PATH_POS), v2(fb, fo, fd, F_PATH_VEL),
+        v1(fb, fo, F_Q), v1(fb, fo, F_V), v2(fb, fo, fd, F_BODY_POS), v2(fb, fo, fd, F_BODY_VEL), v1(ib, io, I_KIN_RB),
+        v1(ib, io, I_RELEASED), v2(fb, fo, fd, F_HOLD_POS), v1(fb, fo, F_MEMORY), v2(fb, fo, fd, F_FALLBACK),
+        v1(fb, fo, F_PREV_ENERGY), v1(fb, fo, F_PREV_RATE), v1(fb, fo, F_LAST_FORCE), v2(fb, fo, fd, F_LAST_DIR),
+        v2(fb, fo, fd, F_LAST_POINT), v1(fb, fo, F_PEAK), v1(fb, fo, F_V_REL), v1(ib, io, I_HITS), v1(fb, fo, F_WORK),
+        v1(ib, io, I_IWORK), m_upper, bias, grav, t, f_h, goal_base, cmd, lam_min, row, log,
     )  # fmt: skip
-
-
-def workspace_sizes(nv: int, n_pairs: int, n_prims: int, n_bodies: int, n_monitored: int, n_groups: int) -> tuple[int, int]:
-    """Lengths of the float and int workspaces :func:`step` carves its scratch arrays from."""
-    floats = (
-        2 * nv * nv + 3 * nv + 6 * n_bodies + 12 * n_prims + 6 * n_pairs + 2 * n_pairs * nv + 12 * nv + 16 * n_pairs
-        + 3 * max(n_monitored, 1) + max(n_groups, 1) + 48 + 36
-    )  # fmt: skip
-    return floats, 3 * n_pairs + max(n_groups, 1)
