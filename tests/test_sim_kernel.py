@@ -110,6 +110,9 @@ def _assert_same(a: SimResult, b: SimResult) -> None:
     pd.testing.assert_frame_equal(
         a.contacts.drop(columns=["peak_force_n", "impact_speed_mps"]), b.contacts.drop(columns=["peak_force_n", "impact_speed_mps"])
     )
+    assert a.pairs == b.pairs and a.completed_s == b.completed_s
+    if a.contacts.empty:
+        return
     np.testing.assert_allclose(a.contacts["peak_force_n"], b.contacts["peak_force_n"], rtol=1e-6)
     np.testing.assert_allclose(a.contacts["impact_speed_mps"], b.contacts["impact_speed_mps"], rtol=1e-6, atol=1e-9)
     assert a.pairs == b.pairs and a.completed_s == b.completed_s
@@ -178,3 +181,28 @@ def test_unknown_kernel_is_a_physics_error() -> None:
 
     with pytest.raises(PhysicsError, match="kernel"):
         SimConfig(kernel="fortran")  # type: ignore[arg-type]
+
+
+def test_compiled_equals_reference_with_decimation_refinement_and_no_bodies() -> None:
+    """Every 5th step logged, two integration substeps outside contact; and a run with no body
+    at all (no pairs: zero-size arrays through the packed buffers)."""
+    config = SimConfig(controller="dsec", decimate=5, min_substeps=2, substep_resolution=0.005)
+    a, b = _pair(_inputs("ee_hand"), config)
+    assert len(a.frame) == len(b.frame) < 400
+    _assert_same(a, b)
+    empty = dataclasses.replace(_inputs("ee_hand", cap_s=0.3), bodies=[])
+    a, b = _pair(empty, SimConfig(controller="bec"))
+    assert a.pairs == [] and a.contacts.empty
+    _assert_same(a, b)
+
+
+def test_packed_buffers_refuse_a_missing_slot() -> None:
+    from dsec_replay.errors import PhysicsError
+    from dsec_replay.sim.compiled import Packed
+
+    packed = Packed(2, np.float64, {0: np.arange(3.0), 1: np.ones((2, 2))})
+    packed[1][1, 1] = 5.0
+    assert packed.flat.tolist() == [0.0, 1.0, 2.0, 1.0, 1.0, 1.0, 5.0]  # views share the buffer
+    assert packed.dims.tolist() == [[3, 0, 0], [2, 2, 0]]
+    with pytest.raises(PhysicsError, match="missing"):
+        Packed(3, np.float64, {0: np.zeros(1), 2: np.zeros(1)})

@@ -258,7 +258,7 @@ def run_batch_reference(sim: Simulator, batch: Sequence[SimInputs]) -> list[SimR
         mu = 1.0 / (1.0 / body_mass[lay.pair_body][None, :] + inv)
         omega = np.where(soon, np.sqrt(k_contact[None, :] / mu), 0.0)
         n_sub = np.clip(
-            np.ceil(np.max(omega, axis=1) * dt / cfg.substep_resolution), cfg.min_substeps, max(cfg.substeps, cfg.min_substeps)
+            np.ceil(np.max(omega, axis=1, initial=0.0) * dt / cfg.substep_resolution), cfg.min_substeps, max(cfg.substeps, cfg.min_substeps)
         ).astype(int)
         n_sub[~running] = 1
         h = dt / n_sub  # (T,)
