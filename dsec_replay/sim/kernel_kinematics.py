@@ -210,53 +210,6 @@ def place_bodies(
 
 
 @njit(cache=True)
-def _prepare_impl(
-    coords: np.ndarray,
-    parent: np.ndarray,
-    jtype: np.ndarray,
-    axis: np.ndarray,
-    place_r: np.ndarray,
-    place_t: np.ndarray,
-    idx_v: np.ndarray,
-    q_plain: np.ndarray,
-    v_plain: np.ndarray,
-    q_cos: np.ndarray,
-    q_sin: np.ndarray,
-    v_trig: np.ndarray,
-    ee_jid: int,
-    ee_rf: np.ndarray,
-    ee_tf: np.ndarray,
-    ee_mask: np.ndarray,
-    v: np.ndarray,
-    rot: np.ndarray,
-    pos: np.ndarray,
-    jac: np.ndarray,
-    q_pin: np.ndarray,
-    ee_r: np.ndarray,
-    ee_p: np.ndarray,
-    j_ee: np.ndarray,
-    j_ang: np.ndarray,
-    ee_v: np.ndarray,
-    path_pos: np.ndarray,
-    path_vel: np.ndarray,
-    kin_rb: np.ndarray,
-    released: np.ndarray,
-    hold_pos: np.ndarray,
-    attached: np.ndarray,
-    attach_axes: np.ndarray,
-    attach_off: np.ndarray,
-    body_pos: np.ndarray,
-    body_vel: np.ndarray,
-) -> None:
-    """The start of a control step in one call: :func:`kinematics`, then :func:`place_bodies`."""
-    kinematics(
-        coords, parent, jtype, axis, place_r, place_t, idx_v, q_plain, v_plain, q_cos, q_sin, v_trig, ee_jid, ee_rf, ee_tf,
-        ee_mask, v, rot, pos, jac, q_pin, ee_r, ee_p, j_ee, j_ang, ee_v,
-    )  # fmt: skip
-    place_bodies(path_pos, path_vel, kin_rb, released, hold_pos, attached, attach_axes, attach_off, ee_p, ee_v, body_pos, body_vel)
-
-
-@njit(cache=True)
 def _point_jacobian(jac: np.ndarray, mask: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """Translational Jacobian (3, nv) of the world point ``p`` on a body moved by ``mask``'s DOFs."""
     for i in range(jac.shape[1]):
@@ -272,16 +225,18 @@ def _point_jacobian(jac: np.ndarray, mask: np.ndarray, p: np.ndarray, out: np.nd
 def prepare(ci: np.ndarray, fb: np.ndarray, fo: np.ndarray, fd: np.ndarray, ib: np.ndarray, io: np.ndarray, idim: np.ndarray) -> None:
     """The start of a control step (:func:`kinematics`, then :func:`place_bodies`) on the packed
     buffers (see :class:`dsec_replay.sim.compiled.Packed`)."""
-    _prepare_impl(
+    kinematics(
         v1(fb, fo, F_Q), v1(ib, io, I_TREE_PARENT), v1(ib, io, I_TREE_JTYPE), v2(fb, fo, fd, F_TREE_AXIS),
         v3(fb, fo, fd, F_TREE_PLACE_R), v2(fb, fo, fd, F_TREE_PLACE_T), v1(ib, io, I_TREE_IDX_V), v1(ib, io, I_Q_PLAIN),
         v1(ib, io, I_V_PLAIN), v1(ib, io, I_Q_COS), v1(ib, io, I_Q_SIN), v1(ib, io, I_V_TRIG), ci[CI_EE_JID],
         v2(fb, fo, fd, F_EE_RF), v1(fb, fo, F_EE_TF), v1(fb, fo, F_EE_MASK), v1(fb, fo, F_V), v3(fb, fo, fd, F_ROT),
         v2(fb, fo, fd, F_POS), v2(fb, fo, fd, F_JAC), v1(fb, fo, F_Q_PIN), v2(fb, fo, fd, F_EE_R), v1(fb, fo, F_EE_P),
-        v2(fb, fo, fd, F_J_EE), v2(fb, fo, fd, F_J_ANG), v1(fb, fo, F_EE_V), v2(fb, fo, fd, F_PATH_POS),
-        v2(fb, fo, fd, F_PATH_VEL), v1(ib, io, I_KIN_RB), v1(ib, io, I_RELEASED), v2(fb, fo, fd, F_HOLD_POS),
-        v1(ib, io, I_ATTACHED), v2(ib, io, idim, I_ATTACH_AXES), v2(fb, fo, fd, F_ATTACH_OFF), v2(fb, fo, fd, F_BODY_POS),
-        v2(fb, fo, fd, F_BODY_VEL),
+        v2(fb, fo, fd, F_J_EE), v2(fb, fo, fd, F_J_ANG), v1(fb, fo, F_EE_V),
+    )  # fmt: skip
+    place_bodies(
+        v2(fb, fo, fd, F_PATH_POS), v2(fb, fo, fd, F_PATH_VEL), v1(ib, io, I_KIN_RB), v1(ib, io, I_RELEASED),
+        v2(fb, fo, fd, F_HOLD_POS), v1(ib, io, I_ATTACHED), v2(ib, io, idim, I_ATTACH_AXES), v2(fb, fo, fd, F_ATTACH_OFF),
+        v1(fb, fo, F_EE_P), v1(fb, fo, F_EE_V), v2(fb, fo, fd, F_BODY_POS), v2(fb, fo, fd, F_BODY_VEL),
     )  # fmt: skip
 
 

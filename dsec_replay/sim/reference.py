@@ -71,11 +71,7 @@ def run_batch_reference(sim: Simulator, batch: Sequence[SimInputs]) -> list[SimR
     n_runs = len(batch)
     if n_runs == 0:
         return []
-    bodies = list(batch[0].bodies)
-    for inp in batch:
-        if [b.name for b in inp.bodies] != [b.name for b in bodies]:
-            msg = "runs in one batch must have the same bodies"
-            raise PhysicsError(msg)
+    bodies = list(batch[0].bodies)  # the same in every run (Simulator.run_batch checks)
     n_steps = round(max(inp.duration_s for inp in batch) / dt)
     last_step = np.array([round(inp.duration_s / dt) for inp in batch])
     nb = len(bodies)
