@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -345,20 +345,30 @@ class LoadedRun:
     geometry: list[dict[str, Any]] = field(default_factory=list)
 
 
-def load_run(path: Path | Sequence[Path], options: AnalyzeOptions) -> LoadedRun:
-    """Read a recording (or several files of one run) and resolve the robot model and collision
-    primitives with the run options (no physics yet)."""
-    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
-    if not paths:
-        msg = "no recording given"
-        raise UsageError(msg)
+def read_run_table(paths: list[Path], options: AnalyzeOptions) -> tuple[Any, RunTable]:
+    """Open the recording (or the files of one run) and build its aligned run table."""
     msg_paths = [Path(p) for p in options.msg_paths] or None
     if len(paths) == 1:
         recording = open_recording(paths[0], msg_paths=msg_paths)
     else:
         recording = open_recordings(paths, msg_paths=msg_paths)
     profile = apply_map(load_profile(options.profile), list(options.maps))
-    rt = build_run_table(recording, profile, urdf_override=options.urdf, time_base=options.time_base)
+    return recording, build_run_table(recording, profile, urdf_override=options.urdf, time_base=options.time_base)
+
+
+#: ``load_run``'s reader: :func:`read_run_table`, or the batch's cache of extracted columns
+#: (:func:`dsec_replay.batch.columns.cached_reader`).
+ReadTable = Callable[[list[Path], AnalyzeOptions], tuple[Any, RunTable]]
+
+
+def load_run(path: Path | Sequence[Path], options: AnalyzeOptions, *, read: ReadTable = read_run_table) -> LoadedRun:
+    """Read a recording (or several files of one run) and resolve the robot model and collision
+    primitives with the run options (no physics yet)."""
+    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
+    if not paths:
+        msg = "no recording given"
+        raise UsageError(msg)
+    recording, rt = read(paths, options)
     if options.strict:
         _refuse_lost_data(rt)
     model, model_source = _model(rt, options)
@@ -637,13 +647,15 @@ def _refuse_lost_data(rt: RunTable) -> None:
         raise InputError(msg)
 
 
-def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, clock: StepClock | None = None) -> Analysis:
+def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, clock: StepClock | None = None,
+                      read: ReadTable = read_run_table) -> Analysis:  # fmt: skip
     """Run the whole pipeline on one recording, or several files of one run (no files written).
 
-    ``clock`` (optional) times the steps and reports each as it ends (progress lines).
+    ``clock`` (optional) times the steps and reports each as it ends (progress lines); ``read``
+    (optional) reads the run table (:data:`ReadTable`).
     """
     clock = clock or StepClock()
-    run = load_run(path, options)
+    run = load_run(path, options, read=read)
     clock.step("load", f"{len(run.run_table.frame)} samples")
     paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
