@@ -65,6 +65,8 @@ class ProgressLines:
             self.line(f"{event.done}/{event.total} analyzed, running {names} ({event.elapsed_s:.0f} s elapsed)")
             return
         how = "from cache" if event.cached else f"{event.seconds:.0f} s"
+        if event.columns == "hit":
+            how += ", columns from cache"
         self.line(f"{event.done}/{event.total} analyzed ({event.name}, {how})")
 
     def writing(self) -> None:
@@ -110,6 +112,8 @@ def report(
                                                          "(default fi,bec,dsec).")] = None,
     no_counterfactual: Annotated[bool, typer.Option("--no-counterfactual", help="Skip the re-simulations.")] = False,
     force: Annotated[bool, typer.Option(help="Replace existing tables in --out.")] = False,
+    no_column_cache: Annotated[bool, typer.Option("--no-column-cache", help="Read every recording again instead of "
+                                                  "reusing its run table from --out/runs/.")] = False,
 ) -> None:
     """Analyze many recordings (cached per run) and write the paper's Table II (peak impact force per
     scenario under FI / BEC / DSEC-Aware) and Table III (BEC against DSEC-Aware per task and metric),
@@ -129,7 +133,7 @@ def report(
         result = build_report(
             paths, options, out, group_by=keys, tags=tags, manifest=manifest, jobs=jobs, force=force,
             progress=lines.step, on_discovered=lines.discovered, on_writing=lines.writing, executor=executor,
-            scheduler=scheduler,
+            scheduler=scheduler, columns_cache=not no_column_cache,
         )  # fmt: skip
     finally:
         lines.close()

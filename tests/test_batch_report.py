@@ -133,9 +133,9 @@ def test_cache_reused_then_invalidated(
     calls: list[str] = []
     real = dsec_replay.analysis.analyze_recording
 
-    def counting(path: Path, options: AnalyzeOptions) -> Any:
+    def counting(path: Path, options: AnalyzeOptions, **kwargs: Any) -> Any:
         calls.append(Path(path).name)
-        return real(path, options)
+        return real(path, options, **kwargs)
 
     monkeypatch.setattr(dsec_replay.analysis, "analyze_recording", counting)
     res = runner.invoke(APP, ["report", str(recordings), "--out", str(report_dir), "--group-by", "controller",

@@ -49,11 +49,12 @@ def test_round_trip_equals_a_fresh_read_and_metrics_are_byte_identical(name: str
     path = _fixture(name)
     _, fresh = read_run_table([path], QUICK)
     cache = ColumnCache(tmp_path / "columns")
-    _, first = cache.read([path], QUICK)
+    _, stored = cache.read([path], QUICK)
     assert cache.last == "stored"
     recording, cached = cache.read([path], QUICK)
     assert cache.last == "hit"
     _same_table(fresh, cached)
+    _same_table(fresh, stored)
     assert recording.format == fresh.header["source"]["format"]
     assert recording.health.recovered == fresh.header["recovered"]
     plain, _, how, _ = analyze_one(str(path), QUICK)

@@ -192,10 +192,12 @@ def build_report(
     on_writing: Callable[[], None] | None = None,
     executor: str = "local",
     scheduler: str | None = None,
+    columns_cache: bool = True,
 ) -> BatchReport:
     """The whole ``report`` command: discover, analyze (cached), tabulate, write the outputs.
 
-    Output refusal (``force``) is checked before any analysis runs.
+    Output refusal (``force``) is checked before any analysis runs; ``columns_cache=False``
+    reads every recording again (:mod:`dsec_replay.batch.columns`).
     """
     import time
 
@@ -207,7 +209,7 @@ def build_report(
     with claim_output(out, recordings, force=force, kind="files"):
         start = time.perf_counter()
         results = run_batch(recordings, options, out, jobs=jobs, progress=progress, executor=executor,
-                            scheduler=scheduler,
+                            scheduler=scheduler, columns_cache=columns_cache,
                             options_for=lambda p: options_for_row(options, manifest_row(rows, p)))  # fmt: skip
         report = aggregate(results, group_by, tags=tags, manifest=rows, config=options_config(options),
                            wall_s=time.perf_counter() - start)  # fmt: skip

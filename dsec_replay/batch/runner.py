@@ -7,8 +7,14 @@ Executors: ``local`` (a :class:`~concurrent.futures.ProcessPoolExecutor` of ``jo
 or this process for ``jobs = 1``) and ``dask`` (a ``dask.distributed`` cluster at ``scheduler``,
 e.g. ``tcp://10.0.0.5:8786``, through ``Client.get_executor()``: the same worker function and the
 same cache, so the results are byte-identical to a local run; the recordings' paths must be
-readable by the workers, e.g. on shared storage). Caching and writing happen here, never on a
-worker.
+readable by the workers, e.g. on shared storage). The per-run results are cached and written
+here, never on a worker; a worker reads and writes its recording's column cache itself
+(:mod:`dsec_replay.batch.columns`, best effort: a worker that cannot write there re-reads).
+
+Scaling (``bench/bench_batch.py``): the runs are submitted largest recording first (the batch
+does not end on a long run started last); a pool worker caps BLAS / OpenMP / numba at
+``cores // jobs`` threads (:func:`limit_threads`), a Dask task at one; a worker returns only the
+run's ``metrics.json`` content (kilobytes), never its tables.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from dsec_replay.batch.cache import (
     cache_key,
     input_sha256,
     load_cached,
+    mesh_dependencies,
     options_config,
     plain_json,
     run_name,
@@ -50,12 +57,14 @@ class RunResult:
     cached: bool
     metrics: dict[str, Any]
     seconds: float = 0.0
+    #: what the column cache did for a computed run: ``hit``, ``stored``, ``unwritable``, ``""``
+    columns: str = ""
 
 
 @dataclass(frozen=True)
 class ProgressEvent:
     """What the runner reports: ``kind`` is ``done`` (one run finished: ``name``, ``seconds``,
-    ``cached``) or ``running`` (a heartbeat while runs are in flight: ``running`` names them)."""
+    ``cached``, ``columns``: ``hit`` when its run table came from the column cache) or ``running`` (a heartbeat while runs are in flight: ``running`` names them)."""
 
     kind: str
     done: int
@@ -65,25 +74,82 @@ class ProgressEvent:
     cached: bool = False
     running: tuple[str, ...] = ()
     elapsed_s: float = 0.0
+    columns: str = ""
 
 
 ProgressFn = Callable[[ProgressEvent], None]
 
 
-def analyze_one(path: str, options: AnalyzeOptions) -> tuple[dict[str, Any], float]:
-    """Worker: the metrics of one recording and the wall time (s) they took (top-level so a
-    process pool can pickle it)."""
-    from dsec_replay.analysis import analyze_recording
+#: Environment variables that cap the thread pools of BLAS / OpenMP / numba in a pool worker
+#: (set before the worker imports the analysis; :func:`limit_threads`).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+def limit_threads(threads: int) -> None:
+    """Pool-worker initializer: at most ``threads`` threads per numeric library in this process
+    (``jobs`` workers with a BLAS pool of every core each would oversubscribe the machine)."""
+    import os
+
+    for var in THREAD_VARS:
+        os.environ[var] = str(threads)
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - declared dependency
+        return
+    threadpool_limits(threads)  # the libraries this process has loaded already (numpy's BLAS)
+
+
+def worker_threads(workers: int) -> int:
+    """Threads per worker so that ``workers`` workers fill the cores available, no more."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, cores // max(1, workers))
+
+
+def analyze_one(
+    path: str, options: AnalyzeOptions, columns: str | None = None, sha256: str | None = None,
+    threads: int | None = None,
+) -> tuple[dict[str, Any], float, str, dict[str, Any]]:  # fmt: skip
+    """Worker: the metrics of one recording, the wall time (s) they took, what the column cache
+    did (``hit``, ``stored``, ``unwritable`` or ``""`` without one) and the collision meshes the
+    run used (:func:`~dsec_replay.batch.cache.mesh_dependencies`). Top-level so a process pool
+    or a Dask cluster can pickle it.
+
+    Args:
+        columns: the recording's column-cache folder (:mod:`dsec_replay.batch.columns`); None
+            reads the recording without a cache.
+        sha256: the recording's digest (already computed by the caller).
+        threads: cap the numeric libraries' thread pools (a Dask worker; a local pool worker
+            is capped by its initializer already).
+    """
+    from dsec_replay.analysis import analyze_recording, read_run_table
+    from dsec_replay.batch.columns import ColumnCache
 
     start = time.perf_counter()
+    cache = ColumnCache(Path(columns), sha256) if columns is not None else None
     try:
-        metrics = analyze_recording(Path(path), options).metrics
+        if threads is not None:
+            limit_threads(threads)
+        analysis = analyze_recording(Path(path), options, read=cache.read if cache is not None else read_run_table)
     except DsecReplayError as err:
         if str(err).startswith(path):
             raise
         raise type(err)(f"{path}: {err}") from err
-    result: dict[str, Any] = plain_json(metrics)
-    return result, time.perf_counter() - start
+    result: dict[str, Any] = plain_json(analysis.metrics)
+    urdf = None if options.urdf is None else str(options.urdf)
+    depends = mesh_dependencies(analysis.model.urdf_text if options.primitives is None else None, urdf)
+    return result, time.perf_counter() - start, cache.last if cache is not None else "", depends
+
+
+def input_size(path: Path) -> int:
+    """Bytes of a recording (a folder: all its files): the longest-first order of a batch."""
+    try:
+        if path.is_dir():
+            return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+        return path.stat().st_size
+    except OSError:
+        return 0
 
 
 EXECUTORS = ("local", "dask")
@@ -93,7 +159,8 @@ EXECUTORS = ("local", "dask")
 def executor_for(kind: str, workers: int, scheduler: str | None) -> Iterator[Executor]:
     """A ``concurrent.futures`` executor: a local process pool, or a Dask cluster's executor."""
     if kind == "local":
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=limit_threads,
+                                 initargs=(worker_threads(workers),)) as pool:  # fmt: skip
             yield pool
         return
     try:
@@ -137,6 +204,7 @@ def run_batch(
     heartbeat_s: float = HEARTBEAT_S,
     executor: str = "local",
     scheduler: str | None = None,
+    columns_cache: bool = True,
 ) -> list[RunResult]:
     """Analyze every recording (or reuse its cached metrics) and return the results in order.
 
@@ -148,6 +216,8 @@ def run_batch(
         jobs: worker processes (1: in this process); with ``executor="dask"`` the number of runs
             kept in flight is the cluster's business (``jobs`` only caps the heartbeat's list).
         executor, scheduler: ``local`` or ``dask`` (``scheduler``: the cluster's address).
+        columns_cache: read run tables through the column cache of each run's folder
+            (:mod:`dsec_replay.batch.columns`); False reads every recording again.
         progress: called with a :class:`ProgressEvent` after each run (cached ones first) and,
             with a pool, every ``heartbeat_s`` while runs are in flight.
 
@@ -182,21 +252,29 @@ def run_batch(
         results[i] = RunResult(job.path, job.name, job.sha256, True, cached, time.perf_counter() - t0)
         emit(ProgressEvent("done", len(results), total, job.path.name, results[i].seconds, True))
 
-    def finish(i: int, metrics: dict[str, Any], seconds: float) -> None:
+    def finish(i: int, metrics: dict[str, Any], seconds: float, columns: str, depends: dict[str, Any]) -> None:
         job = planned[i]
-        store(job, metrics, configs[i])
-        results[i] = RunResult(job.path, job.name, job.sha256, False, metrics, seconds)
+        store(job, metrics, configs[i], depends)
+        results[i] = RunResult(job.path, job.name, job.sha256, False, metrics, seconds, columns)
         emit(ProgressEvent("done", len(results), total, job.path.name, seconds, False,
-                           elapsed_s=time.perf_counter() - start))  # fmt: skip
+                           elapsed_s=time.perf_counter() - start, columns=columns))  # fmt: skip
 
+    def args(i: int, threads: int | None = None) -> tuple[Any, ...]:
+        job = planned[i]
+        folder = str(job.folder / "columns") if columns_cache else None
+        return str(job.path), per_run[i], folder, job.sha256, threads
+
+    # the largest recording first: with a pool, the last run to finish is then a short one
+    todo.sort(key=lambda i: -input_size(planned[i].path))
     if executor == "local" and (jobs == 1 or len(todo) <= 1):
         for i in todo:
-            finish(i, *analyze_one(str(planned[i].path), per_run[i]))
+            finish(i, *analyze_one(*args(i)))
     elif todo:
         workers = min(jobs, len(todo))
+        threads = 1 if executor == "dask" else None  # a local pool worker is capped by its initializer
         with executor_for(executor, workers, scheduler) as pool:
-            futures: dict[Future[tuple[dict[str, Any], float]], int] = {
-                pool.submit(analyze_one, str(planned[i].path), per_run[i]): i for i in todo
+            futures: dict[Future[tuple[dict[str, Any], float, str, dict[str, Any]]], int] = {
+                pool.submit(analyze_one, *args(i, threads)): i for i in todo
             }
             pending = set(futures)
             while pending:
@@ -205,8 +283,8 @@ def run_batch(
                     finish(futures[fut], *fut.result())
                 if not finished and pending:
                     # the pool runs in submission order: the first `workers` pending ones are running
-                    order = sorted(futures[f] for f in pending)[:workers]
-                    running = tuple(planned[i].path.name for i in order)
+                    order = sorted((f for f in pending), key=lambda f: todo.index(futures[f]))[:workers]
+                    running = tuple(planned[futures[f]].path.name for f in order)
                     emit(ProgressEvent("running", len(results), total, running=running,
                                        elapsed_s=time.perf_counter() - start))  # fmt: skip
     return [results[i] for i in range(total)]
