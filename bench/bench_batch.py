@@ -4,7 +4,11 @@ and with its caches (issue 11 goal 5).
 Every row is the command line itself (``dsec-replay report FILES --out DIR --jobs J`` in a
 fresh process: start-up, worker imports and the tables included, as users wait for it), and
 every figure is a ratio against ``--jobs 1`` measured in the same run (this machine is shared:
-absolute times move with the load; the load average is printed before and after):
+absolute times move with the load; the load average is printed before and after). With
+``--repeat R`` the configurations interleave in each of R rounds and the fastest round of each
+counts (a load that comes and goes then hits every configuration alike). ``CPU (s)`` is what the
+command's processes (its pool workers included) used: CPU(jobs J) / CPU(jobs 1) is the work the
+pool adds (imports per worker, contention), CPU / wall the cores it actually got.
 
 * ``jobs J``: into a fresh folder with a local process pool of J workers (the per-run and the
   column cache both empty); speed-up = wall(jobs 1) / wall(jobs J), efficiency
@@ -21,16 +25,19 @@ absolute times move with the load; the load average is printed before and after)
 Also printed: every run's own seconds (their sum is the work a perfect pool divides) and the
 time between the last run's end and the command's exit (the parent's serial tables and figure).
 
-Usage: ``python bench/bench_batch.py [--files F ...] [--jobs 1,2,4] [--no-counterfactual]
-[--no-dask]``; the default files are four short fixtures (``fixtures/``, ``make fixtures``).
+Usage: ``python bench/bench_batch.py [--files F ...] [--jobs 1,2,4] [--repeat R]
+[--no-counterfactual] [--no-dask] [--no-uncapped]``; the default files are four short fixtures (``fixtures/``, ``make fixtures``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
+import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -50,34 +57,41 @@ def _cores() -> int:
 
 
 def report(paths: Sequence[Path], out: Path, extra: Sequence[str] = (), prefix: str = "") -> dict[str, float]:
-    """Run ``dsec-replay report`` in a fresh process; its wall time (s), cache and column hits,
-    the runs' own seconds and the seconds after the last run (tables and figure)."""
+    """Run ``dsec-replay report`` in a fresh process (``out`` emptied first): its wall time (s),
+    the CPU seconds of the processes it waited for (its pool workers included; not a Dask
+    cluster's), cache and column hits, and the runs' own seconds."""
     code = prefix + "import sys; from dsec_replay_cli.entry import main; sys.argv[0] = 'dsec-replay'; main()"
     cmd = [sys.executable, "-c", code, "report", *map(str, paths), "--out", str(out), "--force", *extra]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=ROOT)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"bench_batch: {' '.join(cmd[3:])} failed:\n{proc.stderr[-2000:]}")
     doc = json.loads((out / "table.json").read_text())
-    runs = doc["meta"]["runs"] if "meta" in doc else doc["runs"]
-    return {"wall": wall, "cached": sum(bool(r["cached"]) for r in runs),
+    runs = doc["runs"]
+    return {"wall": wall, "cpu": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+            "cached": sum(bool(r["cached"]) for r in runs),
             "columns": len(re.findall(r"columns from cache", proc.stderr)),
-            "work": sum(float(r["seconds"]) for r in runs if not r["cached"]),
-            "batch": float(doc.get("wall_s", doc.get("meta", {}).get("wall_s", 0.0)))}  # fmt: skip
+            "work": sum(float(r["seconds"]) for r in runs if not r["cached"])}  # fmt: skip
 
 
-def _row(label: str, r: dict[str, float], base_s: float, workers: int, runs: int) -> str:
-    speed = base_s / r["wall"]
+def _row(label: str, tries: list[dict[str, float]], base_s: float, workers: int, runs: int) -> str:
+    best = min(tries, key=lambda r: r["wall"])
+    speed = base_s / best["wall"]
     eff = speed / max(1, min(workers, runs, _cores()))
-    return (f"| {label:<30} | {r['wall']:8.1f} | {speed:7.2f}x | {eff:5.2f} | {r['work']:8.1f} | {r['batch']:9.1f} |"
-            f" {int(r['cached']):6d} | {int(r['columns']):11d} |")  # fmt: skip
+    walls = "/".join(f"{r['wall']:.1f}" for r in tries)
+    cpu = f"{best['cpu']:8.1f}" if best["cpu"] > 1.0 else "     n/a"
+    return (f"| {label:<30} | {walls:>15} | {speed:7.2f}x | {eff:5.2f} | {cpu} | {best['cpu'] / best['wall']:6.2f} |"
+            f" {best['work']:8.1f} | {int(best['cached']):6d} | {int(best['columns']):7d} |")  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--files", nargs="*", default=[str(ROOT / "fixtures" / f) for f in DEFAULT_FILES])
     parser.add_argument("--jobs", default=f"1,2,{max(2, _cores())}", help="comma separated job counts")
+    parser.add_argument("--repeat", type=int, default=1, help="rounds; the configurations interleave in each")
     parser.add_argument("--no-counterfactual", action="store_true", help="skip the re-simulations (quick)")
     parser.add_argument("--no-dask", action="store_true", help="skip the LocalCluster row")
     parser.add_argument("--no-uncapped", action="store_true", help="skip the row without the thread cap")
@@ -91,36 +105,41 @@ def main(argv: Sequence[str] | None = None) -> None:
     base = ["--no-counterfactual"] if args.no_counterfactual else []
     law = work / "other_law.toml"
     law.write_text("[law]\ne_max_j = 2.0\n")
-    print(f"# bench_batch: {len(paths)} recording(s), {_cores()} core(s) available, "
+    print(f"# bench_batch: {len(paths)} recording(s), {_cores()} core(s) available, {args.repeat} round(s), "
           f"counterfactual={not args.no_counterfactual}, load average {os.getloadavg()}")  # fmt: skip
     print(f"# files: {', '.join(p.name for p in paths)}")
-    print("| configuration                  | wall (s) | speed-up | eff.  | runs (s) | batch (s) | cached | columns hit |")
-    print("|--------------------------------|----------|----------|-------|----------|-----------|--------|-------------|")
-    base_s = 0.0
-    for jobs in job_counts:
-        r = report(paths, work / f"jobs{jobs}", [*base, "--jobs", str(jobs)])
-        base_s = base_s or r["wall"]
-        print(_row(f"jobs {jobs}", r, base_s, jobs, len(paths)), flush=True)
+    configs: dict[str, tuple[int, list[str], str]] = {f"jobs {j}": (j, [*base, "--jobs", str(j)], "") for j in job_counts}
     if not args.no_uncapped:
-        r = report(paths, work / "uncapped", [*base, "--jobs", "2"], prefix=UNCAPPED)
-        print(_row("jobs 2, threads uncapped", r, base_s, 2, len(paths)), flush=True)
-    if not args.no_dask:
-        from distributed import LocalCluster
+        configs["jobs 2, threads uncapped"] = (2, [*base, "--jobs", "2"], UNCAPPED)
+    tries: dict[str, list[dict[str, float]]] = {name: [] for name in configs}
+    with contextlib.ExitStack() as stack:
+        if not args.no_dask:
+            from distributed import LocalCluster
 
-        n = max(job_counts)
-        t0 = time.perf_counter()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None) as cluster:  # fmt: skip
-            startup = time.perf_counter() - t0
-            r = report(paths, work / "dask", [*base, "--executor", "dask", "--scheduler", cluster.scheduler_address])
-        print(_row(f"dask LocalCluster, {n} workers", r, base_s, n, len(paths)), flush=True)
-        print(f"# LocalCluster start-up {startup:.1f} s (not in its wall time)")
-    r = report(paths, work / "jobs1", [*base, "--jobs", "1"])
-    print(_row("again: per-run cache", r, base_s, 1, len(paths)), flush=True)
-    r = report(paths, work / "jobs1", [*base, "--jobs", "1", "--config", str(law)])
-    print(_row("other law: columns cached", r, base_s, 1, len(paths)), flush=True)
-    r = report(paths, work / "nocolumns", [*base, "--jobs", "1", "--config", str(law), "--no-column-cache"])
-    print(_row("other law: no column cache", r, base_s, 1, len(paths)), flush=True)
+            n = max(job_counts)
+            t0 = time.perf_counter()
+            cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                       host="127.0.0.1", dashboard_address=None))  # fmt: skip
+            print(f"# LocalCluster of {n} workers started in {time.perf_counter() - t0:.1f} s (not in its wall time)")
+            dask = f"dask LocalCluster, {n} workers"
+            configs[dask] = (n, [*base, "--executor", "dask", "--scheduler", cluster.scheduler_address], "")
+            tries[dask] = []
+        for _ in range(args.repeat):
+            for name, (_, extra, prefix) in configs.items():
+                out = work / name.replace(" ", "_").replace(",", "")
+                shutil.rmtree(out, ignore_errors=True)
+                tries[name].append(report(paths, out, extra, prefix))
+    print("| configuration                  | wall (s), each round | speed-up | eff.  | CPU (s)  | CPU/wall | runs (s) | cached | columns |")
+    print("|--------------------------------|-----------------|----------|-------|----------|--------|----------|--------|---------|")
+    base_s = min(r["wall"] for r in tries["jobs 1"])
+    for name, (workers, _, _) in configs.items():
+        print(_row(name, tries[name], base_s, workers, len(paths)))
+    first = work / "jobs_1"
+    print(_row("again: per-run cache", [report(paths, first, [*base, "--jobs", "1"])], base_s, 1, len(paths)))
+    print(_row("other law: columns cached", [report(paths, first, [*base, "--jobs", "1", "--config", str(law)])],
+               base_s, 1, len(paths)))  # fmt: skip
+    print(_row("other law: no column cache", [report(paths, work / "nocolumns", [*base, "--jobs", "1", "--config", str(law),
+                                                                                  "--no-column-cache"])], base_s, 1, len(paths)))  # fmt: skip
     print(f"# load average after: {os.getloadavg()}; scratch folder {work}")
 
 
