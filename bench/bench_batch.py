@@ -20,10 +20,13 @@ pool adds (imports per worker, contention), CPU / wall the cores it actually got
 * ``per-run cache``: the same batch again (every ``metrics.json`` reused);
 * ``other law, columns cached`` / ``other law, no column cache``: the batch with another energy
   bound (``e_max_j``), every run recomputed, with the run tables from the column cache or read
-  from the recordings again.
+  from the recordings again;
+* last, per file, the run table read from the recording against from the column cache (in the
+  benchmark's process; ``--columns-only`` prints only this).
 
-Also printed: every run's own seconds (their sum is the work a perfect pool divides) and the
-time between the last run's end and the command's exit (the parent's serial tables and figure).
+Also printed: every run's own seconds (``runs``: their sum is the work a perfect pool divides)
+and the command's serial part (``serial``: the wall time outside the analysis step, i.e. start-up,
+discovery, the tables and the figure).
 
 Usage: ``python bench/bench_batch.py [--files F ...] [--jobs 1,2,4] [--repeat R]
 [--no-counterfactual] [--no-dask] [--no-uncapped]``; the default files are four short fixtures (``fixtures/``, ``make fixtures``).
@@ -74,7 +77,8 @@ def report(paths: Sequence[Path], out: Path, extra: Sequence[str] = (), prefix: 
     return {"wall": wall, "cpu": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
             "cached": sum(bool(r["cached"]) for r in runs),
             "columns": len(re.findall(r"columns from cache", proc.stderr)),
-            "work": sum(float(r["seconds"]) for r in runs if not r["cached"])}  # fmt: skip
+            "work": sum(float(r["seconds"]) for r in runs if not r["cached"]),
+            "serial": wall - float(doc["wall_s"])}  # fmt: skip
 
 
 def _row(label: str, tries: list[dict[str, float]], base_s: float, workers: int, runs: int) -> str:
@@ -84,7 +88,34 @@ def _row(label: str, tries: list[dict[str, float]], base_s: float, workers: int,
     walls = "/".join(f"{r['wall']:.1f}" for r in tries)
     cpu = f"{best['cpu']:8.1f}" if best["cpu"] > 1.0 else "     n/a"
     return (f"| {label:<30} | {walls:>15} | {speed:7.2f}x | {eff:5.2f} | {cpu} | {best['cpu'] / best['wall']:6.2f} |"
-            f" {best['work']:8.1f} | {int(best['cached']):6d} | {int(best['columns']):7d} |")  # fmt: skip
+            f" {best['work']:8.1f} | {best['serial']:10.1f} | {int(best['cached']):6d} | {int(best['columns']):7d} |")  # fmt: skip
+
+
+def columns(paths: Sequence[Path], work: Path, rounds: int = 3) -> None:
+    """Reading a run table from the recording against from the column cache, in this process
+    (fastest of ``rounds``; the first read of each file also imports the readers)."""
+    from dsec_replay.analysis import read_run_table
+    from dsec_replay.batch.columns import ColumnCache
+    from dsec_replay.options import AnalyzeOptions
+
+    options = AnalyzeOptions()
+    print("| run table of          | MB   | rows  | read (s) | from cache (s) | ratio  |")
+    print("|-----------------------|------|-------|----------|----------------|--------|")
+    for path in paths:
+        cache = ColumnCache(work / "columns" / path.name)
+        cache.read([path], options)  # stored
+        read_s, hit_s = [], []
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            _, rt = read_run_table([path], options)
+            read_s.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            cache.read([path], options)
+            hit_s.append(time.perf_counter() - t0)
+            assert cache.last == "hit"
+        size = sum(f.stat().st_size for f in path.rglob("*")) if path.is_dir() else path.stat().st_size
+        print(f"| {path.name[:21]:<21} | {size / 1e6:4.1f} | {len(rt.frame):5d} | {min(read_s):8.3f} | "
+              f"{min(hit_s):14.3f} | {min(read_s) / min(hit_s):5.1f}x |")  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -95,6 +126,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--no-counterfactual", action="store_true", help="skip the re-simulations (quick)")
     parser.add_argument("--no-dask", action="store_true", help="skip the LocalCluster row")
     parser.add_argument("--no-uncapped", action="store_true", help="skip the row without the thread cap")
+    parser.add_argument("--columns-only", action="store_true", help="only the run-table read against the column cache")
     args = parser.parse_args(argv)
     paths = [Path(f).resolve() for f in args.files]
     missing = [str(p) for p in paths if not p.exists()]
@@ -103,6 +135,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     job_counts = [1, *(j for j in dict.fromkeys(int(x) for x in args.jobs.split(",")) if j != 1)]
     work = Path(tempfile.mkdtemp(prefix="bench_batch."))
     base = ["--no-counterfactual"] if args.no_counterfactual else []
+    if args.columns_only:
+        columns(paths, work)
+        return
     law = work / "other_law.toml"
     law.write_text("[law]\ne_max_j = 2.0\n")
     print(f"# bench_batch: {len(paths)} recording(s), {_cores()} core(s) available, {args.repeat} round(s), "
@@ -129,8 +164,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                 out = work / name.replace(" ", "_").replace(",", "")
                 shutil.rmtree(out, ignore_errors=True)
                 tries[name].append(report(paths, out, extra, prefix))
-    print("| configuration                  | wall (s), each round | speed-up | eff.  | CPU (s)  | CPU/wall | runs (s) | cached | columns |")
-    print("|--------------------------------|-----------------|----------|-------|----------|--------|----------|--------|---------|")
+    print("| configuration                  | wall (s), each round | speed-up | eff.  | CPU (s)  | CPU/wall | runs (s) | serial (s) "
+          "| cached | columns |")
+    print("|--------------------------------|-----------------|----------|-------|----------|--------|----------|------------|--------|"
+          "---------|")
     base_s = min(r["wall"] for r in tries["jobs 1"])
     for name, (workers, _, _) in configs.items():
         print(_row(name, tries[name], base_s, workers, len(paths)))
@@ -140,6 +177,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                base_s, 1, len(paths)))  # fmt: skip
     print(_row("other law: no column cache", [report(paths, work / "nocolumns", [*base, "--jobs", "1", "--config", str(law),
                                                                                   "--no-column-cache"])], base_s, 1, len(paths)))  # fmt: skip
+    columns(paths, work)
     print(f"# load average after: {os.getloadavg()}; scratch folder {work}")
 
 
