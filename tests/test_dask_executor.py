@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from dsec_replay.batch.runner import run_batch
 from dsec_replay.options import AnalyzeOptions
+from dsec_replay.physics.params import LawParams
 from dsec_replay_cli.app import app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,6 +43,13 @@ def test_dask_batch_is_byte_identical_to_the_local_one(cluster, tmp_path: Path) 
         a = (tmp_path / "local" / "runs" / r.name / "metrics.json").read_bytes()
         b = (tmp_path / "dask" / "runs" / r.name / "metrics.json").read_bytes()
         assert a == b
+    # the workers stored the run tables: another law on the cluster reads none of the recordings
+    assert all(r.columns == "stored" for r in remote)
+    other = AnalyzeOptions(counterfactual=False, sensitivity=False, rerun=False, law=LawParams(e_max_j=2.0))
+    again = run_batch(paths, other, tmp_path / "dask", executor="dask", scheduler=cluster.scheduler_address)
+    assert all(r.columns == "hit" and not r.cached for r in again)
+    fresh = run_batch(paths, other, tmp_path / "fresh", jobs=2, columns_cache=False)
+    assert [r.metrics for r in again] == [r.metrics for r in fresh]
     res = runner.invoke(app, ["report", str(recs), "--out", str(tmp_path / "cli"), "--no-counterfactual",
                               "--executor", "dask", "--scheduler", cluster.scheduler_address])  # fmt: skip
     assert res.exit_code == 0, res.output
