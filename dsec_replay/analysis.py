@@ -57,7 +57,7 @@ from dsec_replay.metrics.smoothness import ee_kinematics, ldlj, sparc
 from dsec_replay.metrics.summary import source_metrics
 from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import BodyPart, Primitive
-from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
+from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
@@ -221,29 +221,44 @@ def _human_model(rt: RunTable, options: AnalyzeOptions, body_model: BodyModel) -
     return out
 
 
-def _ee_positions(model: RobotModel, robot: pd.DataFrame, link: str) -> tuple[np.ndarray, np.ndarray]:
-    """World position (m) and velocity (m/s) of ``link`` on a robot table's rows, (N, 3) each."""
+def _ee_positions(
+    model: RobotModel, robot: pd.DataFrame, link: str, kin: Kinematics | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """World position (m) and velocity (m/s) of ``link`` on a robot table's rows, (N, 3) each.
+
+    ``kin``: the kinematics of the table's coordinates when already computed (the recompute's),
+    else computed here (:func:`dsec_replay.metrics.smoothness.ee_kinematics`, same arithmetic).
+    """
     q = np.zeros((len(robot), model.nv))
     v = np.zeros((len(robot), model.nv))
     for i, name in enumerate(model.coordinate_names):
         qc = name if name in BASE_COORDINATES else f"q_{name}"
         q[:, i] = robot[qc].to_numpy()
         v[:, i] = robot[f"v_{name}"].to_numpy()
-    return ee_kinematics(model, q, v, link=link)
+    if kin is None or kin.mass_matrix.shape[0] != len(robot):
+        return ee_kinematics(model, q, v, link=link)
+    if not np.isfinite(v).all():
+        msg = "velocities contain NaN or infinite values"
+        raise InputError(msg)
+    _, position_m = model.link_placement(kin, link)
+    jac = model.point_jacobians(kin, link, position_m)
+    return position_m, np.einsum("nkv,nv->nk", jac, v)
 
 
-def guiding_parts(model: RobotModel, robot: pd.DataFrame, humans: dict[str, HumanTrack]) -> list[str]:
+def guiding_parts(
+    model: RobotModel, robot: pd.DataFrame, humans: dict[str, HumanTrack], kin: Kinematics | None = None
+) -> list[str]:
     """Body parts at the tool for most of the run (the hand on the guidance handle), by the
     replay's own rule (:func:`dsec_replay.sim.counterfactual.is_guiding`)."""
     if not len(robot) or not humans:
         return []
-    ee, _ = _ee_positions(model, robot, end_effector_link(model))
+    ee, _ = _ee_positions(model, robot, end_effector_link(model), kin)
     return sorted(n for n, h in humans.items() if len(h.a_m) == len(ee) and is_guiding(h.a_m, ee))
 
 
 def _motion_metrics(
     model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame, kind: str = "unknown",
-    guiding: Sequence[str] = (),
+    guiding: Sequence[str] = (), kin: Kinematics | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """SPARC and LDLJ of the end-effector speed; for a guidance task the controllable force and
     the peak operator force at the force sensor (docs/metrics.md)."""
@@ -256,7 +271,9 @@ def _motion_metrics(
     q = np.zeros((len(robot), model.nv))
     for i, name in enumerate(model.coordinate_names):
         q[:, i] = robot[name if name in BASE_COORDINATES else f"q_{name}"].to_numpy()
-    _, ee_vel = _ee_positions(model, robot, end_effector_link(model))
+    if kin is None or kin.mass_matrix.shape[0] != len(robot):
+        kin = model.kinematics(q)
+    _, ee_vel = _ee_positions(model, robot, end_effector_link(model), kin)
     t_ns = robot["time_ns"].to_numpy()
     fs = 1.0 / max(float(np.median(np.diff(t_ns))) * 1e-9, 1e-9)
     speed = np.linalg.norm(ee_vel, axis=1)
@@ -269,7 +286,7 @@ def _motion_metrics(
     mask = near.reindex(t_ns, fill_value=False).to_numpy()
     wrench = robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(dtype=float)
     ft = sensor_link(model)
-    rot, _ = model.link_placement(model.kinematics(q), ft) if ft is not None else (None, None)
+    rot, _ = model.link_placement(kin, ft) if ft is not None else (None, None)
     force = wrench if rot is None else np.einsum("nij,nj->ni", rot, wrench)
     cf = controllable_force_n(force, mask, ee_vel, times_ns=t_ns, margin_s=0.2)
     mag = np.linalg.norm(force, axis=1)
@@ -285,7 +302,7 @@ def _motion_metrics(
 
 
 def _task(
-    rt: RunTable, options: AnalyzeOptions, model: RobotModel, robot: pd.DataFrame
+    rt: RunTable, options: AnalyzeOptions, model: RobotModel, robot: pd.DataFrame, kin: Kinematics | None = None
 ) -> tuple[dict[str, Any], Target | None, dict[str, Any]]:
     """The run's task (metrics.json ``task``), the target ball the replays are given, and the
     recorded source's completion (``completion_time_s``, ``_source``, ``_note``)."""
@@ -305,13 +322,13 @@ def _task(
                         float(options.task.get("target_radius_m", DEFAULT_TARGET_RADIUS_M)), link, "config [task]")  # fmt: skip
     elif recorded is not None and kind == "guidance" and len(robot) > 1:
         link = end_effector_link(model)
-        pos, _ = _ee_positions(model, robot, link)
+        pos, _ = _ee_positions(model, robot, link, kin)
         target = derived_target(t_s, pos, recorded, link)
     if target is not None:
         info.update(target.as_dict())
         if len(robot) > 1:
             # the recorded run on the replays' criterion (link in the ball, slow): like with like
-            pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
+            pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model), kin)
             value, _ = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, smoothed_speed(vel, t_s))
             info["recorded_link_completion_s"] = value
     done: dict[str, Any] = {"completion_time_s": None, "completion_time_source": None, "completion_time_note": None}
@@ -320,7 +337,7 @@ def _task(
     elif recorded is not None:
         done.update({"completion_time_s": recorded, "completion_time_source": "run_info.summary.completed_s"})
     elif target is not None and len(robot) > 1:
-        pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
+        pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model), kin)
         value, reason = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, smoothed_speed(vel, t_s))
         done.update({"completion_time_s": value, "completion_time_note": reason,
                      "completion_time_source": f"target ball ({target.source})" if value is not None else None})  # fmt: skip
@@ -448,18 +465,22 @@ def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
 def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
     """Recomputed vs recorded controller state, per field over all pairs (where recorded)."""
     out: dict[str, Any] = {}
+    codes, names = pd.factorize(pairs["pair"], sort=False)
+    code_of = {str(v): k for k, v in enumerate(names)}
+    rows_of = {p: codes == code_of.get(p, -2) for p in state}
     for fld, col in RESIDUAL_FIELDS.items():
         rec_vals: list[np.ndarray] = []
         our_vals: list[np.ndarray] = []
+        values = pairs[col].to_numpy(dtype=float)
         for pair, fields in state.items():
             if fld not in fields:
                 continue
-            rows = pairs["pair"].to_numpy() == pair
+            rows = rows_of[pair]
             if rows.sum() != len(fields[fld]):
                 continue
             ok = np.isfinite(fields[fld])
             rec_vals.append(fields[fld][ok])
-            our_vals.append(pairs.loc[rows, col].to_numpy(dtype=float)[ok])
+            our_vals.append(values[rows][ok])
         if not rec_vals:
             continue
         r = np.concatenate(rec_vals)
@@ -492,7 +513,7 @@ def _recorded_source(
         info["residual"] = _residuals(rec.pairs, state)
         applied = {p: {RECORDED_STATE_FIELDS[k]: v_ for k, v_ in f.items() if k in RECORDED_STATE_FIELDS}
                    for p, f in state.items()}  # fmt: skip
-        rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot)
+        rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot, rec.kin)
     return rec, info, estimate
 
 
@@ -525,9 +546,10 @@ def _headline(m: dict[str, Any]) -> dict[str, Any]:
 
 def _sensitivity(
     run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
-    guiding: Sequence[str] = (),
+    guiding: Sequence[str] = (), kin: Kinematics | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """The recorded headline with every tracked body part shifted by +-delta along each world axis."""
+    """The recorded headline with every tracked body part shifted by +-delta along each world axis
+    (the robot does not move: ``kin``, the recorded run's kinematics, serves every shift)."""
     rt, model = run.run_table, run.model
     frame = rt.frame
     q, v = _coordinates(frame, model)
@@ -538,7 +560,8 @@ def _sensitivity(
     for label, axis in SENSITIVITY_AXES:
         off = delta * np.asarray(axis, dtype=float)
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
-        rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded")
+        rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded",
+                        kin=kin)  # fmt: skip
         est = estimate_contact_forces(model, frame, q, v, rec.pairs)
         ev = _without_guiding(recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n),
                               rec.pairs, guiding)  # fmt: skip
@@ -658,8 +681,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     rec, ctrl_info, estimate = _recorded_source(run, options, humans, law)
     robot = _robot_table(rec, frame)
     dt_s = _period_s(frame)
-    task, target, done = _task(rt, options, model, robot)
-    guiding = guiding_parts(model, robot, humans) if task["kind"] == "guidance" else []
+    task, target, done = _task(rt, options, model, robot, rec.kin)
+    guiding = guiding_parts(model, robot, humans, rec.kin) if task["kind"] == "guidance" else []
     task["guiding_parts"] = guiding
     ev = _without_guiding(
         recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n), rec.pairs, guiding
@@ -667,7 +690,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     sources: dict[str, Any] = {
         "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
     }
-    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding))
+    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding, rec.kin))
     sources["recorded"].update(done)
     all_pairs = [rec.pairs]
     all_robot = [robot]
@@ -703,7 +726,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                       if f"fc~{p}" in cf_frame}  # fmt: skip
             evidence: Evidence = simulated_evidence(pairs_cf, forces)
             m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
-            m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding))
+            m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding, res.kin))
             summary = summarize(cf.result)
             until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
             m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
@@ -714,7 +737,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             clock.step(f"physics {cf.controller}")
     elif options.counterfactual:
         notes.append(f"no counterfactual replays: {cf_reason}")
-    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding) if options.sensitivity else None
+    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin) if options.sensitivity else None
     if sensitivity is not None:
         clock.step("sensitivity")
     regions = sorted({h.part.region for h in humans.values()})

@@ -60,6 +60,8 @@ class Recomputed:
 
     pairs: pd.DataFrame
     robot: pd.DataFrame
+    #: the kinematics of the run's coordinates (reused by the callers: the costliest step)
+    kin: Kinematics | None = None
 
 
 def sample_period_s(time_ns: NDArray[np.int64]) -> float:
@@ -86,7 +88,8 @@ def _pair_frame(
     kin: Kinematics,
     total_mass_kg: float,
     p_damp_w: FloatArray | None,
-) -> pd.DataFrame:
+) -> dict[str, object]:
+    """The pairs-table columns of one pair (scalars for the per-pair constants)."""
     pts = pair.points
     region = body.region(pair.part.region)
     bound_params = params.bound_for(region)
@@ -124,62 +127,85 @@ def _pair_frame(
     f_imp = impact.impact_force_from_inverse_mass_n(v_rel, region.k_n_per_m, region.m_h_kg, inv_capped)
     di = impact.danger_index_j(f_imp, region.k_n_per_m, region.m_h_kg, inv_capped)
     threshold = impact.danger_threshold_j(region.transient_force_limit_n(), region.k_n_per_m, region.m_h_kg, inv_capped)
-    n = len(time_ns)
-    return pd.DataFrame(
-        {
-            "time_ns": time_ns,
-            "pair": pair.name,
-            "robot_link": pair.primitive.link,
-            "primitive": pair.primitive.name,
-            "body_part": pair.part.name,
-            "body_region": region.id,
-            "px": pts.robot_point_m[:, 0],
-            "py": pts.robot_point_m[:, 1],
-            "pz": pts.robot_point_m[:, 2],
-            "hx": pts.human_point_m[:, 0],
-            "hy": pts.human_point_m[:, 1],
-            "hz": pts.human_point_m[:, 2],
-            "rx": pts.direction[:, 0],
-            "ry": pts.direction[:, 1],
-            "rz": pts.direction[:, 2],
-            "distance_m": pts.distance_m,
-            "v_proj_mps": v_proj,
-            "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * pts.direction, axis=1),
-            "v_rel_mps": v_rel,
-            "m_eff_kg": m_eff,
-            "m_eff_capped": inv_mass < inv_capped,
-            "energy_j": e_j,
-            "energy_bound_j": bound,
-            "energy_bound_rate_jps": bound_rate,
-            "p_ext_w": p_ext,
-            "p_damp_w": d * v_proj**2,
-            "d_dsec_nspm": d,
-            "binding": d > 0.0,
-            "dsec_feasible": law.feasible | ~acts,
-            "monitored": np.full(n, monitored),
-            "closable": pair.closable,
-            "controller_state": "recomputed",
-            "f_imp_n": f_imp,
-            "danger_index_j": di,
-            "danger_threshold_j": threshold,
-            "hazardous": impact.hazardous(di, threshold),
-            "direction_fallback": pts.degenerate,
-        },
-        index=pd.RangeIndex(n),
-    )
+    return {
+        "time_ns": time_ns,
+        "pair": pair.name,
+        "robot_link": pair.primitive.link,
+        "primitive": pair.primitive.name,
+        "body_part": pair.part.name,
+        "body_region": region.id,
+        "px": pts.robot_point_m[:, 0],
+        "py": pts.robot_point_m[:, 1],
+        "pz": pts.robot_point_m[:, 2],
+        "hx": pts.human_point_m[:, 0],
+        "hy": pts.human_point_m[:, 1],
+        "hz": pts.human_point_m[:, 2],
+        "rx": pts.direction[:, 0],
+        "ry": pts.direction[:, 1],
+        "rz": pts.direction[:, 2],
+        "distance_m": pts.distance_m,
+        "v_proj_mps": v_proj,
+        "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * pts.direction, axis=1),
+        "v_rel_mps": v_rel,
+        "m_eff_kg": m_eff,
+        "m_eff_capped": inv_mass < inv_capped,
+        "energy_j": e_j,
+        "energy_bound_j": bound,
+        "energy_bound_rate_jps": bound_rate,
+        "p_ext_w": p_ext,
+        "p_damp_w": d * v_proj**2,
+        "d_dsec_nspm": d,
+        "binding": d > 0.0,
+        "dsec_feasible": law.feasible | ~acts,
+        "monitored": monitored,
+        "closable": pair.closable,
+        "controller_state": "recomputed",
+        "f_imp_n": f_imp,
+        "danger_index_j": di,
+        "danger_threshold_j": threshold,
+        "hazardous": impact.hazardous(di, threshold),
+        "direction_fallback": pts.degenerate,
+    }
 
 
-def _closest_of_link(pairs: pd.DataFrame) -> NDArray[np.bool_]:
+#: Per-pair constant columns (one value per pair block).
+_CONSTANT_COLUMNS = ("pair", "robot_link", "primitive", "body_part", "body_region", "controller_state")
+
+
+def _pairs_table(frames: Sequence[dict[str, object]], n: int) -> pd.DataFrame:
+    """The pair blocks stacked into one table (the rows of ``pd.concat`` of per-pair frames, in
+    pair order, without building a frame per pair: measured 2.5x faster on the guidance fixture)."""
+    data: dict[str, object] = {}
+    for col in frames[0]:
+        if col in _CONSTANT_COLUMNS:
+            data[col] = np.repeat(np.array([f[col] for f in frames], dtype=object), n)
+        elif col == "monitored":
+            data[col] = np.repeat(np.array([bool(f[col]) for f in frames]), n)
+        else:
+            data[col] = np.concatenate([np.asarray(f[col]) for f in frames])
+    return pd.DataFrame(data, index=pd.RangeIndex(n * len(frames)))
+
+
+def _closest_of_link(frames: Sequence[dict[str, object]], n: int) -> NDArray[np.bool_]:
     """True on the rows whose pair is the closest of its (link, body part) at that instant: the
-    paper's critical point is the closest boundary point of each link (ties: the first pair)."""
-    keys = [pairs["time_ns"], pairs["robot_link"], pairs["body_part"]]
-    best = pairs.groupby(keys, sort=False)["distance_m"].transform("min").to_numpy()
-    winner = pairs["distance_m"].to_numpy() <= best
-    first = ~pd.DataFrame({"t": pairs["time_ns"], "l": pairs["robot_link"], "b": pairs["body_part"], "w": winner})[
-        winner
-    ].duplicated(["t", "l", "b"])
-    out = np.zeros(len(pairs), dtype=bool)
-    out[np.flatnonzero(winner)[first.to_numpy()]] = True
+    paper's critical point is the closest boundary point of each link (ties: the first pair).
+
+    ``frames``: the pair blocks (each ``n`` samples on one time grid, in table order); the
+    result is per row of the stacked table. Per (link, body part) group the blocks' distances
+    are stacked (pairs x samples): the minimum ignores NaN, and the first pair attaining it wins.
+    """
+    out = np.zeros(n * len(frames), dtype=bool)
+    groups: dict[tuple[object, object], list[int]] = {}
+    for i, f in enumerate(frames):
+        groups.setdefault((f["robot_link"], f["body_part"]), []).append(i)
+    for members in groups.values():
+        dist = np.stack([np.asarray(frames[i]["distance_m"], dtype=float) for i in members])
+        with np.errstate(invalid="ignore"):
+            winner = dist <= np.fmin.reduce(dist, axis=0)
+        first = np.argmax(winner, axis=0)
+        won = winner.any(axis=0)
+        for k, i in enumerate(members):
+            out[i * n : (i + 1) * n] = won & (first == k)
     return out
 
 
@@ -194,9 +220,20 @@ def apply_controller_state(
             grid; NaN keeps the re-derived value at that sample.
         kind: ``"simulated"`` or ``"recorded"``, written to ``controller_state`` where replaced.
     """
-    out = pairs.copy()
+    out = pairs.copy(deep=False)  # copy-on-write: the columns replaced below leave ``pairs`` as it was
+    # each touched column once as numpy (pandas indexing per pair and column dominated: 6 s on
+    # the guidance fixture), the rows of every pair from one factorization of the pair column
+    codes, names = pd.factorize(out["pair"], sort=False)
+    code_of = {str(v): k for k, v in enumerate(names)}
+    columns: dict[str, np.ndarray] = {}
+
+    def column(col: str) -> np.ndarray:
+        if col not in columns:
+            columns[col] = out[col].to_numpy(copy=True)
+        return columns[col]
+
     for name, cols in state.items():
-        rows = np.flatnonzero(out["pair"].to_numpy() == name)
+        rows = np.flatnonzero(codes == code_of[name]) if name in code_of else np.zeros(0, dtype=np.intp)
         if not rows.size:
             continue
         replaced = np.zeros(rows.size, dtype=bool)
@@ -209,24 +246,28 @@ def apply_controller_state(
                 msg = f"controller state {name}/{col}: {vals.shape} values for {rows.size} samples"
                 raise InputError(msg)
             ok = np.isfinite(vals)
-            current = out[col].to_numpy()[rows].copy()
-            if current.dtype == bool:
+            target = column(col)
+            if target.dtype == bool:
+                current = target[rows]
                 current[ok] = vals[ok] > 0.5
             else:
-                current = current.astype(float)
+                if target.dtype != float:
+                    target = columns[col] = target.astype(float)
+                current = target[rows]
                 current[ok] = vals[ok]
-            out.iloc[rows, out.columns.get_loc(col)] = current
+            target[rows] = current
             replaced |= ok
         if "d_dsec_nspm" in cols and "binding" not in cols:
-            d = out["d_dsec_nspm"].to_numpy()[rows]
-            out.iloc[rows, out.columns.get_loc("binding")] = d > 0.0
+            column("binding")[rows] = column("d_dsec_nspm")[rows] > 0.0
         if "d_dsec_nspm" in cols and "p_damp_w" not in cols:
-            d = out["d_dsec_nspm"].to_numpy()[rows]
-            v = out["v_proj_mps"].to_numpy()[rows]
-            out.iloc[rows, out.columns.get_loc("p_damp_w")] = d * v**2
-        ks = out["controller_state"].to_numpy()[rows].astype(object)
-        ks[replaced] = kind
-        out.iloc[rows, out.columns.get_loc("controller_state")] = ks
+            column("p_damp_w")[rows] = column("d_dsec_nspm")[rows] * column("v_proj_mps")[rows] ** 2
+        ks = column("controller_state")
+        if ks.dtype != object:
+            ks = columns["controller_state"] = ks.astype(object)
+        touched = rows[replaced]
+        ks[touched] = kind
+    for col, values in columns.items():
+        out[col] = pd.array(values, dtype=pairs[col].dtype) if col == "controller_state" else values
     return out
 
 
@@ -243,6 +284,7 @@ def recompute(
     source: str = "recorded",
     p_damp_w: Mapping[str, FloatArray] | None = None,
     dt_s: float | None = None,
+    kin: Kinematics | None = None,
 ) -> Recomputed:
     """All per-pair and global quantities of one run.
 
@@ -258,6 +300,8 @@ def recompute(
         source: value of the ``source`` column (``recorded``, ``fi``, ``bec``, ``dsec``).
         p_damp_w: optional damping power (W) the recorded controller applied, per pair name.
         dt_s: control period of the laws (s); default: the median sample period.
+        kin: the kinematics of ``coords`` when the caller has them (``model.kinematics(coords)``,
+            the run's costliest step: the sensitivity shifts reuse the recorded run's).
     """
     params = params.resolve(model.total_mass_kg)
     time_ns = np.asarray(time_ns, dtype=np.int64)
@@ -273,7 +317,11 @@ def recompute(
     period = sample_period_s(time_ns)
     dt_s = period if dt_s is None else float(dt_s)
     t_s = (time_ns - time_ns[0]) * 1e-9
-    kin = model.kinematics(coords)
+    if kin is None:
+        kin = model.kinematics(coords)
+    elif kin.mass_matrix.shape != (n, model.nv, model.nv):
+        msg = f"kinematics of {kin.mass_matrix.shape[0]} samples given for {n} samples"
+        raise InputError(msg)
     pairs = critical_pairs(model, kin, primitives, humans)
     frames = [
         _pair_frame(
@@ -283,9 +331,9 @@ def recompute(
         for p in pairs
     ]  # fmt: skip
     if frames:
-        pair_df = pd.concat(frames, ignore_index=True)
+        pair_df = _pairs_table(frames, n)
         # of a link's primitives only the closest one per body part applies damping
-        keep = _closest_of_link(pair_df)
+        keep = _closest_of_link(frames, n)
         d = np.where(keep, pair_df["d_dsec_nspm"].to_numpy(), 0.0)
         pair_df["d_dsec_nspm"] = d
         pair_df["binding"] = d > 0.0
@@ -300,7 +348,7 @@ def recompute(
     if params.bec_bound == "fixed" or not frames:
         bec_bound = np.full(n, params.bec_bound_value_j)
     else:
-        bec_bound = np.min(np.stack([f["energy_bound_j"].to_numpy() for f in frames]), axis=0)
+        bec_bound = np.min(np.stack([np.asarray(f["energy_bound_j"]) for f in frames]), axis=0)
     bec = damping.bec_damping(
         p_ext,
         ke,
@@ -328,4 +376,4 @@ def recompute(
     robot["p_ext_total_w"] = p_ext
     robot[bec_damping_column(params.bec_weighting)] = bec.damping
     robot["bec_feasible"] = bec.feasible
-    return Recomputed(pairs=pair_df, robot=robot)
+    return Recomputed(pairs=pair_df, robot=robot, kin=kin)

@@ -56,7 +56,9 @@ def energy_by_phase(
         t0_ns: the recording's first instant (ns).
         tolerance: relative tolerance of "over the bound".
     """
-    acts = pairs[pairs["monitored"].to_numpy(dtype=bool) & pairs["closable"].to_numpy(dtype=bool)]
+    # only the columns the phases read (filtering every column of the table dominated: 2.5 s on guidance)
+    mask = pairs["monitored"].to_numpy(dtype=bool) & pairs["closable"].to_numpy(dtype=bool)
+    acts = pairs.loc[mask, ["time_ns", "pair", "energy_j", "energy_bound_j"]]
     times = np.unique(pairs["time_ns"].to_numpy())
     contact_times = set(times[in_contact].tolist()) if len(times) == len(in_contact) else set()
     t = acts["time_ns"].to_numpy()
