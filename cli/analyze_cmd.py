@@ -44,6 +44,7 @@ def analyze(
     from dsec_replay.analysis import analyze_recording
     from dsec_replay.outputs import claim_output
     from dsec_replay.progress import StepClock
+    from dsec_replay.render.figure_worker import FigureWorker
     from dsec_replay.run_folder import write_run
 
     options = run
@@ -56,10 +57,12 @@ def analyze(
     path = paths[0]
     target = out if out is not None else _default_out(path)
     clock = StepClock(lambda line: typer.echo(line, err=True), prefix="dsec-replay analyze: ")
-    with claim_output(target, paths, force=force):
+    with claim_output(target, paths, force=force), FigureWorker() as figure_worker:
+        # the worker imports matplotlib while the analysis runs, then draws while the rest is written
         clock.note(f"analyzing {', '.join(p.name for p in paths)} -> {target}")
         analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options, clock=clock)
-        head = write_run(analysis, target, force=force, command=_command(), clock=clock, export=export)
+        head = write_run(analysis, target, force=force, command=_command(), clock=clock, export=export,
+                         figure_worker=figure_worker)  # fmt: skip
     table = Table(title=f"dsec-replay analyze {path.name} -> {target} (worst contact per source)")
     for col in ("source", "worst contact", "start (s)", "impact speed (m/s)", "predicted F_imp at impact (N)",
                 "peak force (N)", "max E_j/Ē_j before contact"):  # fmt: skip

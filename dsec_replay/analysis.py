@@ -118,6 +118,9 @@ class Analysis:
     #: per pair of the recorded source, the momentum observer's normal contact force (N), where
     #: the recording has every DOF's effort (dsec_replay/estimate.py); empty otherwise
     estimated_force_n: dict[str, Any] = field(default_factory=dict)
+    #: per source, the end-effector link's world position (N, 3) in m on its robot rows (the
+    #: path figure draws it: renderers compute nothing)
+    ee_path_m: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def input_sha256(path: Path) -> str:
@@ -243,6 +246,13 @@ def _ee_positions(
     _, position_m = model.link_placement(kin, link)
     jac = model.point_jacobians(kin, link, position_m)
     return position_m, np.einsum("nkv,nv->nk", jac, v)
+
+
+def _ee_path(model: RobotModel, kin: Kinematics | None, link: str, n: int) -> np.ndarray:
+    """World position (N, 3) in m of ``link`` from a source's kinematics (empty when absent)."""
+    if kin is None or kin.mass_matrix.shape[0] != n:
+        return np.zeros((0, 3))
+    return model.link_placement(kin, link)[1]
 
 
 def guiding_parts(
@@ -694,6 +704,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     sources["recorded"].update(done)
     all_pairs = [rec.pairs]
     all_robot = [robot]
+    ee_link = end_effector_link(model)
+    ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
     clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
@@ -732,6 +744,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
             m["simulated_until_s"] = until_s
             sources[cf.controller] = m
+            ee_path_m[cf.controller] = _ee_path(model, res.kin, ee_link, len(cf_robot))
             all_pairs.append(pairs_cf)
             all_robot.append(cf_robot)
             clock.step(f"physics {cf.controller}")
@@ -788,7 +801,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         metrics["counterfactual_note"] = cf_notes[0]
     return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
                     pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun,
-                    estimate.force_n)  # fmt: skip
+                    estimate.force_n, ee_path_m=ee_path_m)  # fmt: skip
 
 
 def sanitize(obj: Any) -> Any:

@@ -3,7 +3,9 @@
 :func:`write_run` audits the analysis (:mod:`dsec_replay.audit`), computes the headline
 (:mod:`dsec_replay.metrics.verdict`), draws the figures, renders the pages and writes the
 Rerun timeline and the export into a staging folder renamed into place at the end
-(:func:`dsec_replay.outputs.staged_folder`).
+(:func:`dsec_replay.outputs.staged_folder`). With a figure worker
+(:mod:`dsec_replay.render.figure_worker`, what ``analyze`` starts) the figures are drawn in
+parallel with the tables, the audit and the timeline.
 
 Folder contents: ``report.html`` (verdict first, self-contained), ``report.md``,
 ``audit.json``/``audit.md`` (the ISO/TS 15066 verdict the report links to), ``metrics.json``
@@ -14,6 +16,7 @@ Folder contents: ``report.html`` (verdict first, self-contained), ``report.md``,
 from __future__ import annotations
 
 import json
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -24,6 +27,7 @@ from dsec_replay.progress import StepClock
 
 if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis
+    from dsec_replay.render.figure_worker import FigureWorker
 
 
 def _sanitize(obj: Any) -> Any:
@@ -33,39 +37,54 @@ def _sanitize(obj: Any) -> Any:
 
 
 def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: str = "",
-              clock: StepClock | None = None, export: bool = False) -> dict[str, Any]:  # fmt: skip
+              clock: StepClock | None = None, export: bool = False,
+              figure_worker: FigureWorker | None = None) -> dict[str, Any]:  # fmt: skip
     """Write the analysis folder ``out`` atomically; return the headline (verdict first).
 
     ``export``: also write ``export/`` (the run table as Parquet and JSON MCAP with PlotJuggler and
-    Foxglove layouts, docs/timeline.md).
+    Foxglove layouts, docs/timeline.md). ``figure_worker``: draw the figures in that process
+    while this one writes the tables, the audit and the timeline (the pages, which embed the
+    figures, come last); without one they are drawn here, first. The files are the same.
     """
+    from dsec_replay.render.figure_data import figure_data
     from dsec_replay.render.figures import figures
     from dsec_replay.render.pages import PageFigure, audit_markdown, run_html, run_markdown
     from dsec_replay.render.timeline import write_timeline
 
     clock = clock or StepClock()
-    doc = canonical(audit_analysis(analysis, AuditOptions(command=command)))
-    head = headline(analysis.metrics, doc)
-    metrics = {**analysis.metrics, "verdict": {k: head[k] for k in ("verdict", "sentence", "counts", "worst")}}
-    clock.step("audit", head["verdict"])
     with staged_folder(out, force=force) as stage:
         (stage / "figures").mkdir()
+        data = figure_data(analysis)
+        pending = figure_worker.draw(data, stage / "figures") if figure_worker is not None else None
+        doc = canonical(audit_analysis(analysis, AuditOptions(command=command)))
+        head = headline(analysis.metrics, doc)
+        metrics = {**analysis.metrics, "verdict": {k: head[k] for k in ("verdict", "sentence", "counts", "worst")}}
+        clock.step("audit", head["verdict"])
+        if pending is None:
+            drawn = [(f.name, f.title, f.caption) for f in figures(data, stage / "figures")]
+            clock.step("figures", f"{len(drawn)} drawn")
         analysis.pairs.to_parquet(stage / "pairs.parquet", index=False)
         analysis.robot.to_parquet(stage / "robot.parquet", index=False)
         (stage / "metrics.json").write_text(json.dumps(_sanitize(metrics), indent=2, allow_nan=False) + "\n")
         (stage / "audit.json").write_text(dumps(doc))
         (stage / "audit.md").write_text(audit_markdown(doc), encoding="utf-8")
-        drawn = figures(analysis, stage / "figures")
-        pages = [PageFigure(f.name, f.title, f.caption, (stage / "figures" / f.name).read_bytes()) for f in drawn]
-        clock.step("figures", f"{len(pages)} drawn")
-        topics = sorted(analysis.run_table.header.get("time_bases", {}))
-        (stage / "report.md").write_text(run_markdown(metrics, head, pages, topics), encoding="utf-8")
-        (stage / "report.html").write_text(run_html(metrics, head, pages, topics), encoding="utf-8")
-        clock.step("pages")
+        clock.step("tables")
         if analysis.rerun:
             write_timeline(analysis, stage / "timeline.rrd", analysis.primitives)
             (stage / "timeline.rrd").chmod(0o644)
             clock.step("timeline")
+        if pending is not None:
+            try:
+                drawn = pending.result()
+            except BrokenProcessPool:  # the worker died (killed, out of memory): draw here
+                drawn = [(f.name, f.title, f.caption) for f in figures(data, stage / "figures")]
+            clock.step("figures", f"{len(drawn)} drawn (worker process; this step is the wait)")
+        pages = [PageFigure(name, title, caption, (stage / "figures" / name).read_bytes())
+                 for name, title, caption in drawn]  # fmt: skip
+        topics = sorted(analysis.run_table.header.get("time_bases", {}))
+        (stage / "report.md").write_text(run_markdown(metrics, head, pages, topics), encoding="utf-8")
+        (stage / "report.html").write_text(run_html(metrics, head, pages, topics), encoding="utf-8")
+        clock.step("pages")
         if export:
             from dsec_replay.render.export import write_export
 

@@ -19,7 +19,6 @@ and maximum so that peaks survive.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,8 +28,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.metrics.names import DAMPING_UNIT, source_label
-from dsec_replay.model.primitives import Box
-from dsec_replay.model.robot import BASE_COORDINATES
+from dsec_replay.render.figure_data import FigureData, figure_data
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -54,17 +52,18 @@ class Figure:
     caption: str
 
 
-def figures(analysis: Analysis, out: Path) -> list[Figure]:
+def figures(analysis: Analysis | FigureData, out: Path) -> list[Figure]:
     """Draw every figure into the folder ``out``; returns them in display order."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    data = figure_data(analysis)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Figure] = []
     for draw in (force_figure, energy_figure, ee_path_figure, internal_states_figure):
-        fig, meta = draw(analysis)
+        fig, meta = draw(data)
         fig.savefig(out / meta.name, dpi=DPI)
         plt.close(fig)
         written.append(meta)
@@ -78,24 +77,29 @@ def _label(source: str) -> str:
     return source_label(source) + ("" if source == "recorded" else " (replay)")
 
 
-def _seconds(analysis: Analysis, time_ns: Any) -> NDArray[np.float64]:
+def _seconds(analysis: FigureData, time_ns: Any) -> NDArray[np.float64]:
     t0 = int(analysis.metrics["input"]["start_ns"])
     return np.asarray((np.asarray(time_ns, dtype=np.int64) - t0) * 1e-9, dtype=np.float64)
 
 
 def decimate(t: NDArray[np.float64], y: NDArray[np.float64], max_points: int = MAX_POINTS) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """At most ~``max_points`` samples of (t, y): per bucket its first, minimum and maximum sample."""
+    """At most ~``max_points`` samples of (t, y): per bucket its first, minimum and maximum sample.
+
+    ``max_points // 3`` equal buckets of samples (about one per pixel column of a figure's axes),
+    so every peak and trough is drawn at its exact value. Vectorized (one stable sort per
+    extreme: the first minimum and the first maximum of each bucket, as ``argmin``/``argmax``).
+    """
     n = len(t)
     if n <= max_points:
         return t, y
     buckets = max(max_points // 3, 1)
-    edges = np.linspace(0, n, buckets + 1).astype(int)
-    keep: list[int] = []
-    yy = np.nan_to_num(y, nan=0.0)
-    for a, b in itertools.pairwise(edges.tolist()):
-        if b > a:
-            keep += [a, a + int(np.argmin(yy[a:b])), a + int(np.argmax(yy[a:b]))]
-    idx = np.unique(np.r_[keep, n - 1])
+    edges = np.unique(np.linspace(0, n, buckets + 1).astype(int))
+    starts = edges[:-1]
+    bucket = np.searchsorted(edges, np.arange(n), side="right") - 1
+    yy = np.nan_to_num(np.asarray(y, dtype=float), nan=0.0)
+    first_min = np.lexsort((yy, bucket))[starts]  # sorted by bucket, then value: each bucket's first row
+    first_max = np.lexsort((-yy, bucket))[starts]
+    idx = np.unique(np.r_[starts, first_min, first_max, n - 1])
     return t[idx], y[idx]
 
 
@@ -104,18 +108,18 @@ def _plot(ax: Axes, t: Any, y: Any, **kw: Any) -> Any:
     return ax.plot(tt, yy, **kw)[0]
 
 
-def _contacts(analysis: Analysis, source: str) -> list[dict[str, Any]]:
+def _contacts(analysis: FigureData, source: str) -> list[dict[str, Any]]:
     return list(analysis.metrics["sources"].get(source, {}).get("contacts") or [])
 
 
-def _shade(ax: Axes, analysis: Analysis, sources: list[str] | None = None) -> None:
+def _shade(ax: Axes, analysis: FigureData, sources: list[str] | None = None) -> None:
     """Contact windows of each source, shaded in its colour."""
     for source in sources or list(analysis.metrics["sources"]):
         for c in _contacts(analysis, source):
             ax.axvspan(c["start_s"], max(c["end_s"], c["start_s"] + 0.004), color=COLORS.get(source, "gray"), alpha=0.1, lw=0)
 
 
-def worst_overall(analysis: Analysis) -> tuple[str, dict[str, Any]] | None:
+def worst_overall(analysis: Analysis | FigureData) -> tuple[str, dict[str, Any]] | None:
     """(source, contact) of the contact with the largest peak force against its F_T over every source."""
     best: tuple[str, dict[str, Any]] | None = None
     for source, s in analysis.metrics["sources"].items():
@@ -125,7 +129,7 @@ def worst_overall(analysis: Analysis) -> tuple[str, dict[str, Any]] | None:
     return best
 
 
-def region_limits(analysis: Analysis, region: str) -> dict[str, Any]:
+def region_limits(analysis: Analysis | FigureData, region: str) -> dict[str, Any]:
     """The ISO/TS 15066 limits of ``region``: those a contact carries, else the run's body model's."""
     for s in analysis.metrics["sources"].values():
         for c in s.get("contacts") or []:
@@ -144,12 +148,11 @@ def _force_lines(ax: Axes, lim: dict[str, Any], region: str) -> None:
         ax.axhline(lim["f_t_n"], color="k", ls=":", lw=1.2, label=f"F_T {region} {lim['f_t_n']:.0f} N (transient)")
 
 
-def _pair_rows(analysis: Analysis, source: str, pair: str) -> pd.DataFrame:
-    p = analysis.pairs
-    return p[(p["source"] == source) & (p["pair"] == pair)]
+def _pair_rows(analysis: FigureData, source: str, pair: str) -> pd.DataFrame:
+    return analysis.rows(source, pair)
 
 
-def _overrun(analysis: Analysis) -> dict[str, float]:
+def _overrun(analysis: FigureData) -> dict[str, float]:
     """Replays that ran past the end of the recording: source -> simulated until (s)."""
     end = float(analysis.metrics["input"]["duration_s"])
     out: dict[str, float] = {}
@@ -163,9 +166,11 @@ def _overrun(analysis: Analysis) -> dict[str, float]:
 # --------------------------------------------------------------------------- Fig. 6: force
 
 
-def force_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
+def force_figure(analysis: Analysis | FigureData) -> tuple[MplFigure, Figure]:
     """Fig. 6(a-c): contact force per source against F_QS / F_T of the worst contact's region."""
     import matplotlib.pyplot as plt
+
+    analysis = figure_data(analysis)
 
     fig, ax = plt.subplots(figsize=(9.5, 4.5), layout="constrained")
     for source, grp in analysis.robot.groupby("source", sort=False):
@@ -204,10 +209,12 @@ def force_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
 # --------------------------------------------------------------------------- energy
 
 
-def energy_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
+def energy_figure(analysis: Analysis | FigureData) -> tuple[MplFigure, Figure]:
     """E_j and Ē_j of each source's worst-contact pair, with the region's energy limit (log scale)."""
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
+
+    analysis = figure_data(analysis)
 
     fig, ax = plt.subplots(figsize=(9.5, 4.5), layout="constrained")
     handles: list[Any] = []
@@ -255,17 +262,6 @@ def energy_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
 # --------------------------------------------------------------------------- Fig. 9: path
 
 
-def _footprint(analysis: Analysis) -> tuple[float, float, float, float] | None:
-    """(half length x, half width y, offset x, offset y) in m of the base link's box, if any."""
-    model = analysis.model
-    base = model.link_names[0] if model.link_names else None
-    for prim in analysis.primitives:
-        if prim.link == base and isinstance(prim.shape, Box):
-            hx, hy, _ = prim.shape.half_extents_m
-            return hx, hy, prim.xyz_m[0], prim.xyz_m[1]
-    return None
-
-
 def _draw_base(ax: Axes, pose: tuple[float, float, float], foot: tuple[float, float, float, float] | None, color: str, ls: str) -> None:
     x, y, yaw = pose
     if foot is None:
@@ -278,25 +274,19 @@ def _draw_base(ax: Axes, pose: tuple[float, float, float], foot: tuple[float, fl
     ax.plot(xy[:, 0], xy[:, 1], color=color, lw=0.9, ls=ls)
 
 
-def ee_path_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
+def ee_path_figure(analysis: Analysis | FigureData) -> tuple[MplFigure, Figure]:
     """Fig. 9: the end-effector path per source in the world x-y plane."""
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    from dsec_replay.analysis import end_effector_link
-
-    model = analysis.model
-    link = end_effector_link(model)
-    foot = _footprint(analysis)
+    analysis = figure_data(analysis)
+    link = analysis.ee_link
+    foot = analysis.footprint
     planar = all(c in analysis.robot for c in ("base_x", "base_y", "base_yaw"))
     fig, ax = plt.subplots(figsize=(9.5, 6), layout="constrained")
     handles: list[Any] = []
     for source, grp in analysis.robot.groupby("source", sort=False):
-        q = np.zeros((len(grp), model.nv))
-        for i, name in enumerate(model.coordinate_names):
-            col = name if name in BASE_COORDINATES else f"q_{name}"
-            q[:, i] = grp[col].to_numpy() if col in grp else 0.0
-        _, ee = model.link_placement(model.kinematics(q), link)
+        ee = analysis.ee_path_m[str(source)]
         c = COLORS.get(str(source), "gray")
         handles.append(ax.plot(ee[:, 0], ee[:, 1], color=c, lw=1.2, label=_label(str(source)))[0])
         ax.plot(ee[0, 0], ee[0, 1], "o", color=c, ms=6, mfc="white")
@@ -305,12 +295,12 @@ def ee_path_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
             if source == analysis.robot["source"].iloc[0]:
                 _draw_base(ax, tuple(grp[["base_x", "base_y", "base_yaw"]].iloc[0]), foot, "gray", "-")
             _draw_base(ax, tuple(grp[["base_x", "base_y", "base_yaw"]].iloc[-1]), foot, c, "--")
-    for name, part in analysis.run_table.human_parts().items():
-        pts = part.point_m[part.valid & np.all(np.isfinite(part.point_m), axis=1)]
+    for human in analysis.humans:
+        pts, name = human.points_m, human.name
         if len(pts):
             ax.plot(pts[:, 0], pts[:, 1], color="k", lw=0.8, alpha=0.6)
             ax.plot(pts[-1, 0], pts[-1, 1], marker="x", color="k", ms=7, ls="none")
-            ax.annotate(f"{name} ({part.region})", (pts[-1, 0], pts[-1, 1]), textcoords="offset points", xytext=(5, 5), fontsize=8)
+            ax.annotate(f"{name} ({human.region})", (pts[-1, 0], pts[-1, 1]), textcoords="offset points", xytext=(5, 5), fontsize=8)
     worst = worst_overall(analysis)
     if worst:
         source, w = worst
@@ -346,7 +336,7 @@ def ee_path_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
 # --------------------------------------------------------------------------- Fig. 10: internal states
 
 
-def plotted_pair(analysis: Analysis) -> tuple[str, str]:
+def plotted_pair(analysis: Analysis | FigureData) -> tuple[str, str]:
     """(source, pair) of the internal-states figure: DSEC-Aware's binding pair (replay, else a recorded
     run with the controller's state), else its worst contact, else the worst contact of any source."""
     sources = analysis.metrics["sources"]
@@ -358,6 +348,8 @@ def plotted_pair(analysis: Analysis) -> tuple[str, str]:
         s = sources.get(source)
         if s and s.get("worst_contact"):
             return source, str(s["worst_contact"]["pair"])
+    if isinstance(analysis, FigureData):
+        return "recorded", analysis.first_pair
     return "recorded", str(analysis.pairs["pair"].iloc[0]) if len(analysis.pairs) else ""
 
 
@@ -369,9 +361,11 @@ def _legend(ax: Axes, twin: Axes) -> None:
               borderaxespad=0.2, columnspacing=1.2, handlelength=1.8)
 
 
-def internal_states_figure(analysis: Analysis) -> tuple[MplFigure, Figure]:
+def internal_states_figure(analysis: Analysis | FigureData) -> tuple[MplFigure, Figure]:
     """Fig. 10(a-c) for DSEC-Aware and one pair: energies and powers, speeds and damping, F_imp and f_D."""
     import matplotlib.pyplot as plt
+
+    analysis = figure_data(analysis)
 
     source, pair = plotted_pair(analysis)
     g = _pair_rows(analysis, source, pair)

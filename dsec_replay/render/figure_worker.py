@@ -1,0 +1,83 @@
+"""The figures of ``analyze`` drawn in a worker process, off the critical path.
+
+Matplotlib costs seconds per run (its import, then ``savefig`` of four figures with Agg); the
+parent meanwhile has the tables, metrics, the audit and the Rerun timeline to write. A
+:class:`FigureWorker` is one spawned process (``spawn``: no fork of a process holding BLAS or
+Pinocchio threads) that imports matplotlib and the renderers as soon as it starts, so that
+started at the beginning of ``analyze`` it is ready when the counterfactuals end; it then draws
+from a :class:`~dsec_replay.render.figure_data.FigureData` (a few series, not the analysis) while
+the parent writes the rest. Without a worker (or when it cannot start) the figures are drawn in
+the calling process, the same files either way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import signal
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+
+from dsec_replay.render.figure_data import FigureData
+
+
+def _warm() -> None:
+    """Worker initializer: import what drawing needs (the seconds the parent does not wait).
+
+    Ctrl-C reaches the whole process group: the parent handles it (one line, staging removed,
+    the worker stopped), the worker ignores it rather than print a traceback of its own.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+    import dsec_replay.render.figures  # noqa: F401
+
+
+def _draw(data: FigureData, out: str) -> list[tuple[str, str, str]]:
+    from dsec_replay.render.figures import figures
+
+    return [(f.name, f.title, f.caption) for f in figures(data, Path(out))]
+
+
+def _ready() -> bool:
+    return True
+
+
+class FigureWorker:
+    """One worker process that draws a run's figures (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._pool: ProcessPoolExecutor | None = None
+        try:
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_warm)  # fmt: skip
+            self._pool.submit(_ready)  # start the process (and its imports) now
+        except (OSError, RuntimeError, ValueError):  # no processes here: draw in the caller
+            self._pool = None
+
+    def draw(self, data: FigureData, out: Path) -> Future[list[tuple[str, str, str]]]:
+        """Draw the figures of ``data`` into ``out`` (in the worker if it runs, else now)."""
+        if self._pool is not None:
+            try:
+                return self._pool.submit(_draw, data, str(out))
+            except RuntimeError:  # the pool broke (its process died): draw here
+                self._pool = None
+        done: Future[list[tuple[str, str, str]]] = Future()
+        done.set_result(_draw(data, str(out)))
+        return done
+
+    def close(self) -> None:
+        """Stop the worker (cancels what it has not started)."""
+        if self._pool is not None:
+            with contextlib.suppress(Exception):
+                self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> FigureWorker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
