@@ -59,6 +59,7 @@ from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
+from dsec_replay.overlap import Forked
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
@@ -709,50 +710,59 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
-    if options.counterfactual and cf_reason is None:
-        ee = end_effector_link(model)
-        ft = sensor_link(model, rt) or ee
-        from dsec_replay.sim.engine import ImpedanceParams
+    replaying = options.counterfactual and cf_reason is None
+    # the sensitivity needs the recorded source only: computed in a forked child during the replays
+    pending = Forked(lambda: _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin),
+                     enabled=replaying) if options.sensitivity else None  # fmt: skip
+    try:
+        if options.counterfactual and cf_reason is None:
+            ee = end_effector_link(model)
+            ft = sensor_link(model, rt) or ee
+            from dsec_replay.sim.engine import ImpedanceParams
 
-        impedance = ImpedanceParams(**options.impedance)
-        replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                         ee_link=ee, ft_link=ft, impedance=impedance,
-                         target=None if task["kind"] == "collision" else target,
-                         synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
-        clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
-                                        for cf in replays))  # fmt: skip
-        for cf in replays:
-            cf_frame = cf.frame
-            dt_cf = _period_s(cf_frame)
-            cq, cv = _coordinates(cf_frame, model)
-            cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
-            res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
-                            source=cf.controller, dt_s=dt_cf)  # fmt: skip
-            # what the simulated controller computed and applied, not a re-derivation
-            pairs_cf = apply_controller_state(res.pairs, _sim_state(cf_frame, cf.result.pairs), "simulated")
-            cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
-            if "d_bec" in cf_frame:
-                cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
-                cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
-            forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in pairs_cf["pair"].unique()
-                      if f"fc~{p}" in cf_frame}  # fmt: skip
-            evidence: Evidence = simulated_evidence(pairs_cf, forces)
-            m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
-            m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding, res.kin))
-            summary = summarize(cf.result)
-            until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
-            m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
-            m["simulated_until_s"] = until_s
-            sources[cf.controller] = m
-            ee_path_m[cf.controller] = _ee_path(model, res.kin, ee_link, len(cf_robot))
-            all_pairs.append(pairs_cf)
-            all_robot.append(cf_robot)
-            clock.step(f"physics {cf.controller}")
-    elif options.counterfactual:
-        notes.append(f"no counterfactual replays: {cf_reason}")
-    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin) if options.sensitivity else None
-    if sensitivity is not None:
-        clock.step("sensitivity")
+            impedance = ImpedanceParams(**options.impedance)
+            replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
+                             ee_link=ee, ft_link=ft, impedance=impedance,
+                             target=None if task["kind"] == "collision" else target,
+                             synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
+            clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
+                                            for cf in replays))  # fmt: skip
+            for cf in replays:
+                cf_frame = cf.frame
+                dt_cf = _period_s(cf_frame)
+                cq, cv = _coordinates(cf_frame, model)
+                cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
+                res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
+                                source=cf.controller, dt_s=dt_cf)  # fmt: skip
+                # what the simulated controller computed and applied, not a re-derivation
+                pairs_cf = apply_controller_state(res.pairs, _sim_state(cf_frame, cf.result.pairs), "simulated")
+                cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
+                if "d_bec" in cf_frame:
+                    cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
+                    cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
+                forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in pairs_cf["pair"].unique()
+                          if f"fc~{p}" in cf_frame}  # fmt: skip
+                evidence: Evidence = simulated_evidence(pairs_cf, forces)
+                m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
+                m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding, res.kin))
+                summary = summarize(cf.result)
+                until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
+                m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
+                m["simulated_until_s"] = until_s
+                sources[cf.controller] = m
+                ee_path_m[cf.controller] = _ee_path(model, res.kin, ee_link, len(cf_robot))
+                all_pairs.append(pairs_cf)
+                all_robot.append(cf_robot)
+                clock.step(f"physics {cf.controller}")
+        elif options.counterfactual:
+            notes.append(f"no counterfactual replays: {cf_reason}")
+    except BaseException:
+        if pending is not None:
+            pending.cancel()
+        raise
+    sensitivity = pending.result() if pending is not None else None
+    if pending is not None:
+        clock.step("sensitivity", "computed during the replays (forked child)" if pending.where == "child" else "")
     regions = sorted({h.part.region for h in humans.values()})
     metrics = {
         "schema_version": SCHEMA_VERSION,

@@ -1,0 +1,84 @@
+"""A computation in a forked child while the parent goes on (``analyze``'s sensitivity during the replays).
+
+``analyze`` spends most of its time in the counterfactual replays, one core busy with the
+simulator; the sensitivity of the recorded headline (six recomputes of the recorded run with
+the human moved by the tracking error) needs nothing from them. :class:`Forked` runs such a
+function in a ``fork``-ed child (it inherits the run already loaded: nothing is pickled on the
+way in; only the small result comes back) and :meth:`Forked.result` waits for it. When no child
+can run (a daemonic pool worker, no ``fork`` on the platform, the child died or raised), the
+function runs in the parent instead: the result is the same either way, only when it is
+computed differs. The child ignores SIGINT/SIGTERM handling of the parent (an interrupt is the
+parent's to report) and leaves with ``os._exit``: no ``finally`` of the parent runs in it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import traceback
+from collections.abc import Callable
+from multiprocessing.connection import Connection
+from typing import Any, Generic, TypeVar
+
+T = TypeVar("T")
+
+
+def _child(fn: Callable[[], Any], conn: Connection) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGALRM, signal.SIG_IGN)  # the parent's wall-clock guard is the parent's
+    try:
+        conn.send(("ok", fn()))
+    except BaseException:  # any failure: the parent computes it itself
+        conn.send(("error", traceback.format_exc(limit=3)))
+    finally:
+        conn.close()
+        os._exit(0)
+
+
+class Forked(Generic[T]):
+    """``fn()`` computed in a forked child from now on; :meth:`result` returns its value."""
+
+    def __init__(self, fn: Callable[[], T], *, enabled: bool = True) -> None:
+        self._fn = fn
+        self._proc: Any = None
+        self._conn: Connection | None = None
+        self.where = "parent"  #: where the result was computed: "child" or "parent"
+        if not enabled or "fork" not in multiprocessing.get_all_start_methods():
+            return
+        try:
+            ctx = multiprocessing.get_context("fork")
+            recv, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child, args=(fn, send), daemon=True)
+            proc.start()
+        except (AssertionError, OSError, ValueError):  # daemonic parent, no processes: compute later, here
+            return
+        send.close()
+        self._proc, self._conn = proc, recv
+
+    def result(self) -> T:
+        """The child's value (waiting for it), else ``fn()`` computed here."""
+        if self._conn is not None:
+            conn, proc = self._conn, self._proc
+            self._conn = self._proc = None
+            try:
+                status, value = conn.recv()
+            except (EOFError, OSError):  # the child died before sending
+                status, value = "error", None
+            finally:
+                conn.close()
+                proc.join()
+            if status == "ok":
+                self.where = "child"
+                return value  # type: ignore[no-any-return]
+        return self._fn()
+
+    def cancel(self) -> None:
+        """Stop the child (the parent is unwinding: an error or an interrupt)."""
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc.join()
+        if self._conn is not None:
+            self._conn.close()
+        self._conn = self._proc = None
