@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
@@ -179,3 +180,88 @@ def test_quickstart_has_one_row_per_contact(analysis: Analysis) -> None:
         rows = s["contacts"]
         for a, b in itertools.pairwise(rows):
             assert a["body_part"] != b["body_part"] or b["start_s"] - a["end_s"] >= 0.1, source
+
+
+def test_decimation_keeps_the_same_samples_as_a_loop() -> None:
+    """The vectorized decimation keeps, per bucket, the first, the first minimum and the first
+    maximum sample: the indices of a plain loop over the buckets (the former implementation)."""
+    rng = np.random.default_rng(3)
+    for n in (F.MAX_POINTS + 1, 10_007, 250_000):
+        t = np.arange(n, dtype=float)
+        y = np.round(rng.normal(size=n), 1)  # ties: the first of equal values must be kept
+        y[rng.random(n) < 0.05] = np.nan
+        edges = np.linspace(0, n, F.MAX_POINTS // 3 + 1).astype(int)
+        yy = np.nan_to_num(y, nan=0.0)
+        keep = [k for a, b in itertools.pairwise(edges.tolist()) if b > a
+                for k in (a, a + int(np.argmin(yy[a:b])), a + int(np.argmax(yy[a:b])))]  # fmt: skip
+        idx = np.unique(np.r_[keep, n - 1])
+        td, yd = F.decimate(t, y)
+        assert np.array_equal(td, t[idx]) and np.array_equal(yd, y[idx], equal_nan=True)
+
+
+def test_drawn_peaks_are_the_data_peaks(analysis: Analysis) -> None:
+    """Decimated lines keep every source's peak force and the plotted pair's peaks exactly."""
+    fig, _ = F.force_figure(analysis)
+    lines = {ln.get_label(): np.asarray(ln.get_ydata(), dtype=float) for ln in fig.axes[0].get_lines()}
+    for source, grp in analysis.robot.groupby("source", sort=False):
+        drawn = lines[F._label(str(source))]
+        assert np.nanmax(drawn) == np.nanmax(grp["contact_force_n"].to_numpy(dtype=float)), source
+    _close(fig)
+    # a long run (decimated: 40 x the recorded rows) with a one-sample spike and dip
+    rec = analysis.robot[analysis.robot["source"] == "recorded"]
+    long = pd.concat([rec] * 40, ignore_index=True)
+    long["time_ns"] = int(rec["time_ns"].iloc[0]) + np.arange(len(long), dtype=np.int64) * 2_000_000
+    force = long["contact_force_n"].to_numpy(dtype=float).copy()
+    force[12_345], force[23_456] = 321.5, -7.25
+    long["contact_force_n"] = force
+    fig, _ = F.force_figure(dataclasses.replace(analysis, robot=long))
+    (line,) = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == F._label("recorded")]
+    drawn = np.asarray(line.get_ydata(), dtype=float)
+    assert len(drawn) <= F.MAX_POINTS + 1 < len(long)
+    assert np.nanmax(drawn) == 321.5 and np.nanmin(drawn) == -7.25
+    _close(fig)
+    source, pair = F.plotted_pair(analysis)
+    rows = analysis.pairs[(analysis.pairs["source"] == source) & (analysis.pairs["pair"] == pair)]
+    fig, _ = F.internal_states_figure(analysis)
+    panels = {str(ln.get_label()): np.asarray(ln.get_ydata(), dtype=float) for ax in fig.axes for ln in ax.get_lines()}
+    for label, col in (("E_j (J)", "energy_j"), ("F_imp predicted (N)", "f_imp_n"), ("Danger Index f_D (J)", "danger_index_j")):
+        data = rows[col].to_numpy(dtype=float)
+        assert np.nanmax(panels[label]) == np.nanmax(data) and np.nanmin(panels[label]) == np.nanmin(data), label
+    _close(fig)
+
+
+def test_figure_data_is_small_and_draws_the_same(analysis: Analysis, tmp_path: Path) -> None:
+    """What crosses to the figure worker is a few series, and it draws the very same files."""
+    import pickle
+
+    from dsec_replay.render.figure_data import figure_data
+
+    data = figure_data(analysis)
+    assert len(pickle.dumps(data)) * 5 < len(pickle.dumps(analysis.pairs))
+    a, b = F.figures(analysis, tmp_path / "a"), F.figures(pickle.loads(pickle.dumps(data)), tmp_path / "b")
+    assert a == b
+    for f in a:
+        assert (tmp_path / "a" / f.name).read_bytes() == (tmp_path / "b" / f.name).read_bytes(), f.name
+
+
+def test_figure_worker_writes_the_same_files(analysis: Analysis, tmp_path: Path) -> None:
+    from dsec_replay.render.figure_data import figure_data
+    from dsec_replay.render.figure_worker import FigureWorker
+
+    inline = F.figures(analysis, tmp_path / "inline")
+    with FigureWorker() as worker:
+        drawn = worker.draw(figure_data(analysis), tmp_path / "worker").result(timeout=300)
+    assert drawn == [(f.name, f.title, f.caption) for f in inline]
+    for f in inline:
+        assert (tmp_path / "inline" / f.name).read_bytes() == (tmp_path / "worker" / f.name).read_bytes(), f.name
+
+
+def test_ee_path_is_the_analysis_own(analysis: Analysis) -> None:
+    """The path figure draws the positions the analysis computed (the renderer computes none)."""
+    from dsec_replay.render.figure_data import ee_path
+
+    link = "ee_link"
+    assert set(analysis.ee_path_m) == set(analysis.robot["source"].unique())
+    recomputed = ee_path(dataclasses.replace(analysis, ee_path_m={}), link)
+    for source, xyz in analysis.ee_path_m.items():
+        assert np.array_equal(xyz, recomputed[source]), source

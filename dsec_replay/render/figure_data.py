@@ -19,7 +19,6 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.model.primitives import Box
-from dsec_replay.model.robot import BASE_COORDINATES
 
 if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis
@@ -77,6 +76,8 @@ def _footprint(analysis: Analysis) -> tuple[float, float, float, float] | None:
 def ee_path(analysis: Analysis, link: str) -> dict[str, NDArray[np.float64]]:
     """End-effector position (m) per source: the analysis' own where it has them, else from the
     robot table's coordinates (forward kinematics; analyses built before ``ee_path_m``)."""
+    from dsec_replay.model.robot import BASE_COORDINATES
+
     have = getattr(analysis, "ee_path_m", None) or {}
     model = analysis.model
     out: dict[str, NDArray[np.float64]] = {}

@@ -1,0 +1,191 @@
+"""The speed-ups of ``analyze`` keep its numbers: structural checks, never timed (issue 11, goal 2).
+
+* the pairs table is built once from the pair blocks: it equals the concatenation of per-pair
+  frames with the closest-of-link rule applied by a pandas groupby (the former implementation,
+  kept here as the independent reference);
+* the controller state is applied by pair codes: equal to the former per-pair ``iloc`` version;
+* the recorded run's kinematics are computed once and reused (the sensitivity shifts, the task,
+  the motion metrics); the sensitivity computed in a forked child equals the inline one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dsec_replay import analysis as A
+from dsec_replay.errors import InputError
+from dsec_replay.model.robot import RobotModel
+from dsec_replay.overlap import Forked
+from dsec_replay.recompute import (
+    STATE_COLUMNS,
+    Recomputed,
+    _pair_frame,
+    apply_controller_state,
+    recompute,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"
+
+
+@pytest.fixture(scope="module")
+def run() -> dict[str, Any]:
+    if not FIXTURE.exists():
+        pytest.skip("fixtures missing: run `make fixtures`")
+    options = A.AnalyzeOptions(counterfactual=False, rerun=False)
+    loaded = A.load_run(FIXTURE, options)
+    frame = loaded.run_table.frame
+    law = options.law.resolve(loaded.model.total_mass_kg)
+    humans = A._humans(frame, loaded.run_table, options, loaded.body_model)
+    q, v = A._coordinates(frame, loaded.model)
+    return {"loaded": loaded, "options": options, "law": law, "humans": humans, "q": q, "v": v,
+            "t": frame.index.to_numpy()}  # fmt: skip
+
+
+def _recompute(run: dict[str, Any], **kw: Any) -> Recomputed:
+    lr = run["loaded"]
+    return recompute(lr.model, run["t"], run["q"], run["v"], lr.primitives, run["humans"], lr.body_model, run["law"],
+                     **kw)  # fmt: skip
+
+
+def _reference_closest_of_link(pairs: pd.DataFrame) -> np.ndarray:
+    """The former rule by pandas: per (time, link, body part) the first row at the minimum distance."""
+    keys = [pairs["time_ns"], pairs["robot_link"], pairs["body_part"]]
+    best = pairs.groupby(keys, sort=False)["distance_m"].transform("min").to_numpy()
+    winner = pairs["distance_m"].to_numpy() <= best
+    first = ~pd.DataFrame({"t": pairs["time_ns"], "l": pairs["robot_link"], "b": pairs["body_part"], "w": winner})[
+        winner
+    ].duplicated(["t", "l", "b"])
+    out = np.zeros(len(pairs), dtype=bool)
+    out[np.flatnonzero(winner)[first.to_numpy()]] = True
+    return out
+
+
+def test_pairs_table_equals_the_per_pair_concatenation(run: dict[str, Any]) -> None:
+    from dsec_replay.critical_points import critical_pairs
+
+    lr, law = run["loaded"], run["law"]
+    t = run["t"]
+    kin = lr.model.kinematics(run["q"])
+    t_s = (t - t[0]) * 1e-9
+    dt_s = float(np.median(np.diff(t))) * 1e-9
+    blocks = [
+        pd.DataFrame({k: (np.full(len(t), v) if np.isscalar(v) else v) for k, v in
+                      _pair_frame(p, t, t_s, run["v"], lr.body_model, law, dt_s, kin, lr.model.total_mass_kg, None).items()})
+        for p in critical_pairs(lr.model, kin, lr.primitives, run["humans"])
+    ]  # fmt: skip
+    ref = pd.concat(blocks, ignore_index=True)
+    keep = _reference_closest_of_link(ref)
+    d = np.where(keep, ref["d_dsec_nspm"].to_numpy(), 0.0)
+    ref["d_dsec_nspm"], ref["binding"], ref["p_damp_w"] = d, d > 0.0, d * ref["v_proj_mps"].to_numpy() ** 2
+    got = _recompute(run).pairs
+    ref.insert(1, "source", "recorded")
+    pd.testing.assert_frame_equal(got, ref[got.columns], check_exact=True)
+    assert keep.sum() < len(ref)  # the rule did pick: some links carry several primitives
+
+
+def test_given_kinematics_give_the_same_tables(run: dict[str, Any]) -> None:
+    lr = run["loaded"]
+    kin = lr.model.kinematics(run["q"])
+    a, b = _recompute(run), _recompute(run, kin=kin)
+    pd.testing.assert_frame_equal(a.pairs, b.pairs, check_exact=True)
+    pd.testing.assert_frame_equal(a.robot, b.robot, check_exact=True)
+    assert b.kin is kin
+    short = lr.model.kinematics(run["q"][:5])
+    with pytest.raises(InputError, match="kinematics of 5 samples"):
+        _recompute(run, kin=short)
+
+
+def _reference_apply(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]], kind: str) -> pd.DataFrame:
+    """The former per-pair, per-column ``iloc`` implementation."""
+    out = pairs.copy()
+    for name, cols in state.items():
+        rows = np.flatnonzero(out["pair"].to_numpy() == name)
+        if not rows.size:
+            continue
+        replaced = np.zeros(rows.size, dtype=bool)
+        for col, values in cols.items():
+            vals = np.asarray(values, dtype=float)
+            ok = np.isfinite(vals)
+            current = out[col].to_numpy()[rows].copy()
+            if current.dtype == bool:
+                current[ok] = vals[ok] > 0.5
+            else:
+                current = current.astype(float)
+                current[ok] = vals[ok]
+            out.iloc[rows, out.columns.get_loc(col)] = current
+            replaced |= ok
+        if "d_dsec_nspm" in cols and "binding" not in cols:
+            out.iloc[rows, out.columns.get_loc("binding")] = out["d_dsec_nspm"].to_numpy()[rows] > 0.0
+        if "d_dsec_nspm" in cols and "p_damp_w" not in cols:
+            d, v = out["d_dsec_nspm"].to_numpy()[rows], out["v_proj_mps"].to_numpy()[rows]
+            out.iloc[rows, out.columns.get_loc("p_damp_w")] = d * v**2
+        ks = out["controller_state"].to_numpy()[rows].astype(object)
+        ks[replaced] = kind
+        out.iloc[rows, out.columns.get_loc("controller_state")] = ks
+    return out
+
+
+def test_controller_state_by_pair_codes_equals_the_reference(run: dict[str, Any]) -> None:
+    pairs = _recompute(run).pairs
+    names = list(pairs["pair"].unique())
+    n = int((pairs["pair"] == names[0]).sum())
+    rng = np.random.default_rng(7)
+    state: dict[str, dict[str, np.ndarray]] = {}
+    for i, name in enumerate(names[:6]):
+        cols = list(STATE_COLUMNS) if i == 0 else ["d_dsec_nspm"] if i % 2 else ["energy_j", "binding", "p_damp_w"]
+        state[name] = {}
+        for c in cols:
+            vals = rng.uniform(0.0, 3.0, n)
+            vals[rng.random(n) < 0.3] = np.nan  # NaN keeps the re-derived value
+            state[name][c] = vals
+    state["no such pair"] = {"energy_j": np.zeros(n)}
+    before = pairs.copy()
+    got = apply_controller_state(pairs, state, "simulated")
+    pd.testing.assert_frame_equal(got, _reference_apply(pairs, state, "simulated"), check_exact=True)
+    pd.testing.assert_frame_equal(pairs, before, check_exact=True)  # the input is left as it was
+    assert (got["controller_state"] == "simulated").any() and got["controller_state"].dtype == pairs["controller_state"].dtype
+
+
+def test_recorded_kinematics_computed_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+    original = RobotModel.kinematics
+
+    def counted(self: RobotModel, coords: Any) -> Any:
+        calls.append(len(np.atleast_2d(coords)))
+        return original(self, coords)
+
+    monkeypatch.setattr(RobotModel, "kinematics", counted)
+    A.analyze_recording(FIXTURE, A.AnalyzeOptions(counterfactual=False, rerun=False, sensitivity=True))
+    n = len(A.load_run(FIXTURE, A.AnalyzeOptions()).run_table.frame)
+    # the recorded run's samples: once for the recompute, reused by the six sensitivity shifts,
+    # the task, the guiding rule and the motion metrics (the figures draw the analysis' ee path)
+    assert calls.count(n) == 1, calls
+
+
+def test_sensitivity_in_a_forked_child_equals_inline(run: dict[str, Any]) -> None:
+    lr, options, law, humans = run["loaded"], run["options"], run["law"], run["humans"]
+    nominal = A.analyze_recording(FIXTURE, A.AnalyzeOptions(counterfactual=False, rerun=False, sensitivity=False))
+    rec = nominal.metrics["sources"]["recorded"]
+    inline = A._sensitivity(lr, options, humans, law, rec)
+    forked = Forked(lambda: A._sensitivity(lr, options, humans, law, rec))
+    assert forked.result() == inline and forked.where == "child"
+
+
+def test_forked_falls_back_to_the_parent() -> None:
+    def boom() -> int:
+        raise ValueError("x")
+
+    f = Forked(boom)
+    with pytest.raises(ValueError, match="x"):  # the child failed: the parent computes, and raises as inline
+        f.result()
+    off = Forked(lambda: 42, enabled=False)
+    assert off.result() == 42 and off.where == "parent"
+    cancelled = Forked(lambda: 1)
+    cancelled.cancel()
+    assert cancelled.result() == 1 and cancelled.where == "parent"
