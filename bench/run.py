@@ -287,6 +287,46 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
             print(f"| {label} | {duration:.2f} | {tree_label} | {proc.wall_s:.1f} | {duration / proc.wall_s:.2f}x | "
                   f"{replays:.1f} | {rest:.1f} | {duration / max(rest, 1e-9):.2f}x | {proc.rss_mb:.0f} | {detail} |")  # fmt: skip
             sys.stdout.flush()
+    section_recompute(args, trees, cases)
+
+
+#: The recompute alone (the per-sample physics of the recorded run), in a child of the given tree.
+RECOMPUTE_SNIPPET = """
+import sys, time
+from pathlib import Path
+from dsec_replay import analysis as A
+from dsec_replay.recompute import recompute
+path = Path(sys.argv[1])
+options = A.AnalyzeOptions(counterfactual=False, rerun=False)
+run = A.load_run(path, options)
+frame = run.run_table.frame
+law = options.law.resolve(run.model.total_mass_kg)
+humans = A._humans(frame, run.run_table, options, run.body_model)
+q, v = A._coordinates(frame, run.model)
+best = float("inf")
+for _ in range(3):
+    t0 = time.perf_counter()
+    recompute(run.model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law)
+    best = min(best, time.perf_counter() - t0)
+span = (int(frame.index[-1]) - int(frame.index[0])) * 1e-9
+print(len(frame), span, best)
+"""
+
+
+def section_recompute(args: argparse.Namespace, trees: list[tuple[str, Path | None]], cases: list[tuple[str, Path]]) -> None:
+    print("\n### The recompute alone (the recorded run's per-sample physics, best of 3; goal >= 200x real time)\n")
+    print("| recording | code | samples | duration s | recompute s | x real time |")
+    print("|---|---|---|---|---|---|")
+    for label, path in cases:
+        for tree_label, tree in trees:
+            proc = run([sys.executable, "-c", RECOMPUTE_SNIPPET, str(path)], env=_env(tree))
+            if proc.code != 0:
+                print(f"| {label} | {tree_label} | failed (exit {proc.code}) | | | |")
+                continue
+            n, span, best = proc.stdout.split()[-3:]
+            print(f"| {label} | {tree_label} | {n} | {float(span):.2f} | {float(best):.3f} | "
+                  f"{float(span) / float(best):.1f}x |")  # fmt: skip
+            sys.stdout.flush()
 
 
 def section_external(name: str, args: argparse.Namespace) -> None:

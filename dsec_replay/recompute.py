@@ -172,13 +172,26 @@ def _pair_frame(
 _CONSTANT_COLUMNS = ("pair", "robot_link", "primitive", "body_part", "body_region", "controller_state")
 
 
+def _repeated_strings(values: list[str], blocks: NDArray[np.int32]) -> object:
+    """``values[blocks]`` as the string column pandas infers from Python strings (``str``, Arrow
+    storage), built by an Arrow ``take``: a tenth of the time of inferring it from an object array."""
+    inferred = pd.Series(values).dtype  # what pandas makes of these strings (pandas 3: str, Arrow)
+    if not (isinstance(inferred, pd.StringDtype) and inferred.storage == "pyarrow"):
+        return np.asarray(values, dtype=object)[blocks]
+    import pyarrow as pa
+
+    taken = pa.array(values, type=pa.large_string()).take(pa.array(blocks))
+    return pd.array(taken, dtype=inferred)
+
+
 def _pairs_table(frames: Sequence[dict[str, object]], n: int) -> pd.DataFrame:
     """The pair blocks stacked into one table (the rows of ``pd.concat`` of per-pair frames, in
     pair order, without building a frame per pair: measured 2.5x faster on the guidance fixture)."""
     data: dict[str, object] = {}
+    blocks = np.repeat(np.arange(len(frames), dtype=np.int32), n)
     for col in frames[0]:
         if col in _CONSTANT_COLUMNS:
-            data[col] = np.repeat(np.array([f[col] for f in frames], dtype=object), n)
+            data[col] = _repeated_strings([str(f[col]) for f in frames], blocks)
         elif col == "monitored":
             data[col] = np.repeat(np.array([bool(f[col]) for f in frames]), n)
         else:
