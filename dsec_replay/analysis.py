@@ -764,13 +764,13 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     if pending is not None:
         clock.step("sensitivity", "computed during the replays (forked child)" if pending.where == "child" else "")
     regions = sorted({h.part.region for h in humans.values()})
+    digests = [input_sha256(p) for p in paths]  # each file read once (a 2 GB bag: seconds)
     metrics = {
         "schema_version": SCHEMA_VERSION,
         "input": {
             "path": str(paths[0]) if len(paths) == 1 else " + ".join(str(p) for p in paths),
-            "sha256": input_sha256(paths[0]) if len(paths) == 1 else hashlib.sha256(
-                "".join(input_sha256(p) for p in paths).encode()).hexdigest(),
-            "files": [{"path": str(p), "sha256": input_sha256(p)} for p in paths],
+            "sha256": digests[0] if len(paths) == 1 else hashlib.sha256("".join(digests).encode()).hexdigest(),
+            "files": [{"path": str(p), "sha256": d} for p, d in zip(paths, digests, strict=True)],
             "format": recording.format,
             "duration_s": float((frame.index[-1] - frame.index[0]) * 1e-9),
             "start_ns": t0,
