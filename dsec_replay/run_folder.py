@@ -16,6 +16,7 @@ Folder contents: ``report.html`` (verdict first, self-contained), ``report.md``,
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,6 +35,11 @@ def _sanitize(obj: Any) -> Any:
     from dsec_replay.analysis import sanitize
 
     return sanitize(obj)
+
+
+def _write_tables(analysis: Analysis, stage: Path) -> None:
+    analysis.pairs.to_parquet(stage / "pairs.parquet", index=False)
+    analysis.robot.to_parquet(stage / "robot.parquet", index=False)
 
 
 def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: str = "",
@@ -63,16 +69,20 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
         if pending is None:
             drawn = [(f.name, f.title, f.caption) for f in figures(data, stage / "figures")]
             clock.step("figures", f"{len(drawn)} drawn")
-        analysis.pairs.to_parquet(stage / "pairs.parquet", index=False)
-        analysis.robot.to_parquet(stage / "robot.parquet", index=False)
-        (stage / "metrics.json").write_text(json.dumps(_sanitize(metrics), indent=2, allow_nan=False) + "\n")
-        (stage / "audit.json").write_text(dumps(doc))
-        (stage / "audit.md").write_text(audit_markdown(doc), encoding="utf-8")
-        clock.step("tables")
-        if analysis.rerun:
-            write_timeline(analysis, stage / "timeline.rrd", analysis.primitives)
-            (stage / "timeline.rrd").chmod(0o644)
-            clock.step("timeline")
+        # the tables in a thread (Arrow conversion and Parquet encoding release the GIL) while
+        # this one writes the JSON, the audit and the timeline
+        # (leaving the block waits for the thread: the staging is never removed under it)
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dsec-replay-tables") as tables:
+            written = tables.submit(_write_tables, analysis, stage)
+            (stage / "metrics.json").write_text(json.dumps(_sanitize(metrics), indent=2, allow_nan=False) + "\n")
+            (stage / "audit.json").write_text(dumps(doc))
+            (stage / "audit.md").write_text(audit_markdown(doc), encoding="utf-8")
+            if analysis.rerun:
+                write_timeline(analysis, stage / "timeline.rrd", analysis.primitives)
+                (stage / "timeline.rrd").chmod(0o644)
+                clock.step("timeline")
+            written.result()
+        clock.step("tables", "pairs.parquet, robot.parquet (written in a thread: this step is the wait)")
         if pending is not None:
             try:
                 drawn = pending.result()
