@@ -170,16 +170,25 @@ def _wrench_magnitude_n(robot: pd.DataFrame) -> pd.Series | None:
 
 
 def _pinned(touch: pd.DataFrame) -> bool:
-    """Whether two robot links touched the part at the same instant from opposing directions."""
-    for _, grp in touch.groupby("time_ns"):
-        if grp["robot_link"].nunique() < 2:
-            continue
-        r = grp[["rx", "ry", "rz"]].to_numpy(dtype=float)
-        links = grp["robot_link"].to_numpy()
-        for i in range(len(r)):
-            for j in range(i + 1, len(r)):
-                if links[i] != links[j] and float(r[i] @ r[j]) < 0.0:
-                    return True
+    """Whether two robot links touched the part at the same instant from opposing directions.
+
+    Every two rows of one instant are compared at once (rows sorted by time, each row against
+    the later rows of its instant): a loop over the instants took seconds on a long contact.
+    """
+    if len(touch) < 2:
+        return False
+    t = touch["time_ns"].to_numpy()
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    links = pd.factorize(touch["robot_link"])[0][order]
+    r = touch[["rx", "ry", "rz"]].to_numpy(dtype=float)[order]
+    ends = np.searchsorted(t, t, side="right")  # one past each row's instant
+    width = int((ends - np.arange(len(t))).max())
+    for k in range(1, width):  # row i against row i + k of the same instant
+        i = np.flatnonzero(np.arange(len(t)) + k < ends)
+        j = i + k
+        if np.any((links[i] != links[j]) & (np.einsum("nk,nk->n", r[i], r[j]) < 0.0)):
+            return True
     return False
 
 

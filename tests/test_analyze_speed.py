@@ -189,3 +189,32 @@ def test_forked_falls_back_to_the_parent() -> None:
     cancelled = Forked(lambda: 1)
     cancelled.cancel()
     assert cancelled.result() == 1 and cancelled.where == "parent"
+
+
+def _reference_pinned(touch: pd.DataFrame) -> bool:
+    """The former loop: per instant, any two rows of different links with opposing directions."""
+    for _, grp in touch.groupby("time_ns"):
+        r, links = grp[["rx", "ry", "rz"]].to_numpy(dtype=float), grp["robot_link"].to_numpy()
+        for i in range(len(r)):
+            for j in range(i + 1, len(r)):
+                if links[i] != links[j] and float(r[i] @ r[j]) < 0.0:
+                    return True
+    return False
+
+
+def test_pinned_by_instant_pairs_equals_the_loop() -> None:
+    from dsec_replay.audit import _pinned
+
+    rng = np.random.default_rng(0)
+    verdicts = []
+    for trial in range(600):
+        n = int(rng.integers(0, 12))
+        links = rng.choice(["arm_link", "ee_link", "base_link"], n) if trial % 3 else np.array(["ee_link"] * n)
+        r = rng.normal(size=(n, 3))
+        if trial % 2:  # mostly one direction, a few opposing rows
+            r = np.abs(r) * np.where(rng.random((n, 1)) < 0.1, -1.0, 1.0)
+        touch = pd.DataFrame({"time_ns": rng.integers(0, 4, n) * 10, "robot_link": links,
+                              "rx": r[:, 0], "ry": r[:, 1], "rz": r[:, 2]})  # fmt: skip
+        verdicts.append(_pinned(touch))
+        assert verdicts[-1] == _reference_pinned(touch), trial
+    assert any(verdicts) and not all(verdicts)
