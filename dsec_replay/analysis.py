@@ -28,6 +28,7 @@ import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -714,6 +715,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # the sensitivity needs the recorded source only: computed in a forked child during the replays
     pending = Forked(lambda: _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin),
                      enabled=replaying) if options.sensitivity else None  # fmt: skip
+    forked: list[Forked[Any]] = [] if pending is None else [pending]
     try:
         if options.counterfactual and cf_reason is None:
             ee = end_effector_link(model)
@@ -727,7 +729,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                              synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
             clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
                                             for cf in replays))  # fmt: skip
-            for cf in replays:
+            def physics(cf: Any) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]:
+                """Metrics, pairs and robot tables and end-effector path of one replay."""
                 cf_frame = cf.frame
                 dt_cf = _period_s(cf_frame)
                 cq, cv = _coordinates(cf_frame, model)
@@ -749,16 +752,22 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
                 m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
                 m["simulated_until_s"] = until_s
+                return m, pairs_cf, cf_robot, _ee_path(model, res.kin, ee_link, len(cf_robot))
+
+            # the first replay's physics here, the others' in forked children meanwhile (same tables)
+            jobs = [Forked(partial(physics, cf), enabled=i > 0) for i, cf in enumerate(replays)]
+            forked.extend(jobs)
+            for cf, job in zip(replays, jobs, strict=True):
+                m, pairs_cf, cf_robot, ee_path_m[cf.controller] = job.result()
                 sources[cf.controller] = m
-                ee_path_m[cf.controller] = _ee_path(model, res.kin, ee_link, len(cf_robot))
                 all_pairs.append(pairs_cf)
                 all_robot.append(cf_robot)
-                clock.step(f"physics {cf.controller}")
+                clock.step(f"physics {cf.controller}", "forked child" if job.where == "child" else "")
         elif options.counterfactual:
             notes.append(f"no counterfactual replays: {cf_reason}")
     except BaseException:
-        if pending is not None:
-            pending.cancel()
+        for job in forked:
+            job.cancel()
         raise
     sensitivity = pending.result() if pending is not None else None
     if pending is not None:
