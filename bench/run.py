@@ -101,6 +101,8 @@ def _load() -> str:
 
 
 def _commit() -> str:
+    if os.environ.get("DSEC_BENCH_COMMIT"):  # a snapshot of a commit (git archive) run outside its checkout
+        return os.environ["DSEC_BENCH_COMMIT"]
     try:
         out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                              check=False, timeout=10)  # fmt: skip
@@ -140,11 +142,16 @@ class Proc:
     stderr: str
 
 
-def run(cmd: list[str], *, env: dict[str, str] | None = None, timeout_s: float | None = None) -> Proc:
-    """Run ``cmd`` to its end; its wall time and its own peak RSS (``wait4``)."""
+def run(cmd: list[str], *, env: dict[str, str] | None = None, timeout_s: float | None = None,
+        cwd: Path | None = None) -> Proc:
+    """Run ``cmd`` to its end (in ``cwd``, default this tree); its wall time and its own peak RSS (``wait4``).
+
+    ``python -m``/``-c`` put the working directory first on ``sys.path``: a child meant to run
+    another tree's code must run in that tree.
+    """
     start = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        child = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=ROOT, text=True)
+        child = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=cwd or ROOT, text=True)
         deadline = None if timeout_s is None else start + timeout_s
         while True:
             pid, status, usage = os.wait4(child.pid, os.WNOHANG)
@@ -255,7 +262,7 @@ def _budget(stderr: str) -> dict[str, float]:
 
 def _analyze(path: Path, out: Path, tree: Path | None, extra: list[str]) -> tuple[Proc, dict[str, float]]:
     cmd = [sys.executable, "-m", "dsec_replay_cli", "analyze", str(path), "--out", str(out), "--force", *extra]
-    proc = run(cmd, env=_env(tree))
+    proc = run(cmd, env=_env(tree), cwd=tree)
     return proc, _budget(proc.stderr)
 
 
@@ -270,6 +277,11 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
     print("End to end: the process from start to exit (imports, counterfactual replays, figures, timeline). "
           "`replays` is the simulator (the counterfactuals, its own benchmark above); `rest` is everything "
           "else, from the command's step budget. Goal: >= 2x on guidance, >= 5x on a 10-minute recording.\n")  # fmt: skip
+    print("Code under test (the package each child imported):\n")
+    for tree_label, tree in trees:  # each row says whose code it ran
+        where = run([sys.executable, "-c", WHICH_SNIPPET], env=_env(tree), cwd=tree).stdout.strip()
+        print(f"- {tree_label}: `{where}`")
+    print()
     print("| recording | duration s | code | wall s | x real time | replays s | rest s | rest x real time | "
           "peak RSS MB | steps (s) |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -311,6 +323,8 @@ for _ in range(3):
 span = (int(frame.index[-1]) - int(frame.index[0])) * 1e-9
 print(len(frame), span, best)
 """
+#: Which tree's code a child ran (printed by the snippet's caller check).
+WHICH_SNIPPET = "import dsec_replay, os; print(os.path.dirname(os.path.dirname(dsec_replay.__file__)))"
 
 
 def section_recompute(args: argparse.Namespace, trees: list[tuple[str, Path | None]], cases: list[tuple[str, Path]]) -> None:
@@ -319,7 +333,7 @@ def section_recompute(args: argparse.Namespace, trees: list[tuple[str, Path | No
     print("|---|---|---|---|---|---|")
     for label, path in cases:
         for tree_label, tree in trees:
-            proc = run([sys.executable, "-c", RECOMPUTE_SNIPPET, str(path)], env=_env(tree))
+            proc = run([sys.executable, "-c", RECOMPUTE_SNIPPET, str(path)], env=_env(tree), cwd=tree)
             if proc.code != 0:
                 print(f"| {label} | {tree_label} | failed (exit {proc.code}) | | | |")
                 continue
