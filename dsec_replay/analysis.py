@@ -556,12 +556,12 @@ def _headline(m: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _sensitivity(
-    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
-    guiding: Sequence[str] = (), kin: Kinematics | None = None,
+def _shift_headlines(
+    run: LoadedRun, humans: dict[str, HumanTrack], law: LawParams, guiding: Sequence[str],
+    kin: Kinematics | None, axes: Sequence[tuple[str, tuple[int, int, int]]],
 ) -> dict[str, Any]:  # fmt: skip
-    """The recorded headline with every tracked body part shifted by +-delta along each world axis
-    (the robot does not move: ``kin``, the recorded run's kinematics, serves every shift)."""
+    """The recorded headline per shift of ``axes`` (every tracked body part moved by the tracking
+    error along the axis; the robot does not move: ``kin`` serves every shift)."""
     rt, model = run.run_table, run.model
     frame = rt.frame
     q, v = _coordinates(frame, model)
@@ -569,7 +569,7 @@ def _sensitivity(
     shifts: dict[str, Any] = {}
     wrench = _wrench_force(frame)
     t0 = int(frame.index[0])
-    for label, axis in SENSITIVITY_AXES:
+    for label, axis in axes:
         off = delta * np.asarray(axis, dtype=float)
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
         rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded",
@@ -580,6 +580,19 @@ def _sensitivity(
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
         shifts[label] = _headline(m)
+    return shifts
+
+
+def _sensitivity(
+    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
+    guiding: Sequence[str] = (), kin: Kinematics | None = None, *, shifts: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """The recorded headline with every tracked body part shifted by +-delta along each world axis
+    (``shifts``: the headlines of :func:`_shift_headlines` when computed elsewhere, else here)."""
+    delta = law.tracking_error_m
+    if shifts is None:
+        shifts = _shift_headlines(run, humans, law, guiding, kin, SENSITIVITY_AXES)
+    shifts = {label: shifts[label] for label, _ in SENSITIVITY_AXES}  # axis order, whoever computed them
     base = _headline(nominal)
     ranges: dict[str, Any] = {}
     for key, value in base.items():
@@ -712,10 +725,12 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
-    # the sensitivity needs the recorded source only: computed in a forked child during the replays
-    pending = Forked(lambda: _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin),
-                     enabled=replaying) if options.sensitivity else None  # fmt: skip
-    forked: list[Forked[Any]] = [] if pending is None else [pending]
+    # the sensitivity needs the recorded source only: its six shifts in two forked children during
+    # the replays (without replays: half in a child, half here), the same headlines either way
+    halves = (SENSITIVITY_AXES[:3], SENSITIVITY_AXES[3:])
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes), enabled=replaying or i > 0)
+                  for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
+    forked: list[Forked[Any]] = list(shift_jobs)
     try:
         if options.counterfactual and cf_reason is None:
             ee = end_effector_link(model)
@@ -769,9 +784,12 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         for job in forked:
             job.cancel()
         raise
-    sensitivity = pending.result() if pending is not None else None
-    if pending is not None:
-        clock.step("sensitivity", "computed during the replays (forked child)" if pending.where == "child" else "")
+    sensitivity = None
+    if shift_jobs:
+        shifted = {label: h for job in shift_jobs for label, h in job.result().items()}
+        sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin, shifts=shifted)
+        where = sorted({job.where for job in shift_jobs})
+        clock.step("sensitivity", f"{len(shifted)} shifts, in {' and '.join(where)}{' during the replays' if replaying else ''}")
     regions = sorted({h.part.region for h in humans.values()})
     digests = [input_sha256(p) for p in paths]  # each file read once (a 2 GB bag: seconds)
     metrics = {

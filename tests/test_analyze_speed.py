@@ -175,6 +175,11 @@ def test_sensitivity_in_a_forked_child_equals_inline(run: dict[str, Any]) -> Non
     inline = A._sensitivity(lr, options, humans, law, rec)
     forked = Forked(lambda: A._sensitivity(lr, options, humans, law, rec))
     assert forked.result() == inline and forked.where == "child"
+    # the six shifts in two halves (a child each, as analyze does during the replays)
+    halves = [Forked(lambda axes=axes: A._shift_headlines(lr, humans, law, (), None, axes))
+              for axes in (A.SENSITIVITY_AXES[3:], A.SENSITIVITY_AXES[:3])]  # fmt: skip
+    shifts = {k: h for job in halves for k, h in job.result().items()}
+    assert A._sensitivity(lr, options, humans, law, rec, shifts=shifts) == inline
 
 
 def test_forked_falls_back_to_the_parent() -> None:
