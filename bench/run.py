@@ -281,6 +281,10 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
     for tree_label, tree in trees:  # each row says whose code it ran
         where = run([sys.executable, "-c", WHICH_SNIPPET], env=_env(tree), cwd=tree).stdout.strip()
         print(f"- {tree_label}: `{where}`")
+    for tree_label, tree in trees:  # the simulator's compiled kernel is cached per tree: fill the cache first
+        warm, _ = _analyze(QUICK_START, tmp / "warm", tree, [])
+        print(f"- warm-up of {tree_label} (quick start, not in the table: fills the JIT caches): {warm.wall_s:.1f} s, "
+              f"exit {warm.code}")  # fmt: skip
     print()
     print("| recording | duration s | code | wall s | x real time | replays s | rest s | rest x real time | "
           "peak RSS MB | steps (s) |")  # fmt: skip
