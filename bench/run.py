@@ -5,8 +5,9 @@ the others, and peak RSS is per process) and prints a markdown section; all of t
 stdout and, with ``--out``, to a file headed by the machine description (cores, CPU model, RAM,
 Python, numpy, pinocchio versions, date, load):
 
-* ``sim``: simulated s per wall s per controller, single and lockstep batch
-  (``bench/bench_sim.py``; baseline: real time, 1x);
+* ``sim``: simulated s per wall s per controller, single and batch (``bench/bench_sim.py``, the
+  simulator's own benchmark: its reference engine measured in the same run; options picked
+  from its ``--help``);
 * ``analyze``: ``dsec-replay analyze`` x real time (recording duration / wall time, the process
   from start to exit) on the quick start (``fixtures/ee_hand_dsec_t000.bag``), the ~10 s guidance
   fixture and a long recording generated here with the simulator's recorder (an ee_hand trial's
@@ -19,7 +20,7 @@ Python, numpy, pinocchio versions, date, load):
   file size) and ``bench/bench_batch.py`` (``report --jobs 1, 2, N`` and ``--executor dask`` on
   a LocalCluster) when present (other helpers write them), else a note that they were skipped.
 
-``--quick``: small sizes (a few minutes: batch of 2 trials, guidance capped at 1 s in the
+``--quick``: small sizes (a few minutes: batch of 2 trials, runs capped at 1 s in the
 simulator benchmark, a 20 s long recording); the default is the full run (hours on a 2-core
 machine: 16-trial batches, a 10-minute recording). Ratios, not absolute times: the machine may
 be shared (the load average is printed with each section).
@@ -194,10 +195,17 @@ def _section(name: str, args: argparse.Namespace, tmp: Path) -> str:
 
 
 def section_sim(args: argparse.Namespace) -> None:
-    batch, cap = ("2", "1") if args.quick else ("16", "6")
-    print(f"## Simulator: simulated s per wall s (baseline: real time = 1x), `bench/bench_sim.py --batch {batch} "
-          f"--guidance-s {cap}`\n")  # fmt: skip
-    proc = run([sys.executable, str(BENCH / "bench_sim.py"), "--batch", batch, "--guidance-s", cap], env=_env())
+    """``bench/bench_sim.py`` with small or full sizes, by the options its ``--help`` offers (the
+    simulator's benchmark is the lead's: its options follow the simulator)."""
+    script = BENCH / "bench_sim.py"
+    offered = run([sys.executable, str(script), "--help"], env=_env()).stdout
+    quick = {"--batch": "2", "--cap-s": "1", "--guidance-s": "1", "--scenarios": "ee_hand,guidance"}
+    full = {"--batch": "16", "--cap-s": "6", "--guidance-s": "6"}
+    chosen = {k: v for k, v in (quick if args.quick else full).items() if k in offered}
+    cmd = [sys.executable, str(script), *[x for kv in chosen.items() for x in kv]]
+    print(f"## Simulator x real time per controller (baseline measured in the same run by the script), "
+          f"`bench/bench_sim.py {' '.join(cmd[2:])}`\n")  # fmt: skip
+    proc = run(cmd, env=_env())
     print(proc.stdout.strip())
     if proc.code != 0:
         print(f"\nbench_sim.py failed (exit {proc.code}): {proc.stderr.strip().splitlines()[-1:]}")
