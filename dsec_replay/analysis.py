@@ -726,10 +726,11 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
-    # the sensitivity needs the recorded source only: its six shifts in two forked children during
-    # the replays (without replays: half in a child, half here), the same headlines either way
-    halves = (SENSITIVITY_AXES[:3], SENSITIVITY_AXES[3:])
-    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes), enabled=replaying or i > 0)
+    # the sensitivity needs the recorded source only: its six shifts in a forked child during the
+    # replays (without replays: half in a child, half here); two processes at a time on the
+    # 2-core machines measured (a third only competes), the same headlines either way
+    halves = [SENSITIVITY_AXES] if replaying else [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes), enabled=i == 0)
                   for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
     forked: list[Forked[Any]] = list(shift_jobs)
     try:
@@ -768,15 +769,28 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 m["simulated_until_s"] = until_s
                 return m, pairs_cf, cf_robot, _ee_path(model, res.kin, ee_link, len(cf_robot))
 
-            # the first replay's physics here, the others' in forked children meanwhile (same tables)
-            jobs = [Forked(partial(physics, cf), enabled=i > 0) for i, cf in enumerate(replays)]
-            forked.extend(jobs)
-            for cf, job in zip(replays, jobs, strict=True):
-                m, pairs_cf, cf_robot, ee_path_m[cf.controller] = job.result()
+            # the first replay's physics here, the others' in one forked child meanwhile (same tables)
+            Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
+
+            def later() -> list[Physics]:
+                return [physics(cf) for cf in replays[1:]]
+
+            rest: Forked[list[Physics]] = Forked(later, enabled=len(replays) > 1)
+            forked.append(rest)
+            computed: list[Physics] = []
+            if replays:
+                computed.append(physics(replays[0]))
+                clock.step(f"physics {replays[0].controller}")
+            if len(replays) > 1:
+                computed.extend(rest.result())
+            for cf, (m, pairs_cf, cf_robot, ee_xyz) in zip(replays, computed, strict=True):
+                ee_path_m[cf.controller] = ee_xyz
                 sources[cf.controller] = m
                 all_pairs.append(pairs_cf)
                 all_robot.append(cf_robot)
-                clock.step(f"physics {cf.controller}", "forked child" if job.where == "child" else "")
+            if len(replays) > 1:
+                names = "+".join(cf.controller for cf in replays[1:])
+                clock.step(f"physics {names}", "forked child" if rest.where == "child" else "")
         elif options.counterfactual:
             notes.append(f"no counterfactual replays: {cf_reason}")
     except BaseException:
