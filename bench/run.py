@@ -134,9 +134,12 @@ def machine_description(quick: bool) -> str:
 
 @dataclass(frozen=True)
 class Proc:
-    """A finished child: wall time (s), peak RSS (MB, the child's ru_maxrss), exit code, output."""
+    """A finished child: wall time (s), CPU time (s: user + system of the child and of the
+    descendants it waited for, e.g. analyze's forked children and figure worker), peak RSS (MB,
+    the largest of them), exit code, output."""
 
     wall_s: float
+    cpu_s: float
     rss_mb: float
     code: int
     stdout: str
@@ -167,7 +170,8 @@ def run(cmd: list[str], *, env: dict[str, str] | None = None, timeout_s: float |
         wall = time.perf_counter() - start
         out.seek(0)
         err.seek(0)
-        return Proc(wall, usage.ru_maxrss / 1024, child.returncode, out.read(), err.read())
+        cpu = usage.ru_utime + usage.ru_stime
+        return Proc(wall, cpu, usage.ru_maxrss / 1024, child.returncode, out.read(), err.read())
 
 
 def _env(tree: Path | None = None) -> dict[str, str]:
@@ -282,7 +286,9 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
     if args.compare_with:
         trees.insert(0, (f"baseline {Path(args.compare_with).name}", Path(args.compare_with).resolve()))
     print("## analyze x real time (baseline: the recording's duration; higher is faster)\n")
-    print("End to end: the process from start to exit (imports, counterfactual replays, figures, timeline). "
+    print("End to end: the process from start to exit (imports, counterfactual replays, figures, timeline); "
+          "CPU s: the process and the children it waited for (the load of a shared machine moves wall time, "
+          "less so CPU time). "
           "`replays` is the simulator (the counterfactuals, its own benchmark above); `rest` is everything "
           "else, from the command's step budget. Goal: >= 2x on guidance, >= 5x on a 10-minute recording.\n")  # fmt: skip
     print("Code under test (the package each child imported):\n")
@@ -294,22 +300,22 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
         print(f"- warm-up of {tree_label} (quick start, not in the table: fills the JIT caches): {warm.wall_s:.1f} s, "
               f"exit {warm.code}")  # fmt: skip
     print()
-    print("| recording | duration s | code | wall s | x real time | replays s | rest s | rest x real time | "
-          "peak RSS MB | steps (s) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| recording | duration s | code | wall s | x real time | CPU s | x real time per CPU s | replays s | rest s | "
+          "rest x real time | peak RSS MB | steps (s) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, path in cases:
         duration = _duration_s(path)
         for tree_label, tree in trees:
             proc, steps = _analyze(path, tmp / "out", tree, [])
             if proc.code != 0:
-                print(f"| {label} | {duration:.2f} | {tree_label} | failed (exit {proc.code}) | | | | | | "
+                print(f"| {label} | {duration:.2f} | {tree_label} | failed (exit {proc.code}) | | | | | | | | "
                       f"{shlex.quote(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else '')} |")  # fmt: skip
                 continue
             replays = steps.get("replays", 0.0)
             rest = proc.wall_s - replays
             detail = ", ".join(f"{k} {v:.1f}" for k, v in steps.items() if k != "total")
             print(f"| {label} | {duration:.2f} | {tree_label} | {proc.wall_s:.1f} | {duration / proc.wall_s:.2f}x | "
-                  f"{replays:.1f} | {rest:.1f} | {duration / max(rest, 1e-9):.2f}x | {proc.rss_mb:.0f} | {detail} |")  # fmt: skip
+                  f"{proc.cpu_s:.1f} | {duration / max(proc.cpu_s, 1e-9):.2f}x | {replays:.1f} | {rest:.1f} | {duration / max(rest, 1e-9):.2f}x | {proc.rss_mb:.0f} | {detail} |")  # fmt: skip
             sys.stdout.flush()
     section_recompute(args, trees, cases)
 
