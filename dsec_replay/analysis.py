@@ -28,6 +28,7 @@ import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +58,9 @@ from dsec_replay.metrics.smoothness import ee_kinematics, ldlj, sparc
 from dsec_replay.metrics.summary import source_metrics
 from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import BodyPart, Primitive
-from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
+from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
+from dsec_replay.overlap import Forked
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
@@ -119,6 +121,9 @@ class Analysis:
     #: per pair of the recorded source, the momentum observer's normal contact force (N), where
     #: the recording has every DOF's effort (dsec_replay/estimate.py); empty otherwise
     estimated_force_n: dict[str, Any] = field(default_factory=dict)
+    #: per source, the end-effector link's world position (N, 3) in m on its robot rows (the
+    #: path figure draws it: renderers compute nothing)
+    ee_path_m: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def input_sha256(path: Path) -> str:
@@ -222,29 +227,51 @@ def _human_model(rt: RunTable, options: AnalyzeOptions, body_model: BodyModel) -
     return out
 
 
-def _ee_positions(model: RobotModel, robot: pd.DataFrame, link: str) -> tuple[np.ndarray, np.ndarray]:
-    """World position (m) and velocity (m/s) of ``link`` on a robot table's rows, (N, 3) each."""
+def _ee_positions(
+    model: RobotModel, robot: pd.DataFrame, link: str, kin: Kinematics | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """World position (m) and velocity (m/s) of ``link`` on a robot table's rows, (N, 3) each.
+
+    ``kin``: the kinematics of the table's coordinates when already computed (the recompute's),
+    else computed here (:func:`dsec_replay.metrics.smoothness.ee_kinematics`, same arithmetic).
+    """
     q = np.zeros((len(robot), model.nv))
     v = np.zeros((len(robot), model.nv))
     for i, name in enumerate(model.coordinate_names):
         qc = name if name in BASE_COORDINATES else f"q_{name}"
         q[:, i] = robot[qc].to_numpy()
         v[:, i] = robot[f"v_{name}"].to_numpy()
-    return ee_kinematics(model, q, v, link=link)
+    if kin is None or kin.mass_matrix.shape[0] != len(robot):
+        return ee_kinematics(model, q, v, link=link)
+    if not np.isfinite(v).all():
+        msg = "velocities contain NaN or infinite values"
+        raise InputError(msg)
+    _, position_m = model.link_placement(kin, link)
+    jac = model.point_jacobians(kin, link, position_m)
+    return position_m, np.einsum("nkv,nv->nk", jac, v)
 
 
-def guiding_parts(model: RobotModel, robot: pd.DataFrame, humans: dict[str, HumanTrack]) -> list[str]:
+def _ee_path(model: RobotModel, kin: Kinematics | None, link: str, n: int) -> np.ndarray:
+    """World position (N, 3) in m of ``link`` from a source's kinematics (empty when absent)."""
+    if kin is None or kin.mass_matrix.shape[0] != n:
+        return np.zeros((0, 3))
+    return model.link_placement(kin, link)[1]
+
+
+def guiding_parts(
+    model: RobotModel, robot: pd.DataFrame, humans: dict[str, HumanTrack], kin: Kinematics | None = None
+) -> list[str]:
     """Body parts at the tool for most of the run (the hand on the guidance handle), by the
     replay's own rule (:func:`dsec_replay.sim.counterfactual.is_guiding`)."""
     if not len(robot) or not humans:
         return []
-    ee, _ = _ee_positions(model, robot, end_effector_link(model))
+    ee, _ = _ee_positions(model, robot, end_effector_link(model), kin)
     return sorted(n for n, h in humans.items() if len(h.a_m) == len(ee) and is_guiding(h.a_m, ee))
 
 
 def _motion_metrics(
     model: RobotModel, robot: pd.DataFrame, pairs: pd.DataFrame, kind: str = "unknown",
-    guiding: Sequence[str] = (),
+    guiding: Sequence[str] = (), kin: Kinematics | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """SPARC and LDLJ of the end-effector speed; for a guidance task the controllable force and
     the peak operator force at the force sensor (docs/metrics.md)."""
@@ -257,7 +284,9 @@ def _motion_metrics(
     q = np.zeros((len(robot), model.nv))
     for i, name in enumerate(model.coordinate_names):
         q[:, i] = robot[name if name in BASE_COORDINATES else f"q_{name}"].to_numpy()
-    _, ee_vel = _ee_positions(model, robot, end_effector_link(model))
+    if kin is None or kin.mass_matrix.shape[0] != len(robot):
+        kin = model.kinematics(q)
+    _, ee_vel = _ee_positions(model, robot, end_effector_link(model), kin)
     t_ns = robot["time_ns"].to_numpy()
     fs = 1.0 / max(float(np.median(np.diff(t_ns))) * 1e-9, 1e-9)
     speed = np.linalg.norm(ee_vel, axis=1)
@@ -270,7 +299,7 @@ def _motion_metrics(
     mask = near.reindex(t_ns, fill_value=False).to_numpy()
     wrench = robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(dtype=float)
     ft = sensor_link(model)
-    rot, _ = model.link_placement(model.kinematics(q), ft) if ft is not None else (None, None)
+    rot, _ = model.link_placement(kin, ft) if ft is not None else (None, None)
     force = wrench if rot is None else np.einsum("nij,nj->ni", rot, wrench)
     cf = controllable_force_n(force, mask, ee_vel, times_ns=t_ns, margin_s=0.2)
     mag = np.linalg.norm(force, axis=1)
@@ -286,7 +315,7 @@ def _motion_metrics(
 
 
 def _task(
-    rt: RunTable, options: AnalyzeOptions, model: RobotModel, robot: pd.DataFrame
+    rt: RunTable, options: AnalyzeOptions, model: RobotModel, robot: pd.DataFrame, kin: Kinematics | None = None
 ) -> tuple[dict[str, Any], Target | None, dict[str, Any]]:
     """The run's task (metrics.json ``task``), the target ball the replays are given, and the
     recorded source's completion (``completion_time_s``, ``_source``, ``_note``)."""
@@ -306,13 +335,13 @@ def _task(
                         float(options.task.get("target_radius_m", DEFAULT_TARGET_RADIUS_M)), link, "config [task]")  # fmt: skip
     elif recorded is not None and kind == "guidance" and len(robot) > 1:
         link = end_effector_link(model)
-        pos, _ = _ee_positions(model, robot, link)
+        pos, _ = _ee_positions(model, robot, link, kin)
         target = derived_target(t_s, pos, recorded, link)
     if target is not None:
         info.update(target.as_dict())
         if len(robot) > 1:
             # the recorded run on the replays' criterion (link in the ball, slow): like with like
-            pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
+            pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model), kin)
             value, _ = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, smoothed_speed(vel, t_s))
             info["recorded_link_completion_s"] = value
     done: dict[str, Any] = {"completion_time_s": None, "completion_time_source": None, "completion_time_note": None}
@@ -321,7 +350,7 @@ def _task(
     elif recorded is not None:
         done.update({"completion_time_s": recorded, "completion_time_source": "run_info.summary.completed_s"})
     elif target is not None and len(robot) > 1:
-        pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model))
+        pos, vel = _ee_positions(model, robot, target.link or end_effector_link(model), kin)
         value, reason = completion_time_s(t_s, pos, target.xyz_m, target.radius_m, smoothed_speed(vel, t_s))
         done.update({"completion_time_s": value, "completion_time_note": reason,
                      "completion_time_source": f"target ball ({target.source})" if value is not None else None})  # fmt: skip
@@ -459,18 +488,22 @@ def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
 def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
     """Recomputed vs recorded controller state, per field over all pairs (where recorded)."""
     out: dict[str, Any] = {}
+    codes, names = pd.factorize(pairs["pair"], sort=False)
+    code_of = {str(v): k for k, v in enumerate(names)}
+    rows_of = {p: codes == code_of.get(p, -2) for p in state}
     for fld, col in RESIDUAL_FIELDS.items():
         rec_vals: list[np.ndarray] = []
         our_vals: list[np.ndarray] = []
+        values = pairs[col].to_numpy(dtype=float)
         for pair, fields in state.items():
             if fld not in fields:
                 continue
-            rows = pairs["pair"].to_numpy() == pair
+            rows = rows_of[pair]
             if rows.sum() != len(fields[fld]):
                 continue
             ok = np.isfinite(fields[fld])
             rec_vals.append(fields[fld][ok])
-            our_vals.append(pairs.loc[rows, col].to_numpy(dtype=float)[ok])
+            our_vals.append(values[rows][ok])
         if not rec_vals:
             continue
         r = np.concatenate(rec_vals)
@@ -503,7 +536,7 @@ def _recorded_source(
         info["residual"] = _residuals(rec.pairs, state)
         applied = {p: {RECORDED_STATE_FIELDS[k]: v_ for k, v_ in f.items() if k in RECORDED_STATE_FIELDS}
                    for p, f in state.items()}  # fmt: skip
-        rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot)
+        rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot, rec.kin)
     return rec, info, estimate
 
 
@@ -534,11 +567,12 @@ def _headline(m: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _sensitivity(
-    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
-    guiding: Sequence[str] = (),
+def _shift_headlines(
+    run: LoadedRun, humans: dict[str, HumanTrack], law: LawParams, guiding: Sequence[str],
+    kin: Kinematics | None, axes: Sequence[tuple[str, tuple[int, int, int]]],
 ) -> dict[str, Any]:  # fmt: skip
-    """The recorded headline with every tracked body part shifted by +-delta along each world axis."""
+    """The recorded headline per shift of ``axes`` (every tracked body part moved by the tracking
+    error along the axis; the robot does not move: ``kin`` serves every shift)."""
     rt, model = run.run_table, run.model
     frame = rt.frame
     q, v = _coordinates(frame, model)
@@ -546,16 +580,30 @@ def _sensitivity(
     shifts: dict[str, Any] = {}
     wrench = _wrench_force(frame)
     t0 = int(frame.index[0])
-    for label, axis in SENSITIVITY_AXES:
+    for label, axis in axes:
         off = delta * np.asarray(axis, dtype=float)
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
-        rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded")
+        rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded",
+                        kin=kin)  # fmt: skip
         est = estimate_contact_forces(model, frame, q, v, rec.pairs)
         ev = _without_guiding(recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n),
                               rec.pairs, guiding)  # fmt: skip
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
         shifts[label] = _headline(m)
+    return shifts
+
+
+def _sensitivity(
+    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
+    guiding: Sequence[str] = (), kin: Kinematics | None = None, *, shifts: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """The recorded headline with every tracked body part shifted by +-delta along each world axis
+    (``shifts``: the headlines of :func:`_shift_headlines` when computed elsewhere, else here)."""
+    delta = law.tracking_error_m
+    if shifts is None:
+        shifts = _shift_headlines(run, humans, law, guiding, kin, SENSITIVITY_AXES)
+    shifts = {label: shifts[label] for label, _ in SENSITIVITY_AXES}  # axis order, whoever computed them
     base = _headline(nominal)
     ranges: dict[str, Any] = {}
     for key, value in base.items():
@@ -671,8 +719,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     rec, ctrl_info, estimate = _recorded_source(run, options, humans, law)
     robot = _robot_table(rec, frame)
     dt_s = _period_s(frame)
-    task, target, done = _task(rt, options, model, robot)
-    guiding = guiding_parts(model, robot, humans) if task["kind"] == "guidance" else []
+    task, target, done = _task(rt, options, model, robot, rec.kin)
+    guiding = guiding_parts(model, robot, humans, rec.kin) if task["kind"] == "guidance" else []
     task["guiding_parts"] = guiding
     ev = _without_guiding(
         recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n), rec.pairs, guiding
@@ -680,62 +728,101 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     sources: dict[str, Any] = {
         "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
     }
-    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding))
+    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding, rec.kin))
     sources["recorded"].update(done)
     all_pairs = [rec.pairs]
     all_robot = [robot]
+    ee_link = end_effector_link(model)
+    ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
     clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
-    if options.counterfactual and cf_reason is None:
-        ee = end_effector_link(model)
-        ft = sensor_link(model, rt) or ee
-        impedance = ImpedanceParams(**options.impedance)
-        replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                         ee_link=ee, ft_link=ft, impedance=impedance,
-                         target=None if task["kind"] == "collision" else target,
-                         synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
-        clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
-                                        for cf in replays))  # fmt: skip
-        for cf in replays:
-            cf_frame = cf.frame
-            dt_cf = _period_s(cf_frame)
-            cq, cv = _coordinates(cf_frame, model)
-            cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
-            res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
-                            source=cf.controller, dt_s=dt_cf)  # fmt: skip
-            # what the simulated controller computed and applied, not a re-derivation
-            pairs_cf = apply_controller_state(res.pairs, _sim_state(cf_frame, cf.result.pairs), "simulated")
-            cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
-            if "d_bec" in cf_frame:
-                cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
-                cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
-            forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in pairs_cf["pair"].unique()
-                      if f"fc~{p}" in cf_frame}  # fmt: skip
-            evidence: Evidence = simulated_evidence(pairs_cf, forces)
-            m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
-            m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding))
-            summary = summarize(cf.result)
-            until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
-            m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
-            m["simulated_until_s"] = until_s
-            sources[cf.controller] = m
-            all_pairs.append(pairs_cf)
-            all_robot.append(cf_robot)
-            clock.step(f"physics {cf.controller}")
-    elif options.counterfactual:
-        notes.append(f"no counterfactual replays: {cf_reason}")
-    sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding) if options.sensitivity else None
-    if sensitivity is not None:
-        clock.step("sensitivity")
+    replaying = options.counterfactual and cf_reason is None
+    # the sensitivity needs the recorded source only: its six shifts in a forked child during the
+    # replays (without replays: half in a child, half here); two processes at a time on the
+    # 2-core machines measured (a third only competes), the same headlines either way
+    halves = [SENSITIVITY_AXES] if replaying else [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes), enabled=i == 0)
+                  for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
+    forked: list[Forked[Any]] = list(shift_jobs)
+    try:
+        if options.counterfactual and cf_reason is None:
+            ee = end_effector_link(model)
+            ft = sensor_link(model, rt) or ee
+            impedance = ImpedanceParams(**options.impedance)
+            replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
+                             ee_link=ee, ft_link=ft, impedance=impedance,
+                             target=None if task["kind"] == "collision" else target,
+                             synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
+            clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
+                                            for cf in replays))  # fmt: skip
+            def physics(cf: Any) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]:
+                """Metrics, pairs and robot tables and end-effector path of one replay."""
+                cf_frame = cf.frame
+                dt_cf = _period_s(cf_frame)
+                cq, cv = _coordinates(cf_frame, model)
+                cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
+                res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
+                                source=cf.controller, dt_s=dt_cf)  # fmt: skip
+                # what the simulated controller computed and applied, not a re-derivation
+                pairs_cf = apply_controller_state(res.pairs, _sim_state(cf_frame, cf.result.pairs), "simulated")
+                cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
+                if "d_bec" in cf_frame:
+                    cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
+                    cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
+                forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in pairs_cf["pair"].unique()
+                          if f"fc~{p}" in cf_frame}  # fmt: skip
+                evidence: Evidence = simulated_evidence(pairs_cf, forces)
+                m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
+                m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding, res.kin))
+                summary = summarize(cf.result)
+                until_s = (int(cf_frame.index[-1]) - t0) * 1e-9
+                m.update(replay_completion(task["kind"], target, summary.completed_s, until_s))
+                m["simulated_until_s"] = until_s
+                return m, pairs_cf, cf_robot, _ee_path(model, res.kin, ee_link, len(cf_robot))
+
+            # the first replay's physics here, the others' in one forked child meanwhile (same tables)
+            Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
+
+            def later() -> list[Physics]:
+                return [physics(cf) for cf in replays[1:]]
+
+            rest: Forked[list[Physics]] = Forked(later, enabled=len(replays) > 1)
+            forked.append(rest)
+            computed: list[Physics] = []
+            if replays:
+                computed.append(physics(replays[0]))
+                clock.step(f"physics {replays[0].controller}")
+            if len(replays) > 1:
+                computed.extend(rest.result())
+            for cf, (m, pairs_cf, cf_robot, ee_xyz) in zip(replays, computed, strict=True):
+                ee_path_m[cf.controller] = ee_xyz
+                sources[cf.controller] = m
+                all_pairs.append(pairs_cf)
+                all_robot.append(cf_robot)
+            if len(replays) > 1:
+                names = "+".join(cf.controller for cf in replays[1:])
+                clock.step(f"physics {names}", "forked child" if rest.where == "child" else "")
+        elif options.counterfactual:
+            notes.append(f"no counterfactual replays: {cf_reason}")
+    except BaseException:
+        for job in forked:
+            job.cancel()
+        raise
+    sensitivity = None
+    if shift_jobs:
+        shifted = {label: h for job in shift_jobs for label, h in job.result().items()}
+        sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin, shifts=shifted)
+        where = sorted({job.where for job in shift_jobs})
+        clock.step("sensitivity", f"{len(shifted)} shifts, in {' and '.join(where)}{' during the replays' if replaying else ''}")
     regions = sorted({h.part.region for h in humans.values()})
+    digests = [input_sha256(p) for p in paths]  # each file read once (a 2 GB bag: seconds)
     metrics = {
         "schema_version": SCHEMA_VERSION,
         "input": {
             "path": str(paths[0]) if len(paths) == 1 else " + ".join(str(p) for p in paths),
-            "sha256": input_sha256(paths[0]) if len(paths) == 1 else hashlib.sha256(
-                "".join(input_sha256(p) for p in paths).encode()).hexdigest(),
-            "files": [{"path": str(p), "sha256": input_sha256(p)} for p in paths],
+            "sha256": digests[0] if len(paths) == 1 else hashlib.sha256("".join(digests).encode()).hexdigest(),
+            "files": [{"path": str(p), "sha256": d} for p, d in zip(paths, digests, strict=True)],
             "format": recording.format,
             "duration_s": float((frame.index[-1] - frame.index[0]) * 1e-9),
             "start_ns": t0,
@@ -777,7 +864,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         metrics["counterfactual_note"] = cf_notes[0]
     return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
                     pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun,
-                    estimate.force_n)  # fmt: skip
+                    estimate.force_n, ee_path_m=ee_path_m)  # fmt: skip
 
 
 def sanitize(obj: Any) -> Any:
