@@ -161,6 +161,7 @@ class McapSource(Source):
                 int(ci.message_end_time),
                 set(ci.message_index_offsets) or None,
                 chunk=True,
+                index_offsets={int(k): int(v) for k, v in ci.message_index_offsets.items()},
             )
             for ci in summary.chunk_indexes
             if ci.chunk_start_offset + ci.chunk_length <= size

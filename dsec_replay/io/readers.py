@@ -33,6 +33,9 @@ from dsec_replay.io.ros1 import Ros1Source
 from dsec_replay.io.ros2 import SQLITE_MAGIC, Db3Source, compare_metadata, read_metadata
 from dsec_replay.io.typestore import Decoder, Source, TypeResolver, UndecodableError
 
+#: What :meth:`FileRecording.decode` returns for a message that cannot be decoded.
+_FAILED = object()
+
 _EXPECTED_EXT = {"ros1": (".bag", ".active", ".orig"), "mcap": (".mcap",), "db3": (".db3",)}
 
 
@@ -141,30 +144,47 @@ class FileRecording:
             iters.append(((t, si, cid, data) for t, cid, data in src.raw(cids, start_ns, stop_ns)))
         stream = iters[0] if len(iters) == 1 else heapq.merge(*iters, key=lambda x: (x[0], x[1]))
         for t, si, cid, data in stream:
-            topic = self._sources[si].channels[cid].topic
-            try:
-                msg = self._decoders[(si, cid)](data)
-            except Exception as err:
-                n = self.decode_failures.get(topic, 0)
-                self.decode_failures[topic] = n + 1
-                if n == 0:
-                    self.health.warnings.append(
-                        f"topic {topic}: message at {t} ns could not be decoded ({str(err)[:100]}); "
-                        "such messages are skipped"
-                    )
-                # A skipped message is lost data (issue 12 corpus: an absurd length inside
-                # joint states used to drop messages without a lost-data record).
-                lost = self._decode_lost.get(topic)
-                if lost is None:
-                    lost = {"start_ns": t, "end_ns": t, "what": f"topic {topic}: messages that cannot be decoded"}
-                    self._decode_lost[topic] = lost
-                    self.health.lost.append(lost)
-                lost["start_ns"], lost["end_ns"] = min(lost["start_ns"], t), max(lost["end_ns"], t)
-                continue
-            if self._resolver.notes:
-                self.health.warnings.extend(f"topic {topic}: {n}" for n in self._resolver.notes)
-                self._resolver.notes.clear()
-            yield Message(topic, self._types[(si, cid)], t, msg)
+            msg = self.decode(si, cid, t, data)
+            if msg is not _FAILED:
+                yield Message(self._sources[si].channels[cid].topic, self._types[(si, cid)], t, msg)
+
+    def decode(self, si: int, cid: int, t: int, data: bytes | memoryview) -> Any:
+        """One message of source ``si``'s channel ``cid`` decoded with rosbags; ``_FAILED`` (and
+        the failure counted in ``decode_failures``, ``health.warnings`` and ``health.lost``) when
+        it cannot be decoded."""
+        topic = self._sources[si].channels[cid].topic
+        try:
+            msg = self._decoders[(si, cid)](data)
+        except Exception as err:
+            n = self.decode_failures.get(topic, 0)
+            self.decode_failures[topic] = n + 1
+            if n == 0:
+                self.health.warnings.append(
+                    f"topic {topic}: message at {t} ns could not be decoded ({str(err)[:100]}); "
+                    "such messages are skipped"
+                )
+            # A skipped message is lost data (issue 12 corpus: an absurd length inside
+            # joint states used to drop messages without a lost-data record).
+            lost = self._decode_lost.get(topic)
+            if lost is None:
+                lost = {"start_ns": t, "end_ns": t, "what": f"topic {topic}: messages that cannot be decoded"}
+                self._decode_lost[topic] = lost
+                self.health.lost.append(lost)
+            lost["start_ns"], lost["end_ns"] = min(lost["start_ns"], t), max(lost["end_ns"], t)
+            return _FAILED
+        if self._resolver.notes:
+            self.health.warnings.extend(f"topic {topic}: {n}" for n in self._resolver.notes)
+            self._resolver.notes.clear()
+        return msg
+
+    def channels_of(self, topic: str) -> list[tuple[int, int]]:
+        """``(source index, channel id)`` of every decodable channel of ``topic``."""
+        return [
+            (si, cid)
+            for si, src in enumerate(self._sources)
+            for cid, ch in src.channels.items()
+            if ch.topic == topic and (si, cid) in self._decoders
+        ]
 
     def log_times(self, topics: list[str] | None = None) -> dict[str, list[int]]:
         """Log times (ns, sorted) of every message of ``topics`` (all decodable ones when None),

@@ -157,6 +157,13 @@ def _lost(chunk: object, what: str) -> dict[str, Any]:
     return {"start_ns": start if known else None, "end_ns": end if known else None, "what": what}
 
 
+def note_skipped(health: Health, chunk: object, where: str, err: Exception) -> None:
+    """Count a corrupt chunk that is skipped: ``skipped_chunks``, a warning, a lost-data record."""
+    health.skipped_chunks += 1
+    health.warnings.append(f"{where} skipped: {err}")
+    health.lost.append(_lost(chunk, f"{where} skipped: {err}"))
+
+
 def stream_messages(
     chunks: Sequence[T],
     start_of: Callable[[T], int],
@@ -178,9 +185,7 @@ def stream_messages(
         try:
             msgs = load_raw(chunk)
         except ChunkError as err:
-            health.skipped_chunks += 1
-            health.warnings.append(f"{where(chunk)} skipped: {err}")
-            health.lost.append(_lost(chunk, f"{where(chunk)} skipped: {err}"))
+            note_skipped(health, chunk, where(chunk), err)
             return []
         out: list[tuple[int, int, object]] = []
         for t, cid, data in msgs:
@@ -621,6 +626,8 @@ class McapSegment:
         channels: channel ids with messages inside (None: unknown).
         chunk: whether this is a chunk record.
         partial: cut short by the end of the file (complete records inside are kept).
+        index_offsets: channel id -> file offset of its message index record after the chunk
+            (from the summary's chunk index; None when unknown).
     """
 
     offset: int
@@ -630,6 +637,7 @@ class McapSegment:
     channels: set[int] | None
     chunk: bool = True
     partial: bool = False
+    index_offsets: dict[int, int] | None = None
 
 
 @dataclass

@@ -15,7 +15,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from dsec_replay.errors import RecordingError
 from dsec_replay.io.recording import Health
@@ -198,12 +198,23 @@ def _chunk_index(f: BinaryIO, chunk: Ros1Chunk) -> dict[int, list[int]]:
         ChunkError: a record is not an index data record or disagrees with ``chunk.counts``.
         TornRecord: the records run past the end of the file.
     """
+    return {cid: times.tolist() for cid, (times, _offs) in chunk_index_entries(f, chunk).items()}
+
+
+def chunk_index_entries(f: BinaryIO, chunk: Ros1Chunk) -> dict[int, tuple[Any, Any]]:
+    """The index data records after ``chunk``: connection -> (log times ns, offsets of the
+    message records in the decompressed chunk), both int64 arrays.
+
+    Raises:
+        ChunkError: a record is not an index data record or disagrees with ``chunk.counts``.
+        TornRecord: the records run past the end of the file.
+    """
     import numpy as np
 
     f.seek(chunk.data_pos + chunk.data_len)
     want = len(chunk.counts)
     buf = f.read(sum(12 * n + 64 for n in chunk.counts.values()))
-    out: dict[int, list[int]] = {}
+    out: dict[int, tuple[Any, Any]] = {}
     pos = 0
     while len(out) < want:
         rec, dpos, dlen, end = ros1_record(buf, pos)
@@ -215,6 +226,7 @@ def _chunk_index(f: BinaryIO, chunk: Ros1Chunk) -> dict[int, list[int]]:
             raise ChunkError("index data record disagrees with the chunk info")
         entries = np.frombuffer(buf, dtype=np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("off", "<u4")]),
                                 count=count, offset=dpos)  # fmt: skip
-        out[int(cid)] = (entries["sec"].astype(np.int64) * 1_000_000_000 + entries["nsec"]).tolist()
+        times = entries["sec"].astype(np.int64) * 1_000_000_000 + entries["nsec"]
+        out[int(cid)] = (times, entries["off"].astype(np.int64))
         pos = end
     return out

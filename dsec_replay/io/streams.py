@@ -40,10 +40,12 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError
 from dsec_replay.io.align import normalize_quaternions, quat_to_yaw
+from dsec_replay.io.bulk import Piece, read_bulk
+from dsec_replay.io.colblocks import Rows, map_joint_blocks
+from dsec_replay.io.fastdecode import Group
 from dsec_replay.io.profile import (
     JOINT_TRAJECTORY_STATE,
     RoleMatch,
-    map_joint_columns,
     normalize_msgtype,
 )
 from dsec_replay.io.recording import Message, Recording
@@ -247,6 +249,27 @@ class _Collector:
     def take(self, msg: Any) -> None:
         raise NotImplementedError
 
+    def add_group(self, log_ns: IntArray, g: Group, first: Callable[[], Any]) -> bool:
+        """Messages decoded in bulk (:mod:`dsec_replay.io.bulk`): False when this collector
+        cannot take them (the topic is then read message by message). ``first`` decodes the
+        group's first message with rosbags."""
+        return False
+
+    def _add_header(self, log_ns: IntArray, g: Group) -> None:
+        """:meth:`add`'s log time / header stamp / frame id bookkeeping for a group."""
+        self.log.extend(log_ns.tolist())
+        sec, nsec = g.num.get("header.stamp.sec"), g.num.get("header.stamp.nanosec")
+        if sec is None or nsec is None:
+            self.has_header = False
+            return
+        self.hdr.extend((sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)).tolist())
+        frames = g.text.get("header.frame_id") or [""] * len(log_ns)
+        first = frames[0] if frames else ""
+        if all(f is first for f in frames):
+            self.frame_ids.extend([first.lstrip("/")] * len(frames))
+        else:
+            self.frame_ids.extend(f.lstrip("/") for f in frames)
+
     def columns(self) -> dict[str, FloatArray]:
         raise NotImplementedError
 
@@ -302,19 +325,43 @@ class _Fields(_Collector):
     def __init__(self, name: str, topic: str, msgtype: str, spec: Sequence[tuple[str, str]]) -> None:
         super().__init__(name, topic, msgtype)
         self.names = [c for c, _ in spec]
-        self.get: Callable[[Any], Any] = attrgetter(*[p for _, p in spec])
+        self.paths = [p for _, p in spec]
+        self.get: Callable[[Any], Any] = attrgetter(*self.paths)
         self.rows: list[tuple[Any, ...]] = []
+        self.blocks: list[FloatArray] = []
 
     def take(self, msg: Any) -> None:
         vals = self.get(msg)
         self.rows.append(vals if isinstance(vals, tuple) else (vals,))
 
+    def _pending(self) -> None:
+        if self.rows:
+            self.blocks.append(np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names)))
+            self.rows = []
+
+    def add_group(self, log_ns: IntArray, g: Group, first: Callable[[], Any]) -> bool:
+        vals = [g.num.get(p) for p in self.paths]
+        if any(v is None or v.ndim != 1 for v in vals):
+            return False
+        self._add_header(log_ns, g)
+        self._pending()
+        self.blocks.append(np.stack([np.asarray(v, dtype=np.float64) for v in vals], axis=1))  # type: ignore[union-attr]
+        return True
+
+    def _matrix(self) -> FloatArray:
+        self._pending()
+        if not self.blocks:
+            return np.zeros((0, len(self.names)))
+        if len(self.blocks) > 1:
+            self.blocks = [np.concatenate(self.blocks)]
+        return self.blocks[0]
+
     def columns(self) -> dict[str, FloatArray]:
-        arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names))
+        arr = self._matrix()
         return {c: arr[:, k] for k, c in enumerate(self.names)}
 
     def not_finite(self) -> NDArray[np.bool_]:
-        arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names))
+        arr = self._matrix()
         return np.asarray(~np.isfinite(arr).all(axis=1), dtype=bool)
 
 
@@ -498,9 +545,9 @@ class _JointStates(_Collector):
         super().__init__(name, topic, msgtype)
         self.joint_names = list(joint_names) if joint_names is not None else None
         self.names: list[tuple[str, ...]] = []
-        self.pos: list[Any] = []
-        self.vel: list[Any] = []
-        self.eff: list[Any] = []
+        self.pos = Rows()
+        self.vel = Rows()
+        self.eff = Rows()
         self.missing: tuple[str, ...] = ()
         self.extra: tuple[str, ...] = ()
 
@@ -509,6 +556,18 @@ class _JointStates(_Collector):
         self.pos.append(msg.position)
         self.vel.append(msg.velocity)
         self.eff.append(msg.effort)
+
+    def add_group(self, log_ns: IntArray, g: Group, first: Callable[[], Any]) -> bool:
+        if type(self) is not _JointStates or "name" not in g.texts:
+            return False
+        vals = [g.num.get(p) for p in ("position", "velocity", "effort")]
+        if any(v is None or v.ndim != 2 for v in vals):
+            return False
+        self._add_header(log_ns, g)
+        self.names.extend(g.texts["name"])
+        for rows, v in zip((self.pos, self.vel, self.eff), vals, strict=True):
+            rows.extend_block(v)  # type: ignore[arg-type]
+        return True
 
     def columns(self) -> dict[str, FloatArray]:
         if self.joint_names is None:
@@ -520,7 +579,7 @@ class _JointStates(_Collector):
             targets = self.joint_names
         out: dict[str, FloatArray] = {}
         for prefix, values in (("q", self.pos), ("v", self.vel), ("tau", self.eff)):
-            mapped = map_joint_columns(self.names, values, targets)
+            mapped = map_joint_blocks(self.names, values, targets)
             for j, n in enumerate(targets):
                 out[f"{prefix}_{n}"] = mapped.values[:, j]
             if prefix == "q":
@@ -530,8 +589,8 @@ class _JointStates(_Collector):
     def not_finite(self) -> NDArray[np.bool_]:
         """Also messages without positions or without a joint the usual messages have (a damaged
         name): their rows are NaN (issue 12 corpus)."""
-        bad = _row_not_finite(self.pos) | _row_not_finite(self.vel) | _row_not_finite(self.eff)
-        bad |= np.fromiter((len(p) == 0 for p in self.pos), dtype=bool, count=len(self.pos))
+        bad = self.pos.not_finite() | self.vel.not_finite() | self.eff.not_finite()
+        bad |= self.pos.sizes() == 0
         if self.names:
             usual = set(Counter(self.names).most_common(1)[0][0])
             odd = {k: not usual <= set(k) for k in set(self.names)}
@@ -545,7 +604,7 @@ class _JointStates(_Collector):
         if self.extra:
             stream.notes.append(f"{self.topic}: joints not in the model (ignored): {', '.join(self.extra)}")
         for what, values in (("position", self.pos), ("velocity", self.vel), ("effort", self.eff)):
-            empty = sum(1 for v in values if len(v) == 0)
+            empty = int((values.sizes() == 0).sum())
             if empty:
                 stream.notes.append(f"{self.topic}: {empty} of {len(values)} messages have no {what} (NaN)")
         return stream
@@ -644,8 +703,8 @@ class _Flatten(_Collector):
         self.prefix = prefix
         self.scalars: list[str] | None = None
         self.arrays: list[str] = []
-        self.scalar_rows: list[tuple[Any, ...]] = []
-        self.array_rows: list[list[NDArray[np.float64]]] = []
+        self.scalar_rows = Rows()
+        self.array_rows: list[Rows] = []
         self.labels: dict[str, list[str]] = {}
         self._get_scalars: Callable[[Any], Any] | None = None
         self._get_arrays: list[Callable[[Any], Any]] = []
@@ -673,32 +732,63 @@ class _Flatten(_Collector):
             else:
                 self.skipped.append(p)
 
+    def _start(self, msg: Any) -> None:
+        self.scalars = []
+        self._plan(msg, "")
+        self._get_scalars = attrgetter(*self.scalars) if self.scalars else None
+        self._get_arrays = [attrgetter(p) for p in self.arrays]
+        self.array_rows = [Rows() for _ in self.arrays]
+
     def take(self, msg: Any) -> None:
         if self.scalars is None:
-            self.scalars = []
-            self._plan(msg, "")
-            self._get_scalars = attrgetter(*self.scalars) if self.scalars else None
-            self._get_arrays = [attrgetter(p) for p in self.arrays]
+            self._start(msg)
         if self._get_scalars is not None:
             vals = self._get_scalars(msg)
-            self.scalar_rows.append(vals if isinstance(vals, tuple) else (vals,))
-        self.array_rows.append([_floats(g(msg)) for g in self._get_arrays])
+            row = vals if isinstance(vals, tuple) else (vals,)
+            self.scalar_rows.append([_num(v) if _is_number(v) else float(time_to_ns(v) or math.nan) for v in row])
+        for rows, g in zip(self.array_rows, self._get_arrays, strict=True):
+            rows.append(_floats(g(msg)))
+
+    def add_group(self, log_ns: IntArray, g: Group, first: Callable[[], Any]) -> bool:
+        if self.scalars is None:
+            self._start(first())
+        n = len(log_ns)
+        cols: list[FloatArray] = []
+        for p in self.scalars or []:
+            v = g.num.get(p)
+            if v is not None and v.ndim == 1:
+                cols.append(np.asarray(v, dtype=np.float64))
+                continue
+            sec, nsec = g.num.get(f"{p}.sec"), g.num.get(f"{p}.nanosec")
+            if sec is None or nsec is None or sec.ndim != 1:
+                return False
+            ns = sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)
+            cols.append(np.where(ns == 0, math.nan, ns.astype(np.float64)))  # take(): `or nan`
+        arrays: list[FloatArray] = []
+        for p in self.arrays:
+            v = g.num.get(p)
+            if v is not None and v.ndim == 2:
+                arrays.append(np.asarray(v, dtype=np.float64))
+            elif p in g.texts and g.seqlen.get(p) == 0:
+                arrays.append(np.zeros((n, 0)))
+            else:
+                return False
+        self._add_header(log_ns, g)
+        if cols:
+            self.scalar_rows.extend_block(np.stack(cols, axis=1))
+        for rows, a in zip(self.array_rows, arrays, strict=True):
+            rows.extend_block(a)
+        return True
 
     def columns(self) -> dict[str, FloatArray]:
         out: dict[str, FloatArray] = {}
-        n = len(self.log)
-        for k, p in enumerate(self.scalars or []):
-            col = np.array(
-                [_num(r[k]) if _is_number(r[k]) else float(time_to_ns(r[k]) or math.nan) for r in self.scalar_rows]
-            )
-            out[f"{self.prefix}_{p.replace('.', '_')}"] = col
-        for k, p in enumerate(self.arrays):
-            rows = [r[k] for r in self.array_rows]
-            width = max((r.size for r in rows), default=0)
-            mat = np.full((n, width), np.nan)
-            for i, r in enumerate(rows):
-                mat[i, : r.size] = r
-            for j in range(width):
+        if self.scalars:
+            mat = self.scalar_rows.matrix(len(self.scalars))
+            for k, p in enumerate(self.scalars):
+                out[f"{self.prefix}_{p.replace('.', '_')}"] = mat[:, k]
+        for p, rows in zip(self.arrays, self.array_rows, strict=True):
+            mat = rows.matrix()
+            for j in range(mat.shape[1]):
                 out[f"{self.prefix}_{p.replace('.', '_')}_{j}"] = mat[:, j]
         return out
 
@@ -730,6 +820,30 @@ class _Tf:
             self.items.append(
                 (str(ts.header.frame_id), str(ts.child_frame_id), self._tr(ts.transform), self._rot(ts.transform))
             )
+
+    def add_group(self, log_ns: IntArray, g: Group, first: Callable[[], Any]) -> bool:
+        k = g.seqlen.get("transforms")
+        if k is None:
+            return False
+        per: list[list[Any]] = []
+        hdr: list[IntArray] = []
+        for j in range(k):
+            pre = f"transforms[{j}]."
+            try:
+                sec, nsec = g.num[f"{pre}header.stamp.sec"], g.num[f"{pre}header.stamp.nanosec"]
+                tr = [g.num[f"{pre}transform.translation.{a}"].tolist() for a in "xyz"]
+                rot = [g.num[f"{pre}transform.rotation.{a}"].tolist() for a in "xyzw"]
+                parent, child = g.text[f"{pre}header.frame_id"], g.text[f"{pre}child_frame_id"]
+            except KeyError:
+                return False
+            hdr.append(sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64))
+            per.append(list(zip(parent, child, zip(*tr, strict=True), zip(*rot, strict=True), strict=True)))
+        if k == 0:
+            return True
+        self.log.extend(np.repeat(log_ns, k).tolist())
+        self.hdr.extend(np.stack(hdr, axis=1).reshape(-1).tolist())
+        self.items.extend(per[0] if k == 1 else [it for msg in zip(*per, strict=True) for it in msg])
+        return True
 
     def finish(self, time_base: str, buffer: TfBuffer) -> TimeChoice:
         log = np.asarray(self.log, dtype=np.int64)
@@ -832,27 +946,54 @@ def extract_streams(
     for col in collectors.values():
         by_topic.setdefault(col.topic, []).append(col)
     texts: dict[str, str] = {}
-    wanted = sorted(set(by_topic) | set(tfs) | set(text_topics))
+
+    def take(m: Message) -> None:
+        try:
+            cols = by_topic.get(m.topic)
+            if cols is not None:
+                for c in cols:
+                    c.add(m)
+                return
+            tf = tfs.get(m.topic)
+            if tf is not None:
+                tf.add(m)
+                return
+        except AttributeError as err:
+            # The message's definition lacks a field its type has (a damaged or edited
+            # embedded definition): one line, not a traceback (issue 12 corpus).
+            what = f"topic {m.topic} ({m.msgtype}) has no field {err.name or err}"
+            raise InputError(f"{what}: its message definition does not match its type") from err
+        role = text_topics.get(m.topic)
+        if role is not None and role not in texts:
+            texts[role] = str(getattr(m.msg, "data", ""))
+
+    def sink(topic: str, piece: Piece) -> bool:
+        if piece.messages is not None:
+            for m in piece.messages:
+                take(m)
+            return True
+        assert piece.group is not None
+        targets: list[Any] = list(by_topic.get(topic, ())) + ([tfs[topic]] if topic in tfs else [])
+        return all(c.add_group(piece.log_ns, piece.group, piece.first) for c in targets)
+
+    # Physics topics in bulk (docs/reading.md); the rest, and any topic the bulk path gives
+    # back, message by message.
+    bulk = set(by_topic) | set(tfs)
+    slow = read_bulk(recording, bulk, sink) if bulk else set()
+    for topic in slow:  # partly fed: start again
+        if topic in tfs:
+            tfs[topic] = _Tf(topic, static=tfs[topic].static)
+        for col in by_topic.get(topic, []):
+            fresh = _make_collector(col.name, matches[col.name], joint_names, (indices or {}).get(col.name))
+            assert fresh is not None
+            collectors[col.name] = fresh
+        by_topic[topic] = [collectors[c.name] for c in by_topic.get(topic, [])]
+        if not by_topic[topic]:
+            del by_topic[topic]
+    wanted = sorted(slow | set(text_topics))
     if wanted:
         for m in recording.messages(topics=wanted):
-            try:
-                cols = by_topic.get(m.topic)
-                if cols is not None:
-                    for c in cols:
-                        c.add(m)
-                    continue
-                tf = tfs.get(m.topic)
-                if tf is not None:
-                    tf.add(m)
-                    continue
-            except AttributeError as err:
-                # The message's definition lacks a field its type has (a damaged or edited
-                # embedded definition): one line, not a traceback (issue 12 corpus).
-                what = f"topic {m.topic} ({m.msgtype}) has no field {err.name or err}"
-                raise InputError(f"{what}: its message definition does not match its type") from err
-            role = text_topics.get(m.topic)
-            if role is not None and role not in texts:
-                texts[role] = str(getattr(m.msg, "data", ""))
+            take(m)
     streams: dict[str, Stream] = {}
     choices: dict[str, TimeChoice] = {}
     missing: tuple[str, ...] = ()

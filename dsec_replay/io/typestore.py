@@ -251,6 +251,10 @@ class TypeResolver:
             fn: Decoder = dec_ros1
         else:
             fn = _cdr_decoder(store, msgtype, d, self.notes)
+        # For the bulk decoder (dsec_replay.io.fastdecode): where the definition lives.
+        fn.store = store  # type: ignore[attr-defined]
+        fn.msgtype = msgtype  # type: ignore[attr-defined]
+        fn.cdr = d.encoding == "cdr"  # type: ignore[attr-defined]
         if not d.text.strip() and store is not self._fallback.get(d.encoding):
             # Built from an empty schema: a message without fields, or a definition the writer
             # left out. The recording checks one message's size before trusting it.

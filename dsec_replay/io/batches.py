@@ -1,0 +1,310 @@
+"""Raw messages in bulk: one :class:`RawBatch` (numpy arrays of times, channels and payload
+positions inside one buffer) per chunk, for :mod:`dsec_replay.io.bulk`.
+
+:meth:`Source.raw` hands out one ``bytes`` per message, parsed record by record in Python
+(about 4 us a message, measured: bench/bench_extract.py). Indexed files say where every message
+is without that parse:
+
+* ROS 1 bags: the index data records after each chunk list ``(time, offset)`` of every message
+  of a connection in the decompressed chunk; the record's header and data lengths are read
+  at those offsets vectorized, and the header bytes are checked against the first message's
+  (the same op and connection, the time the index gives);
+* MCAP: the message index records after each chunk list ``(log_time, offset)`` per channel;
+  each message record's opcode, channel and log time are checked vectorized.
+
+A chunk whose index disagrees with its records (or a recovered file, a partial chunk, a sqlite3
+file) is read by the record parsers of :mod:`dsec_replay.io.recovery`, exactly as
+:meth:`Source.raw` reads it. A corrupt chunk is skipped and counted as :meth:`Source.raw` does.
+Only the wanted channels' payloads are located; a camera topic in the same chunk is
+decompressed with it (one chunk at a time) but never copied or decoded.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dsec_replay.io.recovery import (
+    OP_CHUNK,
+    ChunkError,
+    TornRecord,
+    decompress,
+    mcap_chunk_content,
+    mcap_records,
+    note_skipped,
+    ros1_chunk_records,
+    ros1_header,
+)
+
+IntArray = NDArray[np.int64]
+
+#: Messages per batch when a source is read message by message (sqlite3, recovered files).
+GENERIC_BATCH = 4096
+
+
+@dataclass
+class RawBatch:
+    """Messages of one chunk (or a run of messages), in record order.
+
+    Attributes:
+        data: the buffer that holds the payloads (uint8).
+        times: (n,) log times, ns.
+        cids: (n,) channel / connection ids.
+        starts: (n,) payload offsets in ``data``, bytes.
+        lengths: (n,) payload lengths, bytes.
+    """
+
+    data: NDArray[np.uint8]
+    times: IntArray
+    cids: IntArray
+    starts: IntArray
+    lengths: IntArray
+
+
+def from_records(msgs: Iterable[tuple[int, int, bytes | memoryview]]) -> RawBatch:
+    """A batch of ``(time_ns, cid, payload)`` records (payloads copied into one buffer)."""
+    items = list(msgs)
+    lengths = np.fromiter((len(d) for _t, _c, d in items), dtype=np.int64, count=len(items))
+    starts = np.zeros(len(items), dtype=np.int64)
+    if len(items) > 1:
+        np.cumsum(lengths[:-1], out=starts[1:])
+    data = np.frombuffer(b"".join(bytes(d) if isinstance(d, memoryview) else d for _t, _c, d in items), dtype=np.uint8)
+    times = np.fromiter((t for t, _c, _d in items), dtype=np.int64, count=len(items))
+    cids = np.fromiter((c for _t, c, _d in items), dtype=np.int64, count=len(items))
+    return RawBatch(data, times, cids, starts, lengths)
+
+
+def _u32(arr: NDArray[np.uint8], offs: IntArray) -> IntArray:
+    """Little-endian uint32 at each offset (offsets already bounds-checked)."""
+    idx = offs[:, None] + np.arange(4, dtype=np.int64)
+    return arr[idx].copy().view("<u4")[:, 0].astype(np.int64)
+
+
+def _u64(arr: NDArray[np.uint8], offs: IntArray) -> NDArray[np.uint64]:
+    idx = offs[:, None] + np.arange(8, dtype=np.int64)
+    return arr[idx].copy().view("<u8")[:, 0]
+
+
+class _Mismatch(Exception):
+    """The index does not describe the chunk's records: read them one by one."""
+
+
+def _ros1_locate(raw: bytes, entries: dict[int, tuple[IntArray, IntArray]], cids: set[int]) -> RawBatch:
+    """Payload positions of the wanted connections' messages from the chunk's index entries.
+
+    Raises:
+        _Mismatch: an entry does not point at a message record of its connection and time.
+    """
+    arr = np.frombuffer(raw, dtype=np.uint8)
+    size = arr.size
+    parts_t, parts_c, parts_s, parts_l, parts_o = [], [], [], [], []
+    for cid, (times, offs) in entries.items():
+        if cid not in cids or offs.size == 0:
+            continue
+        if offs.min() < 0 or offs.max() + 8 > size:
+            raise _Mismatch("offset past the chunk")
+        hlen = _u32(arr, offs)
+        if (offs + 8 + hlen > size).any():
+            raise _Mismatch("header past the chunk")
+        h0 = int(hlen[0])
+        if not (hlen == h0).all():
+            raise _Mismatch("headers of different lengths")
+        o0 = int(offs[0])
+        fields = ros1_header(raw, o0 + 4, h0)
+        if fields.get("op") != b"\x02" or fields.get("conn") != struct.pack("<I", cid) or len(fields.get("time", b"")) != 8:
+            raise _Mismatch("first entry is not a message of its connection")
+        head = arr[offs[:, None] + 4 + np.arange(h0, dtype=np.int64)]
+        tpos = raw.find(b"time=", o0 + 4, o0 + 4 + h0)
+        if tpos < 0:
+            raise _Mismatch("no time field")
+        trel = tpos - (o0 + 4) + 5
+        keep = np.ones(h0, dtype=bool)
+        keep[trel : trel + 8] = False
+        if not (head[:, keep] == head[0, keep]).all():
+            raise _Mismatch("headers differ")
+        tt = np.ascontiguousarray(head[:, trel : trel + 8]).view("<u4")
+        if not ((tt[:, 0].astype(np.int64) * 1_000_000_000 + tt[:, 1]) == times).all():
+            raise _Mismatch("header time differs from the index")
+        dlen = _u32(arr, offs + 4 + h0)
+        starts = offs + 8 + h0
+        if (starts + dlen > size).any():
+            raise _Mismatch("data past the chunk")
+        parts_t.append(times)
+        parts_c.append(np.full(offs.size, cid, dtype=np.int64))
+        parts_s.append(starts)
+        parts_l.append(dlen)
+        parts_o.append(offs)
+    return _assemble(arr, parts_t, parts_c, parts_s, parts_l, parts_o)
+
+
+def _assemble(
+    arr: NDArray[np.uint8],
+    parts_t: list[IntArray],
+    parts_c: list[IntArray],
+    parts_s: list[IntArray],
+    parts_l: list[IntArray],
+    parts_o: list[IntArray],
+) -> RawBatch:
+    if not parts_t:
+        z = np.zeros(0, dtype=np.int64)
+        return RawBatch(arr, z, z, z, z)
+    order = np.argsort(np.concatenate(parts_o), kind="stable")  # record order
+    return RawBatch(
+        arr,
+        np.concatenate(parts_t)[order],
+        np.concatenate(parts_c)[order],
+        np.concatenate(parts_s)[order],
+        np.concatenate(parts_l)[order],
+    )
+
+
+def ros1_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
+    """Batches of a :class:`~dsec_replay.io.ros1.Ros1Source`, chunk by chunk."""
+    from dsec_replay.io.ros1 import chunk_index_entries
+
+    fh = src._fh
+    for ch in src._chunks:
+        if not ch.counts or cids.isdisjoint(ch.counts):
+            continue
+        entries = None
+        if not src.health.recovered and not ch.partial:
+            try:
+                entries = chunk_index_entries(fh, ch)
+            except (ChunkError, TornRecord, KeyError, struct.error, UnicodeDecodeError):
+                entries = None
+        try:
+            fh.seek(ch.data_pos)
+            data = fh.read(ch.data_len)
+            if ch.partial:
+                if ch.compression != "none":
+                    raise ChunkError("compressed chunk is cut short")
+                raw = data
+            else:
+                raw = decompress(ch.compression, data, ch.size, src.limit)
+            del data
+            raw = bytes(raw)
+            if entries is not None:
+                try:
+                    yield _ros1_locate(raw, entries, cids)
+                    continue
+                except _Mismatch:
+                    pass
+            msgs, _torn = ros1_chunk_records(raw, None, cids, None, None, salvage=ch.partial)
+        except ChunkError as err:
+            note_skipped(src.health, ch, f"chunk at byte {ch.pos}", err)
+            continue
+        yield from_records(msgs)
+
+
+def _mcap_index(fh: Any, offsets: dict[int, int], cids: set[int]) -> dict[int, tuple[IntArray, IntArray]]:
+    """Message index records of the wanted channels: cid -> (log times, record offsets).
+
+    Raises:
+        _Mismatch: a record is not the message index of its channel.
+    """
+    out: dict[int, tuple[IntArray, IntArray]] = {}
+    entry = np.dtype([("t", "<u8"), ("off", "<u8")])
+    for cid, off in offsets.items():
+        if cid not in cids:
+            continue
+        fh.seek(off)
+        head = fh.read(15)
+        if len(head) < 15 or head[0] != 0x07 or int.from_bytes(head[9:11], "little") != cid:
+            raise _Mismatch("no message index record")
+        n = int.from_bytes(head[11:15], "little")
+        body = fh.read(n)
+        if len(body) != n or n % 16:
+            raise _Mismatch("message index record cut short")
+        e = np.frombuffer(body, dtype=entry)
+        out[cid] = (e["t"].astype(np.int64), e["off"].astype(np.int64))
+    return out
+
+
+def _mcap_locate(content: bytes | memoryview, entries: dict[int, tuple[IntArray, IntArray]]) -> RawBatch:
+    """Payload positions of the indexed messages in a chunk's decompressed records.
+
+    Raises:
+        _Mismatch: an entry does not point at a message record of its channel and log time.
+    """
+    arr = np.frombuffer(content, dtype=np.uint8)
+    size = arr.size
+    parts_t, parts_c, parts_s, parts_l, parts_o = [], [], [], [], []
+    for cid, (times, offs) in entries.items():
+        if offs.size == 0:
+            continue
+        if offs.min() < 0 or offs.max() + 31 > size:
+            raise _Mismatch("offset past the chunk")
+        if not (arr[offs] == 0x05).all():
+            raise _Mismatch("not a message record")
+        length = _u64(arr, offs + 1).astype(np.int64)
+        chan = arr[offs + 9].astype(np.int64) | (arr[offs + 10].astype(np.int64) << 8)
+        log = _u64(arr, offs + 15).astype(np.int64)
+        if not ((chan == cid).all() and (log == times).all() and (length >= 22).all()):
+            raise _Mismatch("message record disagrees with the index")
+        if (offs + 9 + length > size).any():
+            raise _Mismatch("message record past the chunk")
+        parts_t.append(times)
+        parts_c.append(np.full(offs.size, cid, dtype=np.int64))
+        parts_s.append(offs + 31)
+        parts_l.append(length - 22)
+        parts_o.append(offs)
+    return _assemble(arr, parts_t, parts_c, parts_s, parts_l, parts_o)
+
+
+def mcap_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
+    """Batches of a :class:`~dsec_replay.io.mcap_reader.McapSource`, segment by segment."""
+    fh = src._fh
+    for seg in src._segments:
+        if seg.channels is not None and cids.isdisjoint(seg.channels):
+            continue
+        try:
+            fh.seek(seg.offset)
+            raw = fh.read(seg.length)
+            if not seg.chunk:
+                msgs, _ = mcap_records(raw, None, cids, None, None, salvage=seg.partial)
+                yield from_records(msgs)
+                continue
+            if len(raw) < 9 or raw[0] != OP_CHUNK:
+                raise ChunkError(f"no chunk record at byte {seg.offset}")
+            content = mcap_chunk_content(memoryview(raw)[9:], src.limit, salvage=seg.partial)
+            if seg.index_offsets is not None and not seg.partial and not src.health.recovered:
+                try:
+                    entries = _mcap_index(fh, seg.index_offsets, cids)
+                    yield _mcap_locate(bytes(content), entries)
+                    continue
+                except _Mismatch:
+                    pass
+            msgs, _ = mcap_records(content, None, cids, None, None, salvage=seg.partial)
+        except ChunkError as err:
+            note_skipped(src.health, seg, f"{src.path.name}: chunk at byte {seg.offset}", err)
+            continue
+        yield from_records(msgs)
+
+
+def generic_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
+    """Batches from :meth:`Source.raw` (sqlite3 files, anything without chunk indexes)."""
+    pending: list[tuple[int, int, bytes | memoryview]] = []
+    for rec in src.raw(cids, None, None):
+        pending.append(rec)
+        if len(pending) >= GENERIC_BATCH:
+            yield from_records(pending)
+            pending = []
+    if pending:
+        yield from_records(pending)
+
+
+def source_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
+    """The batches of one source's wanted channels (see the module docstring)."""
+    from dsec_replay.io.mcap_reader import McapSource
+    from dsec_replay.io.ros1 import Ros1Source
+
+    if isinstance(src, Ros1Source):
+        return ros1_batches(src, cids)
+    if isinstance(src, McapSource):
+        return mcap_batches(src, cids)
+    return generic_batches(src, cids)
