@@ -108,8 +108,8 @@ def _check(store: Any, msgtype: str, datas: list[bytes], ros: int) -> tuple[int,
                     assert np.array_equal(w8, got.astype(want.dtype).reshape(-1).view(np.uint8)), path  # bits
             for path, vals in g.text.items():
                 assert vals[k] == _get(ref, path), path
-            for path, vals in g.texts.items():
-                assert vals[k] == tuple(_get(ref, path)), path
+            for path, tvals in g.texts.items():
+                assert tvals[k] == tuple(_get(ref, path)), path
             for path, n in g.seqlen.items():
                 assert len(_get(ref, path)) == n, path
     return sum(g.rows.size for g in groups), int(rest.size)

@@ -79,17 +79,6 @@ def from_records(msgs: Iterable[tuple[int, int, bytes | memoryview]]) -> RawBatc
     return RawBatch(data, times, cids, starts, lengths)
 
 
-def _u32(arr: NDArray[np.uint8], offs: IntArray) -> IntArray:
-    """Little-endian uint32 at each offset (offsets already bounds-checked)."""
-    idx = offs[:, None] + np.arange(4, dtype=np.int64)
-    return arr[idx].copy().view("<u4")[:, 0].astype(np.int64)
-
-
-def _u64(arr: NDArray[np.uint8], offs: IntArray) -> NDArray[np.uint64]:
-    idx = offs[:, None] + np.arange(8, dtype=np.int64)
-    return arr[idx].copy().view("<u8")[:, 0]
-
-
 class _Mismatch(Exception):
     """The index does not describe the chunk's records: read them one by one."""
 
@@ -108,7 +97,7 @@ def _ros1_locate(raw: bytes, entries: dict[int, tuple[IntArray, IntArray]], cids
             continue
         if offs.min() < 0 or offs.max() + 8 > size:
             raise _Mismatch("offset past the chunk")
-        hlen = _u32(arr, offs)
+        hlen = _take_rows(arr, offs, 4).view("<u4")[:, 0].astype(np.int64)
         if (offs + 8 + hlen > size).any():
             raise _Mismatch("header past the chunk")
         h0 = int(hlen[0])
@@ -118,7 +107,10 @@ def _ros1_locate(raw: bytes, entries: dict[int, tuple[IntArray, IntArray]], cids
         fields = ros1_header(raw, o0 + 4, h0)
         if fields.get("op") != b"\x02" or fields.get("conn") != struct.pack("<I", cid) or len(fields.get("time", b"")) != 8:
             raise _Mismatch("first entry is not a message of its connection")
-        head = arr[offs[:, None] + 4 + np.arange(h0, dtype=np.int64)]
+        if (offs + 8 + h0 > size).any():
+            raise _Mismatch("record past the chunk")
+        rec = _take_rows(arr, offs, 8 + h0)
+        head = rec[:, 4 : 4 + h0]
         tpos = raw.find(b"time=", o0 + 4, o0 + 4 + h0)
         if tpos < 0:
             raise _Mismatch("no time field")
@@ -130,7 +122,7 @@ def _ros1_locate(raw: bytes, entries: dict[int, tuple[IntArray, IntArray]], cids
         tt = np.ascontiguousarray(head[:, trel : trel + 8]).view("<u4")
         if not ((tt[:, 0].astype(np.int64) * 1_000_000_000 + tt[:, 1]) == times).all():
             raise _Mismatch("header time differs from the index")
-        dlen = _u32(arr, offs + 4 + h0)
+        dlen = rec[:, 4 + h0 :].copy().view("<u4")[:, 0].astype(np.int64)
         starts = offs + 8 + h0
         if (starts + dlen > size).any():
             raise _Mismatch("data past the chunk")
@@ -225,6 +217,16 @@ def _mcap_index(fh: Any, offsets: dict[int, int], cids: set[int]) -> dict[int, t
     return out
 
 
+_MCAP_HEAD = np.dtype({"names": ["op", "len", "chan", "log"], "formats": ["u1", "<u8", "<u2", "<u8"],
+                       "offsets": [0, 1, 9, 15], "itemsize": 31})  # fmt: skip
+
+
+def _take_rows(arr: NDArray[np.uint8], offs: IntArray, width: int) -> NDArray[np.uint8]:
+    """(n, width) bytes starting at each offset (bounds already checked): one strided take."""
+    windows = np.lib.stride_tricks.as_strided(arr, shape=(arr.size - width + 1, width), strides=(1, 1))
+    return np.ascontiguousarray(windows[offs])
+
+
 def _mcap_locate(content: bytes | memoryview, entries: dict[int, tuple[IntArray, IntArray]]) -> RawBatch:
     """Payload positions of the indexed messages in a chunk's decompressed records.
 
@@ -239,12 +241,10 @@ def _mcap_locate(content: bytes | memoryview, entries: dict[int, tuple[IntArray,
             continue
         if offs.min() < 0 or offs.max() + 31 > size:
             raise _Mismatch("offset past the chunk")
-        if not (arr[offs] == 0x05).all():
-            raise _Mismatch("not a message record")
-        length = _u64(arr, offs + 1).astype(np.int64)
-        chan = arr[offs + 9].astype(np.int64) | (arr[offs + 10].astype(np.int64) << 8)
-        log = _u64(arr, offs + 15).astype(np.int64)
-        if not ((chan == cid).all() and (log == times).all() and (length >= 22).all()):
+        head = _take_rows(arr, offs, 31).view(_MCAP_HEAD)[:, 0]
+        length = head["len"].astype(np.int64)
+        if not ((head["op"] == 0x05).all() and (head["chan"] == cid).all()
+                and (head["log"].astype(np.int64) == times).all() and (length >= 22).all()):  # fmt: skip
             raise _Mismatch("message record disagrees with the index")
         if (offs + 9 + length > size).any():
             raise _Mismatch("message record past the chunk")

@@ -42,7 +42,7 @@ _SIZE = {
     "float32": 4, "float64": 8,
 }  # fmt: skip
 _DTYPE = {
-    "bool": "u1", "byte": "u1", "char": "u1", "int8": "i1", "uint8": "u1", "octet": "u1",
+    "bool": "u1", "byte": "i1", "char": "u1", "int8": "i1", "uint8": "u1", "octet": "u1",
     "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4", "int64": "<i8",
     "uint64": "<u8", "float32": "<f4", "float64": "<f8",
 }  # fmt: skip
@@ -270,23 +270,30 @@ def walk(store: Any, msgtype: str, data: bytes, cdr: bool) -> Layout:
     return w.layout
 
 
-def _strings(mat: NDArray[np.uint8], off: int, n: int) -> list[str]:
-    """The string of ``n`` bytes at ``off`` of every row (decoded once per distinct value)."""
+def _strings(mat: NDArray[np.uint8], same: bool, off: int, n: int) -> list[str]:
+    """The string of ``n`` bytes at ``off`` of every row (``same``: all rows hold the same),
+    decoded once per distinct value. Distinct values are found on the ``S{n}`` view of the
+    column: comparing equal-length byte strings as ``S`` is exact (only trailing NULs are
+    stripped, and both sides have ``n`` bytes)."""
     rows = mat.shape[0]
     if n == 0:
         return [""] * rows
-    sub = mat[:, off : off + n]
-    if rows == 1 or bool((sub == sub[0]).all()):
-        return [sub[0].tobytes().decode()] * rows
-    cache: dict[bytes, str] = {}
-    out = []
-    for r in np.ascontiguousarray(sub):
-        b = r.tobytes()
-        s = cache.get(b)
-        if s is None:
-            s = cache[b] = b.decode()
-        out.append(s)
-    return out
+    if same:
+        return [mat[0, off : off + n].tobytes().decode()] * rows
+    view = _view(mat, [(off, f"S{n}", -1)])[0]
+    _u, first, inv = np.unique(view, return_index=True, return_inverse=True)
+    names = [mat[int(i), off : off + n].tobytes().decode() for i in first]
+    return [names[i] for i in inv.reshape(-1).tolist()]
+
+
+def _same_columns(mat: NDArray[np.uint8], spans: list[tuple[int, int]], ref: int) -> NDArray[np.bool_]:
+    """(rows,) True where the bytes of every ``(offset, length)`` span equal row ``ref``'s:
+    one gather of those byte columns (one pass over the rows, not one per span)."""
+    if not spans or mat.shape[0] == 0:
+        return np.ones(mat.shape[0], dtype=bool)
+    cols = np.concatenate([np.arange(off, off + n, dtype=np.intp) for off, n in spans])
+    sel = mat[:, cols]
+    return np.asarray((sel == sel[ref]).all(axis=1), dtype=bool)
 
 
 def _view(mat: NDArray[np.uint8], specs: list[tuple[int, str, int]]) -> list[NDArray[Any]]:
@@ -324,30 +331,41 @@ def _view(mat: NDArray[np.uint8], specs: list[tuple[int, str, int]]) -> list[NDA
     return out
 
 
-def _matches(mat: NDArray[np.uint8], lay: Layout, cdr: bool) -> NDArray[np.bool_]:
-    """(rows,) True where a message has ``lay``'s length prefixes (same layout)."""
-    ok = np.ones(mat.shape[0], dtype=bool)
+def _matches(mat: NDArray[np.uint8], lay: Layout, cdr: bool, ref: int) -> NDArray[np.bool_]:
+    """(rows,) True where a message has the layout ``lay`` of row ``ref``: the same length
+    prefixes (and CDR encapsulation bytes, NUL string terminators)."""
+    if any(mat[ref, off] != 0 for off in lay.terminators):
+        return np.zeros(mat.shape[0], dtype=bool)
+    spans = [(off, 4) for off, _v in lay.prefixes] + [(off, 1) for off in lay.terminators]
     if cdr:
-        ok &= (mat[:, 0] == 0) & (mat[:, 1] == 1)
-    vals = _view(mat, [(off, "<u4", -1) for off, _v in lay.prefixes])
-    for (_off, val), got in zip(lay.prefixes, vals, strict=True):
-        ok &= got == val
-    for off in lay.terminators:
-        ok &= mat[:, off] == 0
-    return ok
+        spans.append((0, 2))
+    return _same_columns(mat, spans, ref)
 
 
 def _group(mat: NDArray[np.uint8], rows: NDArray[np.intp], lay: Layout) -> Group:
     mat = np.ascontiguousarray(mat)
+    m = mat.shape[0]
     num: dict[str, NDArray[Any]] = {}
     views = _view(mat, [(off, dt, count) for _p, off, dt, count, _b in lay.nums])
     for (path, _off, _dt, _count, is_bool), v in zip(lay.nums, views, strict=True):
         num[path] = v != 0 if is_bool else v
-    text = {path: _strings(mat, off, n) for path, off, n in lay.strs}
+    spans = [(off, n) for _p, off, n in lay.strs] + [it for _p, items in lay.strseqs for it in items]
+    spans = [(off, n) for off, n in spans if n > 0]
+    # all strings the same in every row (the usual case): one comparison pass
+    every = bool(_same_columns(mat, spans, 0).all()) if spans else True
+
+    def same(off: int, n: int) -> bool:
+        return every or n == 0 or bool(_same_columns(mat, [(off, n)], 0).all())
+
+    text = {path: _strings(mat, same(off, n), off, n) for path, off, n in lay.strs}
     texts: dict[str, list[tuple[str, ...]]] = {}
     for path, items in lay.strseqs:
-        cols = [_strings(mat, off, n) for off, n in items]
-        texts[path] = list(zip(*cols, strict=True)) if cols else [()] * mat.shape[0]
+        flags = [same(off, n) for off, n in items]
+        cols = [_strings(mat, f, off, n) for f, (off, n) in zip(flags, items, strict=True)]
+        if all(flags):
+            texts[path] = [tuple(c[0] for c in cols)] * m if m else []
+        else:
+            texts[path] = list(zip(*cols, strict=True)) if cols else [()] * m
     return Group(rows, num, text, texts, dict(lay.seqlen))
 
 
@@ -392,7 +410,7 @@ def decode_batch(
             first = int(np.argmax(left))
             try:
                 lay = walk(store, msgtype, mat[first].tobytes(), cdr)
-                ok = left & _matches(mat, lay, cdr)
+                ok = left & _matches(mat, lay, cdr, first)
                 if not ok[first]:
                     raise Unsupported("layout does not match its own message")
                 whole = bool(ok.all())

@@ -909,6 +909,7 @@ def extract_streams(
     joint_names: Sequence[str] | None = None,
     tf_gap_factor: float = 5.0,
     indices: dict[str, int] | None = None,
+    bulk: bool = True,
 ) -> StreamSet:
     """Read the matched topics once and build their streams.
 
@@ -921,6 +922,8 @@ def extract_streams(
         tf_gap_factor: gap threshold of the TF buffer (x median period).
         indices: stream name -> element index for human parts on PoseArray / MarkerArray
             topics (``humans.<part>`` / ``humans.<part>.b``).
+        bulk: read the physics topics in bulk (:mod:`dsec_replay.io.bulk`); False reads every
+            message with rosbags (the reference the bulk path is tested against).
     """
     check_time_base(time_base)
     collectors: dict[str, _Collector] = {}
@@ -978,8 +981,8 @@ def extract_streams(
 
     # Physics topics in bulk (docs/reading.md); the rest, and any topic the bulk path gives
     # back, message by message.
-    bulk = set(by_topic) | set(tfs)
-    slow = read_bulk(recording, bulk, sink) if bulk else set()
+    in_bulk = set(by_topic) | set(tfs) if bulk else set()
+    slow = read_bulk(recording, in_bulk, sink) if in_bulk else set(by_topic) | set(tfs)
     for topic in slow:  # partly fed: start again
         if topic in tfs:
             tfs[topic] = _Tf(topic, static=tfs[topic].static)

@@ -1,0 +1,152 @@
+"""Extraction benchmark: the physics topics of a large simulated recording into numpy columns.
+
+Generates (``bench/gen_recording.py``: the simulator's recorder, every ``ridgeback-6dof`` topic
+at its real rate, plus a 15 Hz camera topic of ``--camera-kb`` kB) a ROS 1 bag and a ROS 2 MCAP
+of ``--seconds`` s in a temporary folder, then reads the role topics (joint states, wrench,
+odometry, IMU, TF, twist, poses, controller state) with, per format:
+
+* ``anyreader``: rosbags ``AnyReader`` + ``deserialize`` of every message (the baseline);
+* ``dataframe``: ``rosbags-dataframe`` ``get_dataframe`` per topic (its numeric keys);
+* ``rerun``: rerun-sdk 0.41 ``rerun.chunk.McapReader(...).stream().to_chunks()`` (MCAP only);
+* ``ours-columns``: :func:`dsec_replay.io.bulk.read_bulk` (decoded numpy columns);
+* ``ours-streams``: :func:`dsec_replay.io.streams.extract_streams` end to end (columns, time
+  base, sorting, TF buffer: what ``analyze`` waits for).
+
+Readers alternate, ``--repeat`` rounds, best time kept; msg/s and the ratio to ``anyreader``
+measured in the same run are printed. Usage::
+
+    .venv/bin/python bench/bench_extract.py --seconds 180 --camera-kb 60 --repeat 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+DF_KEYS = {
+    "sensor_msgs/msg/JointState": ["position", "velocity", "effort"],
+    "geometry_msgs/msg/WrenchStamped": [f"wrench.{f}.{a}" for f in ("force", "torque") for a in "xyz"],
+    "nav_msgs/msg/Odometry": ["pose.pose.position.x", "pose.pose.position.y", "pose.pose.orientation.z",
+                              "pose.pose.orientation.w", "twist.twist.linear.x", "twist.twist.angular.z"],
+    "sensor_msgs/msg/Imu": [f"{f}.{a}" for f in ("angular_velocity", "linear_acceleration") for a in "xyz"],
+    "geometry_msgs/msg/PoseStamped": [f"pose.position.{a}" for a in "xyz"],
+    "geometry_msgs/msg/Twist": ["linear.x", "linear.y", "angular.z"],
+    "tf2_msgs/msg/TFMessage": ["transforms"],
+}  # fmt: skip
+
+
+def _roles(path: Path) -> tuple[list[str], int, dict[str, str]]:
+    from dsec_replay.io.profile import load_profile, resolve_roles
+    from dsec_replay.io.readers import open_recording
+
+    with open_recording(path) as rec:
+        matches = resolve_roles(load_profile(), rec)
+        topics = sorted({m.topic for m in matches.values() if m.topic and m.how != "missing"}
+                        - {"/robot_description", "/run_info"})  # fmt: skip
+        return topics, sum(rec.topics[t].count for t in topics), {t: rec.topics[t].msgtype for t in topics}
+
+
+def run_anyreader(path: Path, topics: list[str]) -> None:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
+        conns = [c for c in r.connections if c.topic in topics]
+        for c, _t, raw in r.messages(connections=conns):
+            r.deserialize(raw, c.msgtype)
+
+
+def run_dataframe(path: Path, topics: list[str], types: dict[str, str]) -> None:
+    from rosbags.dataframe import get_dataframe
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
+        for t in topics:
+            keys = DF_KEYS.get(types[t])
+            if keys is None:  # controller state: its scalar fields
+                msgdef = r.typestore.fielddefs[types[t]][1]
+                keys = [n for n, d in msgdef if d[0] == 1 and d[1][0] != "string"]
+            get_dataframe(r, t, keys)
+
+
+def run_rerun(path: Path, topics: list[str]) -> None:
+    import rerun as rr
+
+    reader = rr.chunk.McapReader(path, include_topic_regex=[f"^{t}$" for t in topics], decoders=["ros2msg"])
+    reader.stream().to_chunks()
+
+
+def run_columns(path: Path, topics: list[str]) -> None:
+    from dsec_replay.io.bulk import read_bulk
+    from dsec_replay.io.readers import open_recording
+
+    kept: list[Any] = []
+
+    def keep(_topic: str, piece: Any) -> bool:
+        kept.append(piece)
+        return True
+
+    with open_recording(path) as rec:
+        left = read_bulk(rec, set(topics), keep)
+        for m in rec.messages(sorted(left)):
+            kept.append(m)
+
+
+def run_streams(path: Path, topics: list[str]) -> None:
+    from dsec_replay.io.profile import load_profile, resolve_roles
+    from dsec_replay.io.readers import open_recording
+    from dsec_replay.io.streams import extract_streams
+
+    with open_recording(path) as rec:
+        extract_streams(rec, resolve_roles(load_profile(), rec))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=180.0)
+    ap.add_argument("--camera-kb", type=float, default=60.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--keep", type=Path, default=None, help="folder to write (and keep) the recordings in")
+    args = ap.parse_args()
+    from gen_recording import generate  # type: ignore[import-not-found]
+
+    with tempfile.TemporaryDirectory(dir="/tmp") as tmp:
+        folder = args.keep or Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        for name in ("run.bag", "run.mcap"):
+            path = folder / name
+            if not path.exists():
+                generate(path, args.seconds, args.camera_kb)
+            topics, n, types = _roles(path)
+            readers: dict[str, Callable[[], None]] = {
+                "anyreader": partial(run_anyreader, path, topics),
+                "dataframe": partial(run_dataframe, path, topics, types),
+                "ours-columns": partial(run_columns, path, topics),
+                "ours-streams": partial(run_streams, path, topics),
+            }
+            if name.endswith(".mcap"):
+                readers["rerun"] = partial(run_rerun, path, topics)
+            best = dict.fromkeys(readers, float("inf"))
+            for _ in range(args.repeat):
+                for key, fn in readers.items():
+                    t0 = time.perf_counter()
+                    fn()
+                    best[key] = min(best[key], time.perf_counter() - t0)
+            size_mb = path.stat().st_size / 1e6
+            print(f"{name}: {size_mb:.0f} MB, {n} messages on {len(topics)} physics topics (best of {args.repeat})")
+            base = n / best["anyreader"]
+            for key, s in best.items():
+                print(f"  {key:<13} {s:7.2f} s {n / s:>10.0f} msg/s  {n / s / base:6.2f}x anyreader")
+
+
+if __name__ == "__main__":
+    main()
