@@ -287,13 +287,13 @@ def _strings(mat: NDArray[np.uint8], same: bool, off: int, n: int) -> list[str]:
 
 
 def _same_columns(mat: NDArray[np.uint8], spans: list[tuple[int, int]], ref: int) -> NDArray[np.bool_]:
-    """(rows,) True where the bytes of every ``(offset, length)`` span equal row ``ref``'s:
-    one gather of those byte columns (one pass over the rows, not one per span)."""
-    if not spans or mat.shape[0] == 0:
-        return np.ones(mat.shape[0], dtype=bool)
-    cols = np.concatenate([np.arange(off, off + n, dtype=np.intp) for off, n in spans])
-    sel = mat[:, cols]
-    return np.asarray((sel == sel[ref]).all(axis=1), dtype=bool)
+    """(rows,) True where the bytes of every ``(offset, length)`` span equal row ``ref``'s
+    (slices, no gather: measured faster than one fancy-indexed pass)."""
+    ok = np.ones(mat.shape[0], dtype=bool)
+    for off, n in spans:
+        sub = mat[:, off : off + n]
+        ok &= (sub == sub[ref]).all(axis=1) if n > 1 else sub[:, 0] == sub[ref, 0]
+    return ok
 
 
 def _view(mat: NDArray[np.uint8], specs: list[tuple[int, str, int]]) -> list[NDArray[Any]]:

@@ -206,6 +206,14 @@ def _row_not_finite(rows: Sequence[Any]) -> NDArray[np.bool_]:
     return out
 
 
+def _take(values: Any, idx: NDArray[np.intp]) -> FloatArray:
+    """``values[idx]`` as a new float64 array (a plain copy when ``idx`` keeps every row in order)."""
+    v = np.asarray(values, dtype=np.float64)
+    if idx.size == v.shape[0] and (idx.size < 2 or bool((np.diff(idx) == 1).all())) and (idx.size == 0 or idx[0] == 0):
+        return v.copy()  # every row, in order
+    return v[idx]
+
+
 def _sorted_unique(times: IntArray) -> tuple[NDArray[np.intp], int, bool]:
     """Index that sorts ``times`` (stable) and keeps the last of equal times.
 
@@ -300,7 +308,7 @@ class _Collector:
             topic=self.topic,
             msgtype=self.msgtype,
             times_ns=times[idx],
-            columns={k: np.asarray(v, dtype=np.float64)[idx] for k, v in cols.items()},
+            columns={k: _take(v, idx) for k, v in cols.items()},
             time=choice,
             frame_ids=[self.frame_ids[i] for i in idx] if hdr is not None else None,
             notes=notes,

@@ -201,7 +201,14 @@ def clock_outliers(topic: str, log_ns: IntArray, times_ns: IntArray, used: str) 
     padded = np.concatenate([np.full(k, np.nan), ts, np.full(k, np.nan)])
     windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1).copy()
     windows[:, k] = np.nan
-    med = np.nanmedian(windows, axis=1)
+    # np.nanmedian of every window, fast: the rows with 4 finite neighbours (all but the ends)
+    # are the mean of their two middle values, exactly as np.median computes it.
+    med = np.empty(n)
+    if n > 2 * k:
+        nb = np.sort(np.delete(windows[k : n - k], k, axis=1), axis=1)
+        med[k : n - k] = (nb[:, 1] + nb[:, 2]) / 2
+    ends = np.r_[0 : min(k, n), max(n - k, min(k, n)) : n]
+    med[ends] = np.nanmedian(windows[ends], axis=1)
     iso = np.abs(ts - med) > bound
     bad[order[iso]] = True
     if not bad.any():
