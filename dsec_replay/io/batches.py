@@ -84,54 +84,53 @@ class _Mismatch(Exception):
 
 
 def _ros1_locate(raw: bytes, entries: dict[int, tuple[IntArray, IntArray]], cids: set[int]) -> RawBatch:
-    """Payload positions of the wanted connections' messages from the chunk's index entries.
+    """Payload positions of the wanted connections' messages from the chunk's index entries,
+    all connections at once (one strided take of the record headers).
 
     Raises:
         _Mismatch: an entry does not point at a message record of its connection and time.
     """
     arr = np.frombuffer(raw, dtype=np.uint8)
     size = arr.size
-    parts_t, parts_c, parts_s, parts_l, parts_o = [], [], [], [], []
-    for cid, (times, offs) in entries.items():
-        if cid not in cids or offs.size == 0:
-            continue
-        if offs.min() < 0 or offs.max() + 8 > size:
-            raise _Mismatch("offset past the chunk")
-        hlen = _take_rows(arr, offs, 4).view("<u4")[:, 0].astype(np.int64)
-        if (offs + 8 + hlen > size).any():
-            raise _Mismatch("header past the chunk")
-        h0 = int(hlen[0])
-        if not (hlen == h0).all():
-            raise _Mismatch("headers of different lengths")
-        o0 = int(offs[0])
-        fields = ros1_header(raw, o0 + 4, h0)
-        if fields.get("op") != b"\x02" or fields.get("conn") != struct.pack("<I", cid) or len(fields.get("time", b"")) != 8:
-            raise _Mismatch("first entry is not a message of its connection")
-        if (offs + 8 + h0 > size).any():
-            raise _Mismatch("record past the chunk")
-        rec = _take_rows(arr, offs, 8 + h0)
-        head = rec[:, 4 : 4 + h0]
-        tpos = raw.find(b"time=", o0 + 4, o0 + 4 + h0)
-        if tpos < 0:
-            raise _Mismatch("no time field")
-        trel = tpos - (o0 + 4) + 5
-        keep = np.ones(h0, dtype=bool)
-        keep[trel : trel + 8] = False
-        if not (head[:, keep] == head[0, keep]).all():
-            raise _Mismatch("headers differ")
-        tt = np.ascontiguousarray(head[:, trel : trel + 8]).view("<u4")
-        if not ((tt[:, 0].astype(np.int64) * 1_000_000_000 + tt[:, 1]) == times).all():
-            raise _Mismatch("header time differs from the index")
-        dlen = rec[:, 4 + h0 :].copy().view("<u4")[:, 0].astype(np.int64)
-        starts = offs + 8 + h0
-        if (starts + dlen > size).any():
-            raise _Mismatch("data past the chunk")
-        parts_t.append(times)
-        parts_c.append(np.full(offs.size, cid, dtype=np.int64))
-        parts_s.append(starts)
-        parts_l.append(dlen)
-        parts_o.append(offs)
-    return _assemble(arr, parts_t, parts_c, parts_s, parts_l, parts_o)
+    want = [(cid, t, o) for cid, (t, o) in entries.items() if cid in cids and o.size]
+    if not want:
+        z = np.zeros(0, dtype=np.int64)
+        return RawBatch(arr, z, z, z, z)
+    times = np.concatenate([t for _c, t, _o in want])
+    offs = np.concatenate([o for _c, _t, o in want])
+    conn = np.concatenate([np.full(o.size, c, dtype=np.int64) for c, _t, o in want])
+    if offs.min() < 0 or offs.max() + 8 > size:
+        raise _Mismatch("offset past the chunk")
+    o0 = int(offs[0])
+    h0 = int.from_bytes(raw[o0 : o0 + 4], "little")
+    if offs.max() + 8 + h0 > size:
+        raise _Mismatch("record past the chunk")
+    rec = _take_rows(arr, offs, 8 + h0)
+    if not (rec[:, :4].copy().view("<u4")[:, 0] == h0).all():
+        raise _Mismatch("headers of different lengths")
+    fields = ros1_header(raw, o0 + 4, h0)
+    if fields.get("op") != b"\x02" or len(fields.get("conn", b"")) != 4 or len(fields.get("time", b"")) != 8:
+        raise _Mismatch("first entry is not a message record")
+    head = rec[:, 4 : 4 + h0]
+    tpos = raw.find(b"time=", o0 + 4, o0 + 4 + h0) - (o0 + 4) + 5
+    cpos = raw.find(b"conn=", o0 + 4, o0 + 4 + h0) - (o0 + 4) + 5
+    if tpos < 5 or cpos < 5:
+        raise _Mismatch("no time / conn field")
+    same = head == head[0]
+    same[:, tpos : tpos + 8] = True
+    same[:, cpos : cpos + 4] = True
+    if not same.all():
+        raise _Mismatch("headers differ")
+    if not (head[:, cpos : cpos + 4].copy().view("<u4")[:, 0] == conn).all():
+        raise _Mismatch("header connection differs from the index")
+    tt = head[:, tpos : tpos + 8].copy().view("<u4")
+    if not ((tt[:, 0].astype(np.int64) * 1_000_000_000 + tt[:, 1]) == times).all():
+        raise _Mismatch("header time differs from the index")
+    dlen = rec[:, 4 + h0 :].copy().view("<u4")[:, 0].astype(np.int64)
+    starts = offs + 8 + h0
+    if (starts + dlen > size).any():
+        raise _Mismatch("data past the chunk")
+    return _assemble(arr, [times], [conn], [starts], [dlen], [offs])
 
 
 def _assemble(
@@ -228,32 +227,31 @@ def _take_rows(arr: NDArray[np.uint8], offs: IntArray, width: int) -> NDArray[np
 
 
 def _mcap_locate(content: bytes | memoryview, entries: dict[int, tuple[IntArray, IntArray]]) -> RawBatch:
-    """Payload positions of the indexed messages in a chunk's decompressed records.
+    """Payload positions of the indexed messages in a chunk's decompressed records, all
+    channels at once (one strided take of the record heads).
 
     Raises:
         _Mismatch: an entry does not point at a message record of its channel and log time.
     """
     arr = np.frombuffer(content, dtype=np.uint8)
     size = arr.size
-    parts_t, parts_c, parts_s, parts_l, parts_o = [], [], [], [], []
-    for cid, (times, offs) in entries.items():
-        if offs.size == 0:
-            continue
-        if offs.min() < 0 or offs.max() + 31 > size:
-            raise _Mismatch("offset past the chunk")
-        head = _take_rows(arr, offs, 31).view(_MCAP_HEAD)[:, 0]
-        length = head["len"].astype(np.int64)
-        if not ((head["op"] == 0x05).all() and (head["chan"] == cid).all()
-                and (head["log"].astype(np.int64) == times).all() and (length >= 22).all()):  # fmt: skip
-            raise _Mismatch("message record disagrees with the index")
-        if (offs + 9 + length > size).any():
-            raise _Mismatch("message record past the chunk")
-        parts_t.append(times)
-        parts_c.append(np.full(offs.size, cid, dtype=np.int64))
-        parts_s.append(offs + 31)
-        parts_l.append(length - 22)
-        parts_o.append(offs)
-    return _assemble(arr, parts_t, parts_c, parts_s, parts_l, parts_o)
+    want = [(cid, t, o) for cid, (t, o) in entries.items() if o.size]
+    if not want:
+        z = np.zeros(0, dtype=np.int64)
+        return RawBatch(arr, z, z, z, z)
+    times = np.concatenate([t for _c, t, _o in want])
+    offs = np.concatenate([o for _c, _t, o in want])
+    chan = np.concatenate([np.full(o.size, c, dtype=np.int64) for c, _t, o in want])
+    if offs.min() < 0 or offs.max() + 31 > size:
+        raise _Mismatch("offset past the chunk")
+    head = _take_rows(arr, offs, 31).view(_MCAP_HEAD)[:, 0]
+    length = head["len"].astype(np.int64)
+    if not ((head["op"] == 0x05).all() and (head["chan"] == chan).all()
+            and (head["log"].astype(np.int64) == times).all() and (length >= 22).all()):  # fmt: skip
+        raise _Mismatch("message record disagrees with the index")
+    if (offs + 9 + length > size).any():
+        raise _Mismatch("message record past the chunk")
+    return _assemble(arr, [times], [chan], [offs + 31], [length - 22], [offs])
 
 
 def mcap_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
