@@ -25,9 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _peak_mb(cmd: list[str]) -> tuple[float, float, int]:
-    """(peak RSS MB, wall s, exit code) of one command under /usr/bin/time -v."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def _peak_mb(cmd: list[str], tree: Path = ROOT) -> tuple[float, float, int]:
+    """(peak RSS MB, wall s, exit code) of one command under /usr/bin/time -v, importing the
+    project from ``tree``."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
     t0 = time.perf_counter()
     res = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True, env=env, check=False)
     wall = time.perf_counter() - t0
@@ -41,6 +42,8 @@ def main() -> None:
     ap.add_argument("--sizes-mb", default="100,500,2000", help="target file sizes (MB)")
     ap.add_argument("--counterfactual", action="store_true", help="analyze with the re-simulations")
     ap.add_argument("--format", default="bag", choices=("bag", "mcap"))
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="another checkout (e.g. the main tree) measured on the same files, side by side")
     args = ap.parse_args()
     from gen_recording import generate  # type: ignore[import-not-found]
 
@@ -59,13 +62,14 @@ def main() -> None:
                 cmd.append("--no-counterfactual")
             peak, wall, rc = _peak_mb(cmd)
             ins, _w, _rc = _peak_mb([py, "-m", "dsec_replay_cli", "inspect", str(path)])
-            rows.append((size, peak, wall, rc, ins))
+            base = _peak_mb(cmd, args.baseline)[0] if args.baseline else float("nan")
+            rows.append((size, peak, wall, rc, ins, base))
             path.unlink()
     what = "analyze" + ("" if args.counterfactual else " --no-counterfactual")
     print(f"{what}, {args.seconds:.0f} s recordings ({args.format}), peak RSS against file size")
-    print(f"{'file MB':>8} {'analyze MB':>11} {'wall s':>7} {'exit':>5} {'inspect MB':>11}")
-    for size, peak, wall, rc, ins in rows:
-        print(f"{size:>8.0f} {peak:>11.0f} {wall:>7.1f} {rc:>5} {ins:>11.0f}")
+    print(f"{'file MB':>8} {'analyze MB':>11} {'wall s':>7} {'exit':>5} {'inspect MB':>11} {'baseline MB':>12}")
+    for size, peak, wall, rc, ins, base in rows:
+        print(f"{size:>8.0f} {peak:>11.0f} {wall:>7.1f} {rc:>5} {ins:>11.0f} {base:>12.0f}")
     if len(rows) > 1:
         print(f"growth: {rows[-1][1] / rows[0][1]:.2f}x peak RSS for {rows[-1][0] / rows[0][0]:.1f}x file size")
 

@@ -235,6 +235,9 @@ def _sorted_unique(times: IntArray) -> tuple[NDArray[np.intp], int, bool]:
 class _Collector:
     """Gathers per-message values of one topic; builds arrays once in :meth:`finish`."""
 
+    #: Has an :meth:`add_group` (bulk-decoded messages); the others read message by message.
+    bulk = False
+
     def __init__(self, name: str, topic: str, msgtype: str) -> None:
         self.name = name
         self.topic = topic
@@ -329,6 +332,8 @@ class _Collector:
 
 class _Fields(_Collector):
     """Fixed numeric fields read with dotted attribute paths."""
+
+    bulk = True
 
     def __init__(self, name: str, topic: str, msgtype: str, spec: Sequence[tuple[str, str]]) -> None:
         super().__init__(name, topic, msgtype)
@@ -549,6 +554,8 @@ class _IndexedPoint(_Collector):
 
 
 class _JointStates(_Collector):
+    bulk = True
+
     def __init__(self, name: str, topic: str, msgtype: str, joint_names: Sequence[str] | None) -> None:
         super().__init__(name, topic, msgtype)
         self.joint_names = list(joint_names) if joint_names is not None else None
@@ -622,6 +629,8 @@ class _TrajectoryState(_JointStates):
     """``control_msgs/JointTrajectoryControllerState``: one trajectory point (``feedback``, ROS 2;
     ``actual``, ROS 1; or the point named in ``fields``) with ``joint_names``."""
 
+    bulk = False
+
     def __init__(
         self, name: str, topic: str, msgtype: str, joint_names: Sequence[str] | None, point: str | None
     ) -> None:
@@ -651,6 +660,8 @@ class _FieldJoints(_JointStates):
     Joint names: the role's ``names`` (profile / ``--map joint_states.names=``), else a
     string-array field ``joint_names`` / ``names`` / ``name`` of the message.
     """
+
+    bulk = False
 
     def __init__(
         self,
@@ -705,6 +716,8 @@ class _FieldJoints(_JointStates):
 
 class _Flatten(_Collector):
     """A custom message (controller state): numeric fields flattened to columns."""
+
+    bulk = True
 
     def __init__(self, name: str, topic: str, msgtype: str, prefix: str = "ctrl") -> None:
         super().__init__(name, topic, msgtype)
@@ -989,9 +1002,10 @@ def extract_streams(
 
     # Physics topics in bulk (docs/reading.md); the rest, and any topic the bulk path gives
     # back, message by message.
-    in_bulk = set(by_topic) | set(tfs) if bulk else set()
-    slow = read_bulk(recording, in_bulk, sink) if in_bulk else set(by_topic) | set(tfs)
-    for topic in slow:  # partly fed: start again
+    in_bulk = {t for t, cs in by_topic.items() if all(c.bulk for c in cs)} | set(tfs) if bulk else set()
+    given_back = read_bulk(recording, in_bulk, sink) if in_bulk else set()
+    slow = given_back | ((set(by_topic) | set(tfs)) - in_bulk)
+    for topic in given_back:  # partly fed: start again
         if topic in tfs:
             tfs[topic] = _Tf(topic, static=tfs[topic].static)
         for col in by_topic.get(topic, []):
