@@ -28,6 +28,7 @@ TF messages fill a :class:`~dsec_replay.io.tf.TfBuffer`; ``robot_description`` a
 from __future__ import annotations
 
 import math
+from array import array
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, is_dataclass
@@ -206,12 +207,15 @@ def _row_not_finite(rows: Sequence[Any]) -> NDArray[np.bool_]:
     return out
 
 
+def _in_order(idx: NDArray[np.intp], n: int) -> bool:
+    """``idx`` is ``arange(n)``: every row, in order."""
+    return idx.size == n and (n == 0 or (idx[0] == 0 and (n < 2 or bool((np.diff(idx) == 1).all()))))
+
+
 def _take(values: Any, idx: NDArray[np.intp]) -> FloatArray:
     """``values[idx]`` as a new float64 array (a plain copy when ``idx`` keeps every row in order)."""
     v = np.asarray(values, dtype=np.float64)
-    if idx.size == v.shape[0] and (idx.size < 2 or bool((np.diff(idx) == 1).all())) and (idx.size == 0 or idx[0] == 0):
-        return v.copy()  # every row, in order
-    return v[idx]
+    return v.copy() if _in_order(idx, v.shape[0]) else v[idx]
 
 
 def _sorted_unique(times: IntArray) -> tuple[NDArray[np.intp], int, bool]:
@@ -242,8 +246,9 @@ class _Collector:
         self.name = name
         self.topic = topic
         self.msgtype = msgtype
-        self.log: list[int] = []
-        self.hdr: list[int] = []
+        # int64 arrays (not lists of ints): bulk groups extend them without a Python int each
+        self.log = array("q")
+        self.hdr = array("q")
         self.has_header = True
         self.frame_ids: list[str] = []
 
@@ -268,15 +273,15 @@ class _Collector:
 
     def _add_header(self, log_ns: IntArray, g: Group) -> None:
         """:meth:`add`'s log time / header stamp / frame id bookkeeping for a group."""
-        self.log.extend(log_ns.tolist())
+        self.log.frombytes(np.ascontiguousarray(log_ns, dtype=np.int64).tobytes())
         sec, nsec = g.num.get("header.stamp.sec"), g.num.get("header.stamp.nanosec")
         if sec is None or nsec is None:
             self.has_header = False
             return
-        self.hdr.extend((sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)).tolist())
+        self.hdr.frombytes((sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)).tobytes())
         frames = g.text.get("header.frame_id") or [""] * len(log_ns)
         first = frames[0] if frames else ""
-        if all(f is first for f in frames):
+        if frames.count(first) == len(frames):
             self.frame_ids.extend([first.lstrip("/")] * len(frames))
         else:
             self.frame_ids.extend(f.lstrip("/") for f in frames)
@@ -313,7 +318,8 @@ class _Collector:
             times_ns=times[idx],
             columns={k: _take(v, idx) for k, v in cols.items()},
             time=choice,
-            frame_ids=[self.frame_ids[i] for i in idx] if hdr is not None else None,
+            frame_ids=(list(self.frame_ids) if _in_order(idx, len(self.frame_ids))
+                       else [self.frame_ids[i] for i in idx]) if hdr is not None else None,
             notes=notes,
         )
         # A recorded NaN/inf used to reach the run table silently (issue 12 corpus): say so, and
@@ -827,8 +833,9 @@ class _Tf:
     def __init__(self, topic: str, static: bool) -> None:
         self.topic = topic
         self.static = static
-        self.log: list[int] = []
-        self.hdr: list[int] = []
+        # int64 arrays (not lists of ints): bulk groups extend them without a Python int each
+        self.log = array("q")
+        self.hdr = array("q")
         self.items: list[tuple[str, str, tuple[float, float, float], tuple[float, float, float, float]]] = []
         self._tr = attrgetter("translation.x", "translation.y", "translation.z")
         self._rot = attrgetter("rotation.x", "rotation.y", "rotation.z", "rotation.w")
@@ -861,8 +868,8 @@ class _Tf:
             per.append(list(zip(parent, child, zip(*tr, strict=True), zip(*rot, strict=True), strict=True)))
         if k == 0:
             return True
-        self.log.extend(np.repeat(log_ns, k).tolist())
-        self.hdr.extend(np.stack(hdr, axis=1).reshape(-1).tolist())
+        self.log.frombytes(np.repeat(np.asarray(log_ns, dtype=np.int64), k).tobytes())
+        self.hdr.frombytes(np.ascontiguousarray(np.stack(hdr, axis=1).reshape(-1), dtype=np.int64).tobytes())
         self.items.extend(per[0] if k == 1 else [it for msg in zip(*per, strict=True) for it in msg])
         return True
 
