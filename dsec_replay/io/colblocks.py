@@ -10,6 +10,7 @@ vectorized assignment per block of messages that share their joint names.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import groupby
 from typing import Any
 
 import numpy as np
@@ -69,6 +70,8 @@ class Rows:
         """(n, width) values, NaN-padded (width: the widest message when None)."""
         sizes = self.sizes()
         w = int(sizes.max()) if width is None and sizes.size else (width or 0)
+        if self.blocks and all(isinstance(b, np.ndarray) and b.shape[1] == w for b in self.blocks):
+            return np.concatenate(self.blocks)  # type: ignore[arg-type]  # no padding needed
         out = np.full((self.n, w), np.nan)
         i = 0
         for b in self.blocks:
@@ -81,6 +84,12 @@ class Rows:
                     out[i, : a.size] = a
                     i += 1
         return out
+
+
+def runs(items: Sequence[Any]) -> list[tuple[Any, int]]:
+    """``(item, count)`` of each run of equal consecutive items (a C-speed pass: the items of a
+    bulk block are one repeated object)."""
+    return [(k, len(list(g))) for k, g in groupby(items)]
 
 
 def map_joint_blocks(names: Sequence[tuple[str, ...]], rows: Rows, joint_names: Sequence[str]) -> JointColumns:

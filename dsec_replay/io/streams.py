@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from dsec_replay.errors import InputError
 from dsec_replay.io.align import normalize_quaternions, quat_to_yaw
 from dsec_replay.io.bulk import Piece, read_bulk
-from dsec_replay.io.colblocks import Rows, map_joint_blocks
+from dsec_replay.io.colblocks import Rows, map_joint_blocks, runs
 from dsec_replay.io.fastdecode import Group
 from dsec_replay.io.profile import (
     JOINT_TRAJECTORY_STATE,
@@ -593,7 +593,7 @@ class _JointStates(_Collector):
     def columns(self) -> dict[str, FloatArray]:
         if self.joint_names is None:
             order: dict[str, None] = {}
-            for key in dict.fromkeys(self.names):
+            for key, _n in runs(self.names):
                 order.update(dict.fromkeys(key))
             targets = list(order)
         else:
@@ -613,9 +613,13 @@ class _JointStates(_Collector):
         bad = self.pos.not_finite() | self.vel.not_finite() | self.eff.not_finite()
         bad |= self.pos.sizes() == 0
         if self.names:
-            usual = set(Counter(self.names).most_common(1)[0][0])
-            odd = {k: not usual <= set(k) for k in set(self.names)}
-            bad |= np.fromiter((odd[k] for k in self.names), dtype=bool, count=len(self.names))
+            counted: Counter[tuple[str, ...]] = Counter()
+            spans = runs(self.names)
+            for key, n in spans:
+                counted[key] += n  # = Counter(self.names), same first-seen order for ties
+            usual = set(counted.most_common(1)[0][0])
+            odd = {k: not usual <= set(k) for k in counted}
+            bad |= np.repeat([odd[k] for k, _n in spans], [n for _k, n in spans]).astype(bool)
         return bad
 
     def finish(self, time_base: str) -> Stream:
