@@ -342,7 +342,31 @@ def _matches(mat: NDArray[np.uint8], lay: Layout, cdr: bool, ref: int) -> NDArra
     return _same_columns(mat, spans, ref)
 
 
-def _group(mat: NDArray[np.uint8], rows: NDArray[np.intp], lay: Layout) -> Group:
+def _structure(lay: Layout, cdr: bool, length: int) -> list[tuple[int, int]]:
+    """Every non-numeric byte span of a layout (length prefixes, string bytes and terminators,
+    the CDR header), merged where only non-numeric bytes (padding) lie between two spans:
+    messages equal there share the layout AND every string, checked in a few passes."""
+    spans = [(off, 4) for off, _v in lay.prefixes] + [(off, 1) for off in lay.terminators]
+    spans += [(off, n) for _p, off, n in lay.strs if n > 0]
+    spans += [(off, n) for _p, items in lay.strseqs for off, n in items if n > 0]
+    if cdr:
+        spans.append((0, 2))
+    numeric = np.zeros(length + 1, dtype=bool)
+    for _p, off, dt, count, _b in lay.nums:
+        numeric[off : off + np.dtype(dt).itemsize * (1 if count < 0 else count)] = True
+    merged: list[tuple[int, int]] = []
+    for off, n in sorted(spans):
+        if merged:
+            o0, n0 = merged[-1]
+            end0 = o0 + n0
+            if off <= end0 or not numeric[end0:off].any():
+                merged[-1] = (o0, max(end0, off + n) - o0)
+                continue
+        merged.append((off, n))
+    return merged
+
+
+def _group(mat: NDArray[np.uint8], rows: NDArray[np.intp], lay: Layout, uniform: bool = False) -> Group:
     mat = np.ascontiguousarray(mat)
     m = mat.shape[0]
     num: dict[str, NDArray[Any]] = {}
@@ -352,7 +376,7 @@ def _group(mat: NDArray[np.uint8], rows: NDArray[np.intp], lay: Layout) -> Group
     spans = [(off, n) for _p, off, n in lay.strs] + [it for _p, items in lay.strseqs for it in items]
     spans = [(off, n) for off, n in spans if n > 0]
     # all strings the same in every row (the usual case): one comparison pass
-    every = bool(_same_columns(mat, spans, 0).all()) if spans else True
+    every = uniform or (bool(_same_columns(mat, spans, 0).all()) if spans else True)
 
     def same(off: int, n: int) -> bool:
         return every or n == 0 or bool(_same_columns(mat, [(off, n)], 0).all())
@@ -410,11 +434,17 @@ def decode_batch(
             first = int(np.argmax(left))
             try:
                 lay = walk(store, msgtype, mat[first].tobytes(), cdr)
-                ok = left & _matches(mat, lay, cdr, first)
+                # usual case first: every remaining row equals this one outside its numbers
+                if any(mat[first, off] != 0 for off in lay.terminators):
+                    raise Unsupported("string without its NUL terminator")
+                ok = left & _same_columns(mat, _structure(lay, cdr, length), first)
+                uniform = bool((ok == left).all())
+                if not uniform:
+                    ok = left & _matches(mat, lay, cdr, first)
                 if not ok[first]:
                     raise Unsupported("layout does not match its own message")
                 whole = bool(ok.all())
-                groups.append(_group(mat if whole else mat[ok], rows if whole else rows[ok], lay))
+                groups.append(_group(mat if whole else mat[ok], rows if whole else rows[ok], lay, uniform))
             except (Unsupported, UnicodeDecodeError, ValueError):
                 ok = np.zeros(rows.size, dtype=bool)
                 ok[first] = True  # rosbags decodes it (or reports why it cannot)
