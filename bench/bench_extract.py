@@ -13,7 +13,9 @@ odometry, IMU, TF, twist, poses, controller state) with, per format:
   base, sorting, TF buffer: what ``analyze`` waits for).
 
 Readers alternate, ``--repeat`` rounds, best time kept; msg/s and the ratio to ``anyreader``
-measured in the same run are printed. Usage::
+measured in the same run are printed, on process CPU time (``time.process_time``: on a machine
+shared with other jobs, wall time swings 2-3x between rounds; CPU time much less; rerun's
+reader decodes on Rust threads, which CPU time counts too) and on wall time. Usage::
 
     .venv/bin/python bench/bench_extract.py --seconds 180 --camera-kb 60 --repeat 3
 """
@@ -136,16 +138,19 @@ def main() -> None:
             if name.endswith(".mcap"):
                 readers["rerun"] = partial(run_rerun, path, topics)
             best = dict.fromkeys(readers, float("inf"))
+            wall = dict.fromkeys(readers, float("inf"))
             for _ in range(args.repeat):
                 for key, fn in readers.items():
-                    t0 = time.perf_counter()
+                    c0, t0 = time.process_time(), time.perf_counter()
                     fn()
-                    best[key] = min(best[key], time.perf_counter() - t0)
+                    best[key] = min(best[key], time.process_time() - c0)
+                    wall[key] = min(wall[key], time.perf_counter() - t0)
             size_mb = path.stat().st_size / 1e6
             print(f"{name}: {size_mb:.0f} MB, {n} messages on {len(topics)} physics topics (best of {args.repeat})")
-            base = n / best["anyreader"]
-            for key, s in best.items():
-                print(f"  {key:<13} {s:7.2f} s {n / s:>10.0f} msg/s  {n / s / base:6.2f}x anyreader")
+            print(f"  {'reader':<13} {'cpu s':>7} {'msg/cpu-s':>10} {'ratio':>7}   {'wall s':>7} {'ratio':>7}")
+            for key in readers:
+                c, w = best[key], wall[key]
+                print(f"  {key:<13} {c:7.2f} {n / c:>10.0f} {best['anyreader'] / c:6.2f}x   {w:7.2f} {wall['anyreader'] / w:6.2f}x")
 
 
 if __name__ == "__main__":
