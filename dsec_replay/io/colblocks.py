@@ -40,7 +40,8 @@ class Rows:
 
     def extend_block(self, block: NDArray[Any]) -> None:
         """n messages' values as one (n, k) array."""
-        self.blocks.append(np.asarray(block, dtype=np.float64).reshape(block.shape[0], -1))
+        # a compact copy: a bulk group's columns are views into the raw payload bytes
+        self.blocks.append(np.ascontiguousarray(block, dtype=np.float64).reshape(block.shape[0], -1))
         self.n += int(block.shape[0])
 
     def __len__(self) -> int:

@@ -198,17 +198,18 @@ def clock_outliers(topic: str, log_ns: IntArray, times_ns: IntArray, used: str) 
         bad |= np.abs(off - np.median(off)) > bound
     ts = t[order].astype(np.float64)
     k = 2  # the median of up to 2 neighbours on each side, the sample itself left out
-    padded = np.concatenate([np.full(k, np.nan), ts, np.full(k, np.nan)])
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1).copy()
-    windows[:, k] = np.nan
-    # np.nanmedian of every window, fast: the rows with 4 finite neighbours (all but the ends)
-    # are the mean of their two middle values, exactly as np.median computes it.
+    # The median of each sample's 4 neighbours (fewer at the ends), exactly as np.nanmedian
+    # computes it (the mean of the two middle values), without building the windows: the two
+    # middle values of 4 are max(min(a, b), min(c, d)) and min(max(a, b), max(c, d)).
     med = np.empty(n)
     if n > 2 * k:
-        nb = np.sort(np.delete(windows[k : n - k], k, axis=1), axis=1)
-        med[k : n - k] = (nb[:, 1] + nb[:, 2]) / 2
+        a, b, c, d = ts[: n - 4], ts[1 : n - 3], ts[3 : n - 1], ts[4:]
+        med[k : n - k] = (np.maximum(np.minimum(a, b), np.minimum(c, d)) + np.minimum(np.maximum(a, b), np.maximum(c, d))) / 2
     ends = np.r_[0 : min(k, n), max(n - k, min(k, n)) : n]
-    med[ends] = np.nanmedian(windows[ends], axis=1)
+    padded = np.concatenate([np.full(k, np.nan), ts, np.full(k, np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1)[ends].copy()
+    windows[:, k] = np.nan
+    med[ends] = np.nanmedian(windows, axis=1)
     iso = np.abs(ts - med) > bound
     bad[order[iso]] = True
     if not bad.any():
