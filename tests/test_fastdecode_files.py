@@ -106,3 +106,40 @@ def test_third_party_values_equal_rosbags() -> None:
         pytest.skip(f"{SHARED} is absent (third-party recordings)")
     checked = sum(_compare(p) for p in files)
     assert checked > 0
+
+
+def test_topic_over_two_connections_reads_in_bulk(tmp_path: Path) -> None:
+    """/tf from two publishers (two ROS 1 connections): one stream in record order, bulk-read,
+    identical to the message-by-message read."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms\n", "tf2_msgs/msg/TFMessage"))
+    T = store.types
+    mt = "tf2_msgs/msg/TFMessage"
+    path = tmp_path / "tf2.bag"
+    t0 = 1_700_000_000 * 10**9
+    with Writer(path) as w:
+        msgdef, md5 = store.generate_msgdef(mt)
+        conns = [w.add_connection("/tf", mt, msgdef=msgdef, md5sum=md5, callerid=f"/pub{k}") for k in range(2)]
+        for i in range(300):
+            ns = t0 + i * 10_000_000
+            k = i % 2
+            h = T["std_msgs/msg/Header"](seq=i, stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                                         frame_id="odom" if k == 0 else "base_link")  # fmt: skip
+            tr = T["geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=0.01 * i, y=k, z=0.0),
+                                                  rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))  # fmt: skip
+            ts = T["geometry_msgs/msg/TransformStamped"](header=h, child_frame_id="base_link" if k == 0 else "arm", transform=tr)
+            w.write(conns[k], ns, store.serialize_ros1(T[mt](transforms=[ts]), mt))
+    with open_recording(path) as rec:
+        assert rec.topics["/tf"].connections == 2
+        decoded: list[str] = []
+        real = rec.decode
+        rec.decode = lambda si, cid, t, data: decoded.append("x") or real(si, cid, t, data)  # type: ignore[method-assign]
+        a = extract_streams(rec, resolve_roles(load_profile(), rec))
+        assert not decoded  # both connections took the bulk path
+    with open_recording(path) as rec:
+        b = extract_streams(rec, resolve_roles(load_profile(), rec), bulk=False)
+    assert repr(vars(a.tf)) == repr(vars(b.tf)) and a.notes == b.notes
+    assert len(a.tf._raw[("odom", "base_link")]) == 150  # every message of each publisher

@@ -21,6 +21,7 @@ decompressed with it (one chunk at a time) but never copied or decoded.
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -200,6 +201,7 @@ def _mcap_index(fh: Any, offsets: dict[int, int], cids: set[int]) -> dict[int, t
     """
     out: dict[int, tuple[IntArray, IntArray]] = {}
     entry = np.dtype([("t", "<u8"), ("off", "<u8")])
+    size = os.fstat(fh.fileno()).st_size
     for cid, off in offsets.items():
         if cid not in cids:
             continue
@@ -208,6 +210,8 @@ def _mcap_index(fh: Any, offsets: dict[int, int], cids: set[int]) -> dict[int, t
         if len(head) < 15 or head[0] != 0x07 or int.from_bytes(head[9:11], "little") != cid:
             raise _Mismatch("no message index record")
         n = int.from_bytes(head[11:15], "little")
+        if n > size - off - 15:  # a damaged length: never allocate what it claims
+            raise _Mismatch("message index record past the end of the file")
         body = fh.read(n)
         if len(body) != n or n % 16:
             raise _Mismatch("message index record cut short")

@@ -8,9 +8,10 @@ fast-decoded :class:`~dsec_replay.io.fastdecode.Group` of consecutive messages o
 messages decoded by rosbags (those that fit no layout; failures are counted exactly as
 :meth:`FileRecording.messages` counts them).
 
-A topic is read in bulk when it lives in one channel of one file; a topic recorded over several
-connections (several publishers in a ROS 1 bag), or whose log times turn out not to be in file
-order (chunks that overlap in time), is returned to the caller, which reads it with
+A topic is read in bulk when it lives in one file with one definition (several connections of
+one topic, i.e. several publishers in a ROS 1 bag, are one stream in record order); a topic
+spread over several files or definitions, or whose log times turn out not to be in file order
+(chunks that overlap in time), is returned to the caller, which reads it with
 :meth:`Recording.messages` (merged in time order there).
 """
 
@@ -66,10 +67,11 @@ def _slice_group(g: Group, a: int, b: int) -> Group:
 class _Pending:
     topic: str
     si: int
-    cid: int
+    cids: list[int]
     msgtype: str
     dec: Any
     payloads: list[NDArray[np.uint8]] = field(default_factory=list)
+    chans: list[IntArray] = field(default_factory=list)
     lengths: list[IntArray] = field(default_factory=list)
     times: list[IntArray] = field(default_factory=list)
     count: int = 0
@@ -102,7 +104,8 @@ def read_bulk(
 
     ``sink`` returns False when it cannot take the piece (a collector without a bulk path for
     those columns): the topic is then given up. Returns the topics NOT (completely) read here:
-    not a file recording, several channels, not in file order, or refused by the sink; the
+    not a file recording, in several files or with several definitions, not in file order,
+    or refused by the sink; the
     caller reads those (again, from scratch) with ``recording.messages``.
     """
     parts = getattr(recording, "parts", None)
@@ -120,27 +123,34 @@ def read_bulk(
     by_source: dict[int, dict[int, _Pending]] = {}
     for topic in topics:
         chans = channels_of(topic)
-        if len(chans) != 1:
-            slow.add(topic)
+        decs = {id(recording._decoders[c]) for c in chans}
+        if not chans or len({si for si, _c in chans}) != 1 or len(decs) != 1:
+            slow.add(topic)  # several files or several definitions: merged by messages()
             continue
-        si, cid = chans[0]
-        dec = recording._decoders[(si, cid)]
+        si = chans[0][0]
+        dec = recording._decoders[chans[0]]
         if getattr(dec, "store", None) is None or getattr(dec, "empty_guess", False):
             slow.add(topic)
             continue
-        by_source.setdefault(si, {})[cid] = _Pending(topic, si, cid, recording._types[(si, cid)], dec)
+        pending = _Pending(topic, si, [c for _s, c in chans], recording._types[chans[0]], dec)
+        for _s, cid in chans:  # several connections of one topic (publishers): one stream
+            by_source.setdefault(si, {})[cid] = pending
     for si, pend in by_source.items():
         src = sources[si]
         for batch in source_batches(src, set(pend)):
             if batch.times.size == 0:
                 continue
-            for cid in np.unique(batch.cids).tolist():
-                p = pend.get(int(cid))
-                if p is None or p.unsorted:
+            present = np.unique(batch.cids).tolist()
+            for p in {id(pend[c]): pend[c] for c in present if c in pend}.values():
+                if p.unsorted:
                     continue
-                rows = np.flatnonzero(batch.cids == cid)
+                if len(p.cids) == 1:
+                    rows = np.flatnonzero(batch.cids == p.cids[0])
+                else:
+                    rows = np.flatnonzero(np.isin(batch.cids, np.asarray(p.cids)))
                 data, ln = _gather(batch, rows)
                 p.payloads.append(data)
+                p.chans.append(batch.cids[rows])
                 p.lengths.append(ln)
                 p.times.append(batch.times[rows])
                 p.count += rows.size
@@ -148,7 +158,7 @@ def read_bulk(
                 if p.count >= FLUSH_MESSAGES or p.nbytes >= FLUSH_BYTES:
                     _flush(recording, p, sink)
             del batch
-        for p in pend.values():
+        for p in {id(q): q for q in pend.values()}.values():
             if not p.unsorted:
                 _flush(recording, p, sink)
             if p.unsorted:
@@ -163,7 +173,8 @@ def _flush(recording: Any, p: _Pending, sink: Callable[[str, Piece], bool]) -> N
     buf = np.concatenate(p.payloads) if len(p.payloads) > 1 else p.payloads[0]
     lengths = np.concatenate(p.lengths)
     times = np.concatenate(p.times)
-    p.payloads, p.lengths, p.times, p.count, p.nbytes = [], [], [], 0, 0
+    chans = np.concatenate(p.chans)
+    p.payloads, p.lengths, p.times, p.chans, p.count, p.nbytes = [], [], [], [], 0, 0
     if (times.size > 1 and bool((np.diff(times) < 0).any())) or int(times[0]) < p.last_ns:
         p.unsorted = True
         return
@@ -195,7 +206,7 @@ def _flush(recording: Any, p: _Pending, sink: Callable[[str, Piece], bool]) -> N
             for r in range(a, b):
                 o = int(offsets[r])
                 t = int(times[r])
-                m = recording.decode(p.si, p.cid, t, raw[o : o + int(lengths[r])])
+                m = recording.decode(p.si, int(chans[r]), t, raw[o : o + int(lengths[r])])
                 if m is not _failed():
                     msgs.append(Message(p.topic, p.msgtype, t, m))
                     keep.append(t)

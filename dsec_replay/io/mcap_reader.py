@@ -242,6 +242,8 @@ class McapSource(Source):
                 if len(head) < 15 or head[0] != 0x07 or int.from_bytes(head[9:11], "little") != cid:
                     return None
                 n = int.from_bytes(head[11:15], "little")
+                if n > self.path.stat().st_size - off - 15:  # damaged length: no huge read
+                    return None
                 data = self._fh.read(n)
                 if len(data) != n or n % 16:
                     return None

@@ -12,6 +12,7 @@ reading is skipped (``Health.skipped_chunks``, a warning) and reading goes on.
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Iterator
 from pathlib import Path
@@ -211,9 +212,16 @@ def chunk_index_entries(f: BinaryIO, chunk: Ros1Chunk) -> dict[int, tuple[Any, A
     """
     import numpy as np
 
-    f.seek(chunk.data_pos + chunk.data_len)
+    start = chunk.data_pos + chunk.data_len
+    need = sum(12 * n + 64 for n in chunk.counts.values())
+    left = os.fstat(f.fileno()).st_size - start
+    if need - 64 * len(chunk.counts) > left:
+        # counts that cannot fit in the rest of the file (a damaged chunk info): never
+        # allocate what they claim (fuzzing found a 2^32 count)
+        raise ChunkError("chunk info counts more index entries than the file holds")
+    f.seek(start)
     want = len(chunk.counts)
-    buf = f.read(sum(12 * n + 64 for n in chunk.counts.values()))
+    buf = f.read(min(need, max(left, 0)))
     out: dict[int, tuple[Any, Any]] = {}
     pos = 0
     while len(out) < want:
