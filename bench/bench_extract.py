@@ -10,7 +10,9 @@ odometry, IMU, TF, twist, poses, controller state) with, per format:
 * ``rerun``: rerun-sdk 0.41 ``rerun.chunk.McapReader(...).stream().to_chunks()`` (MCAP only);
 * ``ours-columns``: :func:`dsec_replay.io.bulk.read_bulk` (decoded numpy columns);
 * ``ours-streams``: :func:`dsec_replay.io.streams.extract_streams` end to end (columns, time
-  base, sorting, TF buffer: what ``analyze`` waits for).
+  base, sorting, TF buffer: what ``analyze`` waits for);
+* ``ours-nobulk``: the same with ``bulk=False``: every message through rosbags (the path
+  before issue 11, and the reference the bulk path is tested against).
 
 Readers alternate, ``--repeat`` rounds, best time kept; msg/s and the ratio to ``anyreader``
 measured in the same run are printed, on process CPU time (``time.process_time``: on a machine
@@ -103,13 +105,13 @@ def run_columns(path: Path, topics: list[str]) -> None:
             kept.append(m)
 
 
-def run_streams(path: Path, topics: list[str]) -> None:
+def run_streams(path: Path, topics: list[str], bulk: bool = True) -> None:
     from dsec_replay.io.profile import load_profile, resolve_roles
     from dsec_replay.io.readers import open_recording
     from dsec_replay.io.streams import extract_streams
 
     with open_recording(path) as rec:
-        extract_streams(rec, resolve_roles(load_profile(), rec))
+        extract_streams(rec, resolve_roles(load_profile(), rec), bulk=bulk)
 
 
 def main() -> None:
@@ -134,6 +136,7 @@ def main() -> None:
                 "dataframe": partial(run_dataframe, path, topics, types),
                 "ours-columns": partial(run_columns, path, topics),
                 "ours-streams": partial(run_streams, path, topics),
+                "ours-nobulk": partial(run_streams, path, topics, False),
             }
             if name.endswith(".mcap"):
                 readers["rerun"] = partial(run_rerun, path, topics)
