@@ -18,7 +18,7 @@ import pytest
 from dsec_replay.errors import DsecReplayError
 from dsec_replay.io.bulk import Piece, read_bulk
 from dsec_replay.io.profile import load_profile, resolve_roles
-from dsec_replay.io.readers import open_recording
+from dsec_replay.io.readers import FileRecording, open_recording
 from dsec_replay.io.streams import extract_streams
 from tests.test_fastdecode import _get
 
@@ -133,10 +133,15 @@ def test_topic_over_two_connections_reads_in_bulk(tmp_path: Path) -> None:
             ts = T["geometry_msgs/msg/TransformStamped"](header=h, child_frame_id="base_link" if k == 0 else "arm", transform=tr)
             w.write(conns[k], ns, store.serialize_ros1(T[mt](transforms=[ts]), mt))
     with open_recording(path) as rec:
-        assert rec.topics["/tf"].connections == 2
-        decoded: list[str] = []
+        assert isinstance(rec, FileRecording) and rec.topics["/tf"].connections == 2
+        decoded: list[int] = []
         real = rec.decode
-        rec.decode = lambda si, cid, t, data: decoded.append("x") or real(si, cid, t, data)  # type: ignore[method-assign]
+
+        def spy(si: int, cid: int, t: int, data: Any) -> Any:
+            decoded.append(cid)
+            return real(si, cid, t, data)
+
+        rec.decode = spy  # type: ignore[method-assign]
         a = extract_streams(rec, resolve_roles(load_profile(), rec))
         assert not decoded  # both connections took the bulk path
     with open_recording(path) as rec:
