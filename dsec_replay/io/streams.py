@@ -27,92 +27,33 @@ TF messages fill a :class:`~dsec_replay.io.tf.TfBuffer`; ``robot_description`` a
 
 from __future__ import annotations
 
-import math
 from collections import Counter
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, is_dataclass
-from operator import attrgetter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-import pandas as pd
-from numpy.typing import NDArray
-
 from dsec_replay.errors import InputError
-from dsec_replay.io.align import normalize_quaternions, quat_to_yaw
-from dsec_replay.io.profile import (
-    JOINT_TRAJECTORY_STATE,
-    RoleMatch,
-    map_joint_columns,
-    normalize_msgtype,
+from dsec_replay.io.bulk import Piece, read_bulk
+from dsec_replay.io.collectors import (
+    BASE_QUAT,
+    CMD_COLUMNS,
+    IMU_QUAT,
+    ODOM_COLUMNS,
+    WRENCH_COLUMNS,
+    Stream,
+    _Collector,
+    _JointStates,
+    _make_collector,
+    _Tf,
 )
+from dsec_replay.io.profile import RoleMatch
 from dsec_replay.io.recording import Message, Recording
 from dsec_replay.io.tf import TfBuffer
-from dsec_replay.io.timebase import (
-    TimeChoice,
-    check_time_base,
-    choose_times,
-    clock_outliers,
-    header_stamp_ns,
-    time_to_ns,
-)
+from dsec_replay.io.timebase import TimeChoice, check_time_base
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-
-WRENCH_COLUMNS = ("wrench_fx_n", "wrench_fy_n", "wrench_fz_n", "wrench_tx_nm", "wrench_ty_nm", "wrench_tz_nm")
-ODOM_COLUMNS = ("base_x", "base_y", "base_yaw", "v_base_x", "v_base_y", "v_base_yaw")
-CMD_COLUMNS = ("cmd_vx_mps", "cmd_vy_mps", "cmd_wz_radps")
-BASE_QUAT = ("_base_qx", "_base_qy", "_base_qz", "_base_qw")
-IMU_QUAT = ("imu_qx", "imu_qy", "imu_qz", "imu_qw")
-
-
-@dataclass
-class Stream:
-    """One role's samples.
-
-    Attributes:
-        name: stream name (the role, or ``humans.<part>`` / ``humans.<part>.b``).
-        topic: source topic.
-        msgtype: its message type.
-        times_ns: (N,) sorted unique sample times (ns) in the time base ``time.used``.
-        columns: column -> (N,) float64 values.
-        methods: column -> ``"linear"`` | ``"hold"`` for alignment (default linear).
-        quaternions: groups of 4 columns (x, y, z, w) slerped together.
-        yaw_from: yaw column -> the quaternion group it is computed from (after slerp).
-        internal: columns used for alignment only (not copied into the run table).
-        time: the time base used and the header-vs-log skew.
-        frame_ids: (N,) ``header.frame_id`` per sample (None for unstamped types).
-        labels: string fields of the first message (e.g. a controller's pair names).
-        notes: one-line remarks (duplicates dropped, missing joints...).
-        bad_values: (messages, first_ns, last_ns) of the kept messages whose recorded values
-            are NaN/inf (None: none); the run table reports them as lost data.
-    """
-
-    name: str
-    topic: str | None
-    msgtype: str | None
-    times_ns: IntArray
-    columns: dict[str, FloatArray]
-    methods: dict[str, str] = field(default_factory=dict)
-    quaternions: tuple[tuple[str, str, str, str], ...] = ()
-    yaw_from: dict[str, tuple[str, str, str, str]] = field(default_factory=dict)
-    internal: tuple[str, ...] = ()
-    time: TimeChoice | None = None
-    frame_ids: list[str] | None = None
-    labels: dict[str, list[str]] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-    bad_values: tuple[int, int, int] | None = None
-
-    @property
-    def frame(self) -> pd.DataFrame:
-        """The public columns as a DataFrame with an int64 ``time_ns`` index."""
-        cols = {k: v for k, v in self.columns.items() if k not in self.internal}
-        index = pd.Index(self.times_ns, dtype="int64", name="time_ns")
-        return pd.DataFrame(cols, index=index)
-
-    def __len__(self) -> int:
-        return int(self.times_ns.size)
+# The collectors live in dsec_replay.io.collectors (split for size); re-exported here.
+__all__ = ["BASE_QUAT", "CMD_COLUMNS", "IMU_QUAT", "ODOM_COLUMNS", "WRENCH_COLUMNS", "Stream", "StreamSet",
+           "extract_streams", "frame_id_counts"]  # fmt: skip
 
 
 @dataclass
@@ -141,647 +82,7 @@ class StreamSet:
     lost: list[dict[str, Any]] = field(default_factory=list)
 
 
-# ----------------------------------------------------------------------------- helpers
-
-
-def _num(x: Any) -> float:
-    try:
-        return float(x)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _field_names(obj: Any) -> list[str]:
-    if is_dataclass(obj):
-        return [f for f in obj.__dataclass_fields__ if not f.startswith("_")]
-    slots = getattr(type(obj), "__slots__", None)
-    if slots:
-        return [s for s in slots if not s.startswith("_")]
-    try:
-        return [k for k in vars(obj) if not k.startswith("_")]
-    except TypeError:
-        return []
-
-
-def _is_number(x: Any) -> bool:
-    return isinstance(x, (bool, int, float, np.integer, np.floating, np.bool_))
-
-
-def _is_numeric_seq(x: Any) -> bool:
-    if isinstance(x, np.ndarray):
-        return x.dtype.kind in "biuf" and x.ndim == 1
-    if isinstance(x, (list, tuple)) and not isinstance(x, str):
-        return all(_is_number(v) for v in x) and len(x) > 0
-    return False
-
-
-def _is_string_seq(x: Any) -> bool:
-    return isinstance(x, (list, tuple)) and len(x) > 0 and all(isinstance(v, str) for v in x)
-
-
-def _floats(x: Any) -> NDArray[np.float64]:
-    """A numeric sequence as a 1-D float array; a non-numeric one (strings...) as empty."""
-    try:
-        return np.asarray(x, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        return np.zeros(0)
-
-
-def _no_inf(cols: dict[str, FloatArray]) -> None:
-    """inf values become NaN (missing): no inf reaches the run table."""
-    for k, v in cols.items():
-        a = np.asarray(v, dtype=np.float64)
-        if np.isinf(a).any():
-            cols[k] = np.where(np.isinf(a), np.nan, a)
-
-
-def _row_not_finite(rows: Sequence[Any]) -> NDArray[np.bool_]:
-    """(N,) True where a message's recorded values hold a NaN/inf (rows: tuples or arrays)."""
-    out = np.zeros(len(rows), dtype=bool)
-    for i, r in enumerate(rows):
-        a = np.asarray(r, dtype=np.float64)
-        out[i] = a.size > 0 and not np.isfinite(a).all()
-    return out
-
-
-def _sorted_unique(times: IntArray) -> tuple[NDArray[np.intp], int, bool]:
-    """Index that sorts ``times`` (stable) and keeps the last of equal times.
-
-    Returns (index, dropped duplicates, was already sorted).
-    """
-    t = np.asarray(times, dtype=np.int64)
-    was_sorted = bool(t.size < 2 or np.all(np.diff(t) >= 0))
-    order = np.argsort(t, kind="stable")
-    ts = t[order]
-    keep = np.ones(ts.size, dtype=bool)
-    if ts.size > 1:
-        keep[:-1] = ts[1:] != ts[:-1]
-    return order[keep], int((~keep).sum()), was_sorted
-
-
-# ----------------------------------------------------------------------------- collectors
-
-
-class _Collector:
-    """Gathers per-message values of one topic; builds arrays once in :meth:`finish`."""
-
-    def __init__(self, name: str, topic: str, msgtype: str) -> None:
-        self.name = name
-        self.topic = topic
-        self.msgtype = msgtype
-        self.log: list[int] = []
-        self.hdr: list[int] = []
-        self.has_header = True
-        self.frame_ids: list[str] = []
-
-    def add(self, m: Message) -> None:
-        self.log.append(m.log_time_ns)
-        stamp = header_stamp_ns(m.msg)
-        if stamp is None:
-            self.has_header = False
-        else:
-            self.hdr.append(stamp)
-            self.frame_ids.append(str(getattr(m.msg.header, "frame_id", "")).lstrip("/"))
-        self.take(m.msg)
-
-    def take(self, msg: Any) -> None:
-        raise NotImplementedError
-
-    def columns(self) -> dict[str, FloatArray]:
-        raise NotImplementedError
-
-    def not_finite(self) -> NDArray[np.bool_]:
-        """(messages,) True where the recorded values hold a NaN/inf (not a value filled in)."""
-        return np.zeros(len(self.log), dtype=bool)
-
-    def finish(self, time_base: str) -> Stream:
-        log = np.asarray(self.log, dtype=np.int64)
-        hdr = np.asarray(self.hdr, dtype=np.int64) if self.has_header and len(self.hdr) == len(self.log) else None
-        times, choice = choose_times(self.topic, log, hdr, time_base)
-        cols = self.columns()
-        _no_inf(cols)
-        notes: list[str] = []
-        bad, clock_note = clock_outliers(self.topic, log, times, choice.used)
-        if clock_note is not None:
-            notes.append(clock_note)
-            times = np.where(bad, -1, times)  # sorted first, then cut below
-        idx, dropped, was_sorted = _sorted_unique(times)
-        if clock_note is not None:
-            idx = idx[times[idx] >= 0]
-        if dropped:
-            notes.append(f"{self.topic}: {dropped} messages with a repeated {choice.used} time dropped (last kept)")
-        if not was_sorted:
-            notes.append(f"{self.topic}: {choice.used} times are not in log order; sorted")
-        stream = Stream(
-            name=self.name,
-            topic=self.topic,
-            msgtype=self.msgtype,
-            times_ns=times[idx],
-            columns={k: np.asarray(v, dtype=np.float64)[idx] for k, v in cols.items()},
-            time=choice,
-            frame_ids=[self.frame_ids[i] for i in idx] if hdr is not None else None,
-            notes=notes,
-        )
-        # A recorded NaN/inf used to reach the run table silently (issue 12 corpus): say so, and
-        # carry the span so the audit counts it as lost data.
-        nf = self.not_finite()
-        if len(nf) == len(times) and nf[idx].any():
-            kept = stream.times_ns[nf[idx]]
-            stream.bad_values = (int(kept.size), int(kept.min()), int(kept.max()))
-            notes.append(f"{self.topic}: {kept.size} of {idx.size} messages hold NaN/inf or lack values (missing there)")
-        self.decorate(stream)
-        return stream
-
-    def decorate(self, stream: Stream) -> None:
-        """Set interpolation methods, quaternion groups... (per type)."""
-
-
-class _Fields(_Collector):
-    """Fixed numeric fields read with dotted attribute paths."""
-
-    def __init__(self, name: str, topic: str, msgtype: str, spec: Sequence[tuple[str, str]]) -> None:
-        super().__init__(name, topic, msgtype)
-        self.names = [c for c, _ in spec]
-        self.get: Callable[[Any], Any] = attrgetter(*[p for _, p in spec])
-        self.rows: list[tuple[Any, ...]] = []
-
-    def take(self, msg: Any) -> None:
-        vals = self.get(msg)
-        self.rows.append(vals if isinstance(vals, tuple) else (vals,))
-
-    def columns(self) -> dict[str, FloatArray]:
-        arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names))
-        return {c: arr[:, k] for k, c in enumerate(self.names)}
-
-    def not_finite(self) -> NDArray[np.bool_]:
-        arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), len(self.names))
-        return np.asarray(~np.isfinite(arr).all(axis=1), dtype=bool)
-
-
-class _Wrench(_Fields):
-    """WrenchStamped / Wrench, or a custom message through ``fields`` (FORCE,TORQUE Vector3
-    fields or six scalar paths)."""
-
-    def __init__(self, name: str, topic: str, msgtype: str, fields: Sequence[str] = ()) -> None:
-        if len(fields) == 2:
-            paths = [f"{fields[0]}.{a}" for a in "xyz"] + [f"{fields[1]}.{a}" for a in "xyz"]
-        elif len(fields) == 6:
-            paths = list(fields)
-        else:
-            pre = "wrench." if normalize_msgtype(msgtype) == "geometry_msgs/msg/WrenchStamped" else ""
-            paths = [f"{pre}force.{a}" for a in "xyz"] + [f"{pre}torque.{a}" for a in "xyz"]
-        super().__init__(name, topic, msgtype, list(zip(WRENCH_COLUMNS, paths, strict=True)))
-
-    def take(self, msg: Any) -> None:
-        try:
-            super().take(msg)
-        except AttributeError as err:
-            msg_ = f"role wrench: topic {self.topic} ({self.msgtype}) has no field {err.name or err}"
-            raise InputError(msg_) from err
-
-
-class _Cmd(_Fields):
-    def __init__(self, name: str, topic: str, msgtype: str) -> None:
-        pre = "twist." if normalize_msgtype(msgtype) == "geometry_msgs/msg/TwistStamped" else ""
-        paths = [f"{pre}linear.x", f"{pre}linear.y", f"{pre}angular.z"]
-        super().__init__(name, topic, msgtype, list(zip(CMD_COLUMNS, paths, strict=True)))
-
-    def decorate(self, stream: Stream) -> None:
-        stream.methods = {c: "hold" for c in CMD_COLUMNS}
-
-
-class _Odom(_Fields):
-    def __init__(self, name: str, topic: str, msgtype: str) -> None:
-        spec = [
-            ("base_x", "pose.pose.position.x"),
-            ("base_y", "pose.pose.position.y"),
-            ("_base_qx", "pose.pose.orientation.x"),
-            ("_base_qy", "pose.pose.orientation.y"),
-            ("_base_qz", "pose.pose.orientation.z"),
-            ("_base_qw", "pose.pose.orientation.w"),
-            ("v_base_x", "twist.twist.linear.x"),
-            ("v_base_y", "twist.twist.linear.y"),
-            ("v_base_yaw", "twist.twist.angular.z"),
-        ]
-        super().__init__(name, topic, msgtype, spec)
-
-    def columns(self) -> dict[str, FloatArray]:
-        cols = super().columns()
-        q = normalize_quaternions(np.stack([cols[c] for c in BASE_QUAT], axis=-1))
-        for k, c in enumerate(BASE_QUAT):
-            cols[c] = q[:, k]
-        yaw = quat_to_yaw(q)
-        out = {c: cols[c] for c in ("base_x", "base_y")}
-        out["base_yaw"] = yaw
-        out.update({c: cols[c] for c in ("v_base_x", "v_base_y", "v_base_yaw", *BASE_QUAT)})
-        return out
-
-    def decorate(self, stream: Stream) -> None:
-        stream.quaternions = (BASE_QUAT,)
-        stream.yaw_from = {"base_yaw": BASE_QUAT}
-        stream.internal = BASE_QUAT
-        bad = int(np.isnan(stream.columns["_base_qw"]).sum())
-        if bad:
-            stream.notes.append(f"{self.topic}: {bad} odometry orientations of zero norm (NaN)")
-
-
-class _Imu(_Fields):
-    def __init__(self, name: str, topic: str, msgtype: str) -> None:
-        spec = [
-            ("imu_qx", "orientation.x"),
-            ("imu_qy", "orientation.y"),
-            ("imu_qz", "orientation.z"),
-            ("imu_qw", "orientation.w"),
-            ("imu_wx_radps", "angular_velocity.x"),
-            ("imu_wy_radps", "angular_velocity.y"),
-            ("imu_wz_radps", "angular_velocity.z"),
-            ("imu_ax_mps2", "linear_acceleration.x"),
-            ("imu_ay_mps2", "linear_acceleration.y"),
-            ("imu_az_mps2", "linear_acceleration.z"),
-        ]
-        super().__init__(name, topic, msgtype, spec)
-
-    def columns(self) -> dict[str, FloatArray]:
-        cols = super().columns()
-        q = normalize_quaternions(np.stack([cols[c] for c in IMU_QUAT], axis=-1))
-        for k, c in enumerate(IMU_QUAT):
-            cols[c] = q[:, k]
-        return cols
-
-    def decorate(self, stream: Stream) -> None:
-        stream.quaternions = (IMU_QUAT,)
-        bad = int(np.isnan(stream.columns["imu_qw"]).sum())
-        if bad:
-            stream.notes.append(f"{self.topic}: {bad} IMU orientations of zero norm (no orientation estimate): NaN")
-
-
-_POINT_PATHS = {
-    "geometry_msgs/msg/PoseStamped": "pose.position",
-    "geometry_msgs/msg/PointStamped": "point",
-    "geometry_msgs/msg/PoseWithCovarianceStamped": "pose.pose.position",
-    "geometry_msgs/msg/TransformStamped": "transform.translation",
-}
-
-
-class _Point(_Fields):
-    def __init__(self, name: str, topic: str, msgtype: str, prefix: str) -> None:
-        base = _POINT_PATHS[normalize_msgtype(msgtype)]
-        spec = [(f"{prefix}_{a}", f"{base}.{a}") for a in "xyz"]
-        super().__init__(name, topic, msgtype, spec)
-
-
-class _IndexedPoint(_Collector):
-    """One element of a PoseArray (``poses[index]``) or MarkerArray (marker ``id == index``).
-
-    A message without that element gives no sample (so the alignment flags the hole); the
-    count is reported. A MarkerArray has no header of its own: the marker's header is used.
-    """
-
-    def __init__(self, name: str, topic: str, msgtype: str, prefix: str, index: int, ns: str | None = None) -> None:
-        super().__init__(name, topic, msgtype)
-        self.prefix = prefix
-        self.index = index
-        self.ns = ns
-        self.rows: list[tuple[float, float, float]] = []
-        self.skipped = 0
-        self._xyz = attrgetter("position.x", "position.y", "position.z")
-
-    def add(self, m: Message) -> None:
-        if self.msgtype == "geometry_msgs/msg/PoseArray":
-            poses = m.msg.poses
-            holder = m.msg
-            element = poses[self.index] if self.index < len(poses) else None
-        else:
-            element = next(
-                (
-                    mk
-                    for mk in m.msg.markers
-                    if int(mk.id) == self.index and (self.ns is None or str(mk.ns) == self.ns)
-                ),
-                None,
-            )
-            holder = element
-            element = getattr(element, "pose", None)
-        if element is None or holder is None:
-            self.skipped += 1
-            return
-        self.log.append(m.log_time_ns)
-        stamp = header_stamp_ns(holder)
-        if stamp is None:
-            self.has_header = False
-        else:
-            self.hdr.append(stamp)
-            self.frame_ids.append(str(getattr(holder.header, "frame_id", "")).lstrip("/"))
-        self.rows.append(self._xyz(element))
-
-    def take(self, msg: Any) -> None:  # pragma: no cover - add() is overridden
-        raise NotImplementedError
-
-    def columns(self) -> dict[str, FloatArray]:
-        arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), 3)
-        return {f"{self.prefix}_{a}": arr[:, k] for k, a in enumerate("xyz")}
-
-    def not_finite(self) -> NDArray[np.bool_]:
-        return _row_not_finite(self.rows)
-
-    def finish(self, time_base: str) -> Stream:
-        stream = super().finish(time_base)
-        if self.skipped:
-            what = "poses" if self.msgtype.endswith("PoseArray") else "markers with id"
-            ns = f" in namespace {self.ns!r}" if self.ns is not None else ""
-            stream.notes.append(f"{self.topic}: {self.skipped} messages without {what} {self.index}{ns} (no sample)")
-        return stream
-
-
-class _JointStates(_Collector):
-    def __init__(self, name: str, topic: str, msgtype: str, joint_names: Sequence[str] | None) -> None:
-        super().__init__(name, topic, msgtype)
-        self.joint_names = list(joint_names) if joint_names is not None else None
-        self.names: list[tuple[str, ...]] = []
-        self.pos: list[Any] = []
-        self.vel: list[Any] = []
-        self.eff: list[Any] = []
-        self.missing: tuple[str, ...] = ()
-        self.extra: tuple[str, ...] = ()
-
-    def take(self, msg: Any) -> None:
-        self.names.append(tuple(msg.name))
-        self.pos.append(msg.position)
-        self.vel.append(msg.velocity)
-        self.eff.append(msg.effort)
-
-    def columns(self) -> dict[str, FloatArray]:
-        if self.joint_names is None:
-            order: dict[str, None] = {}
-            for key in dict.fromkeys(self.names):
-                order.update(dict.fromkeys(key))
-            targets = list(order)
-        else:
-            targets = self.joint_names
-        out: dict[str, FloatArray] = {}
-        for prefix, values in (("q", self.pos), ("v", self.vel), ("tau", self.eff)):
-            mapped = map_joint_columns(self.names, values, targets)
-            for j, n in enumerate(targets):
-                out[f"{prefix}_{n}"] = mapped.values[:, j]
-            if prefix == "q":
-                self.missing, self.extra = mapped.missing, mapped.extra
-        return out
-
-    def not_finite(self) -> NDArray[np.bool_]:
-        """Also messages without positions or without a joint the usual messages have (a damaged
-        name): their rows are NaN (issue 12 corpus)."""
-        bad = _row_not_finite(self.pos) | _row_not_finite(self.vel) | _row_not_finite(self.eff)
-        bad |= np.fromiter((len(p) == 0 for p in self.pos), dtype=bool, count=len(self.pos))
-        if self.names:
-            usual = set(Counter(self.names).most_common(1)[0][0])
-            odd = {k: not usual <= set(k) for k in set(self.names)}
-            bad |= np.fromiter((odd[k] for k in self.names), dtype=bool, count=len(self.names))
-        return bad
-
-    def finish(self, time_base: str) -> Stream:
-        stream = super().finish(time_base)
-        if self.missing:
-            stream.notes.append(f"{self.topic}: model joints never published: {', '.join(self.missing)}")
-        if self.extra:
-            stream.notes.append(f"{self.topic}: joints not in the model (ignored): {', '.join(self.extra)}")
-        for what, values in (("position", self.pos), ("velocity", self.vel), ("effort", self.eff)):
-            empty = sum(1 for v in values if len(v) == 0)
-            if empty:
-                stream.notes.append(f"{self.topic}: {empty} of {len(values)} messages have no {what} (NaN)")
-        return stream
-
-
-class _TrajectoryState(_JointStates):
-    """``control_msgs/JointTrajectoryControllerState``: one trajectory point (``feedback``, ROS 2;
-    ``actual``, ROS 1; or the point named in ``fields``) with ``joint_names``."""
-
-    def __init__(
-        self, name: str, topic: str, msgtype: str, joint_names: Sequence[str] | None, point: str | None
-    ) -> None:
-        super().__init__(name, topic, msgtype, joint_names)
-        self.point = point
-
-    def take(self, msg: Any) -> None:
-        if self.point is None:
-            fb = getattr(msg, "feedback", None)
-            self.point = "feedback" if fb is not None and len(fb.positions) else "actual"
-        pt = getattr(msg, self.point, None)
-        if pt is None:
-            err = f"role joint_states: topic {self.topic} ({self.msgtype}) has no point {self.point!r}"
-            raise InputError(err)
-        self.names.append(tuple(msg.joint_names))
-        self.pos.append(pt.positions)
-        self.vel.append(pt.velocities)
-        self.eff.append(pt.effort)
-
-
-_NAME_FIELDS = ("joint_names", "names", "name")
-
-
-class _FieldJoints(_JointStates):
-    """A custom message's float arrays (position, velocity, effort fields) as joint states.
-
-    Joint names: the role's ``names`` (profile / ``--map joint_states.names=``), else a
-    string-array field ``joint_names`` / ``names`` / ``name`` of the message.
-    """
-
-    def __init__(
-        self,
-        name: str,
-        topic: str,
-        msgtype: str,
-        joint_names: Sequence[str] | None,
-        fields: Sequence[str],
-        names: Sequence[str],
-    ) -> None:
-        super().__init__(name, topic, msgtype, joint_names)
-        padded = [*fields, "", "", ""][:3]
-        self.getters: list[Callable[[Any], Any] | None] = [attrgetter(f) if f else None for f in padded]
-        self.fields = tuple(fields)
-        self.given = tuple(names)
-        self.name_field: str | None = None
-
-    def take(self, msg: Any) -> None:
-        if not self.given and self.name_field is None:
-            self.name_field = next(
-                (f for f in _NAME_FIELDS if _is_string_seq(getattr(msg, f, None))), ""
-            )
-            if not self.name_field:
-                err = (
-                    f"role joint_states: {self.topic}:{','.join(self.fields)} needs joint names: give them with "
-                    "--map joint_states.names=J1,J2,... or names = [...] under [roles.joint_states]"
-                )
-                raise InputError(err)
-        names = self.given or tuple(getattr(msg, self.name_field or "name"))
-        vals: list[Any] = []
-        for g in self.getters:
-            if g is None:
-                vals.append(np.zeros(0))
-                continue
-            try:
-                arr = _floats(g(msg))
-            except AttributeError as e:
-                err = f"role joint_states: topic {self.topic} ({self.msgtype}) has no field {e.name or e}"
-                raise InputError(err) from e
-            if arr.size and arr.size != len(names):
-                err = (
-                    f"role joint_states: {self.topic}: a field holds {arr.size} values for "
-                    f"{len(names)} joint names ({', '.join(names)})"
-                )
-                raise InputError(err)
-            vals.append(arr)
-        self.names.append(tuple(names))
-        self.pos.append(vals[0])
-        self.vel.append(vals[1])
-        self.eff.append(vals[2])
-
-
-class _Flatten(_Collector):
-    """A custom message (controller state): numeric fields flattened to columns."""
-
-    def __init__(self, name: str, topic: str, msgtype: str, prefix: str = "ctrl") -> None:
-        super().__init__(name, topic, msgtype)
-        self.prefix = prefix
-        self.scalars: list[str] | None = None
-        self.arrays: list[str] = []
-        self.scalar_rows: list[tuple[Any, ...]] = []
-        self.array_rows: list[list[NDArray[np.float64]]] = []
-        self.labels: dict[str, list[str]] = {}
-        self._get_scalars: Callable[[Any], Any] | None = None
-        self._get_arrays: list[Callable[[Any], Any]] = []
-        self.skipped: list[str] = []
-
-    def _plan(self, obj: Any, path: str) -> None:
-        assert self.scalars is not None
-        for fname in _field_names(obj):
-            if not path and fname == "header":
-                continue
-            val = getattr(obj, fname)
-            p = f"{path}.{fname}" if path else fname
-            if _is_number(val):
-                self.scalars.append(p)
-            elif _is_numeric_seq(val) or (isinstance(val, (list, tuple, np.ndarray)) and len(val) == 0):
-                self.arrays.append(p)
-            elif _is_string_seq(val):
-                self.labels[p.replace(".", "_")] = list(val)
-            elif isinstance(val, str):
-                self.labels[p.replace(".", "_")] = [val]
-            elif _field_names(val) and time_to_ns(val) is None:
-                self._plan(val, p)
-            elif time_to_ns(val) is not None:
-                self.scalars.append(p)  # a time field: stored as ns (float64)
-            else:
-                self.skipped.append(p)
-
-    def take(self, msg: Any) -> None:
-        if self.scalars is None:
-            self.scalars = []
-            self._plan(msg, "")
-            self._get_scalars = attrgetter(*self.scalars) if self.scalars else None
-            self._get_arrays = [attrgetter(p) for p in self.arrays]
-        if self._get_scalars is not None:
-            vals = self._get_scalars(msg)
-            self.scalar_rows.append(vals if isinstance(vals, tuple) else (vals,))
-        self.array_rows.append([_floats(g(msg)) for g in self._get_arrays])
-
-    def columns(self) -> dict[str, FloatArray]:
-        out: dict[str, FloatArray] = {}
-        n = len(self.log)
-        for k, p in enumerate(self.scalars or []):
-            col = np.array(
-                [_num(r[k]) if _is_number(r[k]) else float(time_to_ns(r[k]) or math.nan) for r in self.scalar_rows]
-            )
-            out[f"{self.prefix}_{p.replace('.', '_')}"] = col
-        for k, p in enumerate(self.arrays):
-            rows = [r[k] for r in self.array_rows]
-            width = max((r.size for r in rows), default=0)
-            mat = np.full((n, width), np.nan)
-            for i, r in enumerate(rows):
-                mat[i, : r.size] = r
-            for j in range(width):
-                out[f"{self.prefix}_{p.replace('.', '_')}_{j}"] = mat[:, j]
-        return out
-
-    def decorate(self, stream: Stream) -> None:
-        stream.labels = dict(self.labels)
-        if self.skipped:
-            stream.notes.append(
-                f"{self.topic}: fields not flattened (not numeric): {', '.join(self.skipped)}"
-            )
-
-
-class _Tf:
-    """TFMessage topics into a TfBuffer, with per-transform time choice and skew."""
-
-    def __init__(self, topic: str, static: bool) -> None:
-        self.topic = topic
-        self.static = static
-        self.log: list[int] = []
-        self.hdr: list[int] = []
-        self.items: list[tuple[str, str, tuple[float, float, float], tuple[float, float, float, float]]] = []
-        self._tr = attrgetter("translation.x", "translation.y", "translation.z")
-        self._rot = attrgetter("rotation.x", "rotation.y", "rotation.z", "rotation.w")
-
-    def add(self, m: Message) -> None:
-        for ts in m.msg.transforms:
-            self.log.append(m.log_time_ns)
-            stamp = time_to_ns(ts.header.stamp)
-            self.hdr.append(-1 if stamp is None else stamp)
-            self.items.append(
-                (str(ts.header.frame_id), str(ts.child_frame_id), self._tr(ts.transform), self._rot(ts.transform))
-            )
-
-    def finish(self, time_base: str, buffer: TfBuffer) -> TimeChoice:
-        log = np.asarray(self.log, dtype=np.int64)
-        hdr = np.asarray(self.hdr, dtype=np.int64)
-        times, choice = choose_times(self.topic, log, hdr, time_base)
-        bad = np.zeros(times.size, dtype=bool)
-        if not self.static:
-            bad, clock_note = clock_outliers(self.topic, log, times, choice.used)
-            if clock_note is not None:
-                buffer.warnings.append(clock_note)
-        for t, b, (parent, child, tr, rot) in zip(times.tolist(), bad.tolist(), self.items, strict=True):
-            if not b:
-                buffer.add(parent, child, t, tr, rot, static=self.static)
-        return choice
-
-
 # ----------------------------------------------------------------------------- extraction
-
-
-def _make_collector(
-    name: str, match: RoleMatch, joint_names: Sequence[str] | None, index: int | None = None
-) -> _Collector | None:
-    assert match.topic is not None and match.msgtype is not None
-    mt = normalize_msgtype(match.msgtype)
-    topic = match.topic
-    if name == "joint_states" and mt == JOINT_TRAJECTORY_STATE:
-        return _TrajectoryState(name, topic, mt, joint_names, match.fields[0] if match.fields else None)
-    if name == "joint_states" and match.fields:
-        return _FieldJoints(name, topic, mt, joint_names, match.fields, match.names)
-    if name == "joint_states" and mt == "sensor_msgs/msg/JointState":
-        return _JointStates(name, topic, mt, joint_names)
-    if name == "wrench" and (match.fields or mt in ("geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Wrench")):
-        return _Wrench(name, topic, mt, match.fields)
-    if name == "odometry" and mt == "nav_msgs/msg/Odometry":
-        return _Odom(name, topic, mt)
-    if name == "base_cmd" and mt in ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"):
-        return _Cmd(name, topic, mt)
-    if name == "imu" and mt == "sensor_msgs/msg/Imu":
-        return _Imu(name, topic, mt)
-    if name == "controller_state":
-        return _Flatten(name, topic, mt)
-    if name == "ee_goal" and mt in _POINT_PATHS:
-        return _Point(name, topic, mt, "ee_goal")
-    if name.startswith("humans."):
-        part, _, end = name.removeprefix("humans.").partition(".")
-        prefix = f"{part}_b" if end == "b" else part
-        if mt in _POINT_PATHS:
-            return _Point(name, topic, mt, prefix)
-        if mt in ("geometry_msgs/msg/PoseArray", "visualization_msgs/msg/MarkerArray") and index is not None:
-            return _IndexedPoint(name, topic, mt, prefix, index, match.ns)
-    return None
-
 
 TEXT_ROLES = ("robot_description", "run_info")
 TF_ROLES = ("tf", "tf_static")
@@ -795,6 +96,7 @@ def extract_streams(
     joint_names: Sequence[str] | None = None,
     tf_gap_factor: float = 5.0,
     indices: dict[str, int] | None = None,
+    bulk: bool = True,
 ) -> StreamSet:
     """Read the matched topics once and build their streams.
 
@@ -807,6 +109,8 @@ def extract_streams(
         tf_gap_factor: gap threshold of the TF buffer (x median period).
         indices: stream name -> element index for human parts on PoseArray / MarkerArray
             topics (``humans.<part>`` / ``humans.<part>.b``).
+        bulk: read the physics topics in bulk (:mod:`dsec_replay.io.bulk`); False reads every
+            message with rosbags (the reference the bulk path is tested against).
     """
     check_time_base(time_base)
     collectors: dict[str, _Collector] = {}
@@ -832,27 +136,55 @@ def extract_streams(
     for col in collectors.values():
         by_topic.setdefault(col.topic, []).append(col)
     texts: dict[str, str] = {}
-    wanted = sorted(set(by_topic) | set(tfs) | set(text_topics))
+
+    def take(m: Message) -> None:
+        try:
+            cols = by_topic.get(m.topic)
+            if cols is not None:
+                for c in cols:
+                    c.add(m)
+                return
+            tf = tfs.get(m.topic)
+            if tf is not None:
+                tf.add(m)
+                return
+        except AttributeError as err:
+            # The message's definition lacks a field its type has (a damaged or edited
+            # embedded definition): one line, not a traceback (issue 12 corpus).
+            what = f"topic {m.topic} ({m.msgtype}) has no field {err.name or err}"
+            raise InputError(f"{what}: its message definition does not match its type") from err
+        role = text_topics.get(m.topic)
+        if role is not None and role not in texts:
+            texts[role] = str(getattr(m.msg, "data", ""))
+
+    def sink(topic: str, piece: Piece) -> bool:
+        if piece.messages is not None:
+            for m in piece.messages:
+                take(m)
+            return True
+        assert piece.group is not None
+        targets: list[Any] = list(by_topic.get(topic, ())) + ([tfs[topic]] if topic in tfs else [])
+        return all(c.add_group(piece.log_ns, piece.group, piece.first) for c in targets)
+
+    # Physics topics in bulk (docs/reading.md); the rest, and any topic the bulk path gives
+    # back, message by message.
+    in_bulk = {t for t, cs in by_topic.items() if all(c.bulk for c in cs)} | set(tfs) if bulk else set()
+    given_back = read_bulk(recording, in_bulk, sink) if in_bulk else set()
+    slow = given_back | ((set(by_topic) | set(tfs)) - in_bulk)
+    for topic in given_back:  # partly fed: start again
+        if topic in tfs:
+            tfs[topic] = _Tf(topic, static=tfs[topic].static)
+        for col in by_topic.get(topic, []):
+            fresh = _make_collector(col.name, matches[col.name], joint_names, (indices or {}).get(col.name))
+            assert fresh is not None
+            collectors[col.name] = fresh
+        by_topic[topic] = [collectors[c.name] for c in by_topic.get(topic, [])]
+        if not by_topic[topic]:
+            del by_topic[topic]
+    wanted = sorted(slow | set(text_topics))
     if wanted:
         for m in recording.messages(topics=wanted):
-            try:
-                cols = by_topic.get(m.topic)
-                if cols is not None:
-                    for c in cols:
-                        c.add(m)
-                    continue
-                tf = tfs.get(m.topic)
-                if tf is not None:
-                    tf.add(m)
-                    continue
-            except AttributeError as err:
-                # The message's definition lacks a field its type has (a damaged or edited
-                # embedded definition): one line, not a traceback (issue 12 corpus).
-                what = f"topic {m.topic} ({m.msgtype}) has no field {err.name or err}"
-                raise InputError(f"{what}: its message definition does not match its type") from err
-            role = text_topics.get(m.topic)
-            if role is not None and role not in texts:
-                texts[role] = str(getattr(m.msg, "data", ""))
+            take(m)
     streams: dict[str, Stream] = {}
     choices: dict[str, TimeChoice] = {}
     missing: tuple[str, ...] = ()
