@@ -9,13 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pinocchio as pin
 import pytest
 
+from dsec_replay.model import kinematics_kernel as K
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.physics.params import LawParams
-from dsec_replay.sim import kernel_kinematics as K
 from dsec_replay.sim.contact import HuntCrossley
 from dsec_replay.sim.engine import SimConfig, SimInputs, SimResult, Simulator
 from dsec_replay.sim.runner import region_table
@@ -72,10 +73,19 @@ def test_compiled_kinematics_equal_pinocchio(name: str, model: RobotModel) -> No
     for _ in range(5):
         coords = rng.uniform(-2.0, 2.0, model.nv)
         rot, pos, jac, q_pin = _kinematics_of(model, coords)
-        ref = model.kinematics(coords)
-        np.testing.assert_allclose(rot, ref.joint_rotation[0], atol=1e-12)
-        np.testing.assert_allclose(pos, ref.joint_translation_m[0], atol=1e-12)
-        np.testing.assert_allclose(jac, ref.jacobian_world[0], atol=1e-12)
+        # Pinocchio itself (RobotModel.kinematics uses the compiled kernel: not a reference)
+        data = model._model.createData()
+        pin.computeJointJacobians(model._model, data, model.to_pinocchio_q(coords))
+        ref_rot = np.stack([np.asarray(data.oMi[j].rotation) for j in range(model._model.njoints)])
+        ref_pos = np.stack([np.asarray(data.oMi[j].translation) for j in range(model._model.njoints)])
+        np.testing.assert_allclose(rot, ref_rot, atol=1e-12)
+        np.testing.assert_allclose(pos, ref_pos, atol=1e-12)
+        np.testing.assert_allclose(jac, np.reshape(data.J, (6, model.nv)), atol=1e-12)
+        kin = model.kinematics(coords)  # the batch path: the same placements, Pinocchio's mass matrix
+        np.testing.assert_allclose(kin.joint_rotation[0], ref_rot, atol=1e-12)
+        np.testing.assert_allclose(kin.jacobian_world[0], np.reshape(data.J, (6, model.nv)), atol=1e-12)
+        m_ref = pin.crba(model._model, data, model.to_pinocchio_q(coords))
+        np.testing.assert_allclose(np.triu(kin.mass_matrix[0]), np.triu(m_ref), atol=1e-12)
         np.testing.assert_allclose(q_pin, model.to_pinocchio_q(coords), atol=1e-15)
 
 

@@ -365,23 +365,37 @@ class RobotModel:
         if not np.all(np.isfinite(coords)):
             msg = "coordinates contain NaN or infinite values"
             raise ModelError(msg)
-        qs = self.to_pinocchio_q(coords)
-        n = qs.shape[0]
+        n = coords.shape[0]
         nj = self._model.njoints
         rot = np.empty((n, nj, 3, 3))
         pos = np.empty((n, nj, 3))
         jac = np.empty((n, 6, self.nv))
         mass = np.empty((n, self.nv, self.nv))
         model, data = self._model, self._data
-        for i in range(n):
-            pin.computeJointJacobians(model, data, qs[i])
-            pin.crba(model, data, qs[i])
-            jac[i] = np.reshape(data.J, (6, self.nv))
-            mass[i] = np.reshape(data.M, (self.nv, self.nv))
-            for jid in range(nj):
-                placement = data.oMi[jid]
-                rot[i, jid] = placement.rotation
-                pos[i, jid] = placement.translation
+        tree = self._tree()
+        if tree is not None:
+            # placements and Jacobians compiled (model/kinematics_kernel.py: reading data.oMi back
+            # cost 10x Pinocchio's computation); the mass matrix from Pinocchio's crba
+            from dsec_replay.model.kinematics_kernel import placements_batch
+
+            qs = np.empty((n, self.nq))
+            placements_batch(
+                np.ascontiguousarray(coords), tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v,
+                tree.q_plain, tree.v_plain, tree.q_cos, tree.q_sin, tree.v_trig, rot, pos, jac, qs,
+            )  # fmt: skip
+            for i in range(n):
+                mass[i] = pin.crba(model, data, qs[i])
+        else:
+            qs = self.to_pinocchio_q(coords)
+            for i in range(n):
+                pin.computeJointJacobians(model, data, qs[i])
+                pin.crba(model, data, qs[i])
+                jac[i] = np.reshape(data.J, (6, self.nv))
+                mass[i] = np.reshape(data.M, (self.nv, self.nv))
+                for jid in range(nj):
+                    placement = data.oMi[jid]
+                    rot[i, jid] = placement.rotation
+                    pos[i, jid] = placement.translation
         # crba fills the upper triangle; mirror it so M is exactly symmetric.
         upper = np.triu(mass)
         mass = upper + np.swapaxes(np.triu(mass, 1), -1, -2)
@@ -551,6 +565,12 @@ class RobotModel:
             grav[i] = pin.computeGeneralizedGravity(model, data, qs[i])
         mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), -1, -2)
         return Kinematics(rot, pos, jac, mass), bias, grav
+
+    def _tree(self) -> KinematicTree | None:
+        """:meth:`kinematic_tree`, computed once."""
+        if not hasattr(self, "_tree_cache"):
+            self._tree_cache = self.kinematic_tree()
+        return self._tree_cache
 
     def kinematic_tree(self) -> KinematicTree | None:
         """The joint tree as arrays for the compiled simulator (:mod:`dsec_replay.sim.kernel`),

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dsec_replay.sim.kernel_kinematics import _point_jacobian
+from dsec_replay.model.kinematics_kernel import point_jacobian
 from dsec_replay.sim.kernel_layout import (
     C_BEC,
     C_DSEC,
@@ -531,7 +531,7 @@ def _step_impl(
     for i in range(n_pairs):
         p = pair_prim[i]
         b = pair_body[i]
-        _point_jacobian(jac, prim_masks[p], rp[i], pj)
+        point_jacobian(jac, prim_masks[p], rp[i], pj)
         d0, d1_, d2 = dirs[i, 0], dirs[i, 1], dirs[i, 2]
         vp = 0.0
         vr = 0.0

@@ -13,9 +13,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# joint types of the forward kinematics
-J_UNIVERSE, J_REVOLUTE, J_PRISMATIC, J_PLANAR = 0, 1, 2, 3
-
 # integer settings (ci)
 CI_NV, CI_CONTROLLER, CI_TRIGGER, CI_BEC_BOUND_DISTANCE, CI_BEC_MASS, CI_MIN_SUB, CI_MAX_SUB = range(7)
 CI_IX, CI_IY, CI_IW, CI_HAS_DSEC_DMAX, CI_HAS_BEC_DMAX, CI_FT_JID, CI_EE_JID, CI_N_GROUPS, CI_N = range(7, 16)
