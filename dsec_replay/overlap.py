@@ -66,6 +66,9 @@ class Forked(Generic[T]):
                 status, value = conn.recv()
             except (EOFError, OSError):  # the child died before sending
                 status, value = "error", None
+            except BaseException:  # interrupted while waiting: the child may block on a full pipe
+                proc.kill()
+                raise
             finally:
                 conn.close()
                 proc.join()

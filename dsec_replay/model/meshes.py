@@ -152,7 +152,8 @@ class CollisionGeometry:
         """World placements (N, nj, 3, 3) and (N, nj, 3) of every Pinocchio joint.
 
         A :class:`Kinematics` batch is used as it is; coordinates (N, nv) or (nv,) go through
-        ``RobotModel.to_pinocchio_q`` and ``pin.forwardKinematics`` (no dynamics).
+        ``RobotModel.joint_placements`` (the compiled forward kinematics, the same numbers as
+        ``RobotModel.kinematics``), or ``pin.forwardKinematics`` where those do not cover the model.
         """
         if isinstance(kinematics_or_coords, Kinematics):
             return kinematics_or_coords.joint_rotation, kinematics_or_coords.joint_translation_m
@@ -160,6 +161,9 @@ class CollisionGeometry:
         if not np.all(np.isfinite(coords)):
             msg = "coordinates contain NaN or infinite values"
             raise ModelError(msg)
+        compiled = self.model.joint_placements(coords)  # the compiled forward kinematics
+        if compiled is not None:
+            return compiled
         qs = self.model.to_pinocchio_q(coords)
         model, data = self.model._model, self._pin_data
         n, nj = qs.shape[0], model.njoints

@@ -401,6 +401,24 @@ class RobotModel:
         mass = upper + np.swapaxes(np.triu(mass, 1), -1, -2)
         return Kinematics(rot, pos, jac, mass)
 
+    def joint_placements(self, coords: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """World placements (N, nj, 3, 3) / (N, nj, 3) of every joint for coordinates (N, nv), the
+        same numbers as :meth:`kinematics` without the mass matrix; None when the compiled
+        kinematics do not cover the model (the caller asks Pinocchio)."""
+        tree = self._tree()
+        if tree is None:
+            return None
+        from dsec_replay.model.kinematics_kernel import placements_batch
+
+        coords = np.ascontiguousarray(np.atleast_2d(np.asarray(coords, dtype=float)))
+        n, nj = coords.shape[0], self._model.njoints
+        rot, pos = np.empty((n, nj, 3, 3)), np.empty((n, nj, 3))
+        placements_batch(
+            coords, tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v, tree.q_plain,
+            tree.v_plain, tree.q_cos, tree.q_sin, tree.v_trig, rot, pos, np.empty((n, 6, self.nv)), np.empty((n, self.nq)),
+        )  # fmt: skip
+        return rot, pos
+
     def link_placement(self, kin: Kinematics, link: str) -> tuple[FloatArray, FloatArray]:
         """World placement (rotation (N,3,3), translation (N,3) in m) of a link frame."""
         fid = self._link_frame.get(link)
