@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -126,7 +127,6 @@ OPERATOR_GAIN_NSPM = 120.0
 OPERATOR_ADMITTANCE_NSPM = 60.0
 #: ... and steers back to the recorded path, closing a place error over this time (s).
 OPERATOR_PATH_S = 1.0
-HORIZONTAL = np.array([1.0, 1.0, 0.0])
 #: Like the collision scenarios, a counterfactual ends this long (s) after its first contact.
 STOP_AFTER_CONTACT_S = 0.3
 
@@ -205,14 +205,17 @@ def _done(model: RobotModel, target: Target, ee_link: str) -> Callable[[float, S
 
     def done(t: float, state: SimState) -> bool:
         if link == ee_link:
-            pos, speed = state.ee_pos_m, float(np.linalg.norm(state.ee_vel_mps))
+            v_ = state.ee_vel_mps
+            pos, speed = state.ee_pos_m, math.sqrt(v_[0] * v_[0] + v_[1] * v_[1] + v_[2] * v_[2])
         else:
             _, trans = model.link_placement(model.kinematics(state.coords[None, :]), link)
             pos = trans[0]
             last = prev.get("p")
             speed = np.inf if last is None or t <= last[0] else float(np.linalg.norm(pos - last[1]) / (t - last[0]))
             prev["p"] = (t, pos.copy())
-        return bool(np.linalg.norm(pos - center) <= target.radius_m and speed < DONE_SPEED_MPS)
+        if speed >= DONE_SPEED_MPS:  # the cheap test first (this runs at every control step)
+            return False
+        return bool(np.linalg.norm(pos - center) <= target.radius_m)
 
     return done
 
@@ -347,6 +350,10 @@ def inputs_from_run_table(
     v_rec = np.gradient(_smooth(ee, max(1, round(0.1 / dt_med))), t, axis=0)
     f_max = float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0
     yaw_idx = model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None
+    intent_rows: list[list[float]] = intent.tolist()
+    cmd_rows: list[list[float]] = cmd.tolist()
+    v_rec_rows: list[list[float]] = np.asarray(v_rec, dtype=float).tolist()
+    ee_rows: list[list[float]] = ee.tolist()
 
     memo: list[object] = [None, None, None]  # (time, state, result) of the last call
 
@@ -366,19 +373,30 @@ def inputs_from_run_table(
         if clock is None:
             return at(intent, tt), at(cmd, tt)
         tau = clock.update(tt, state.ee_pos_m)
-        f_rec, c_rec = at(intent, tau), at(cmd, tau)
-        # the speed and place the recorded tool had at this progress (horizontal: the arm holds z)
-        dv = at(v_rec, tau) - np.asarray(state.ee_vel_mps, dtype=float)
-        dx = at(ee, tau) - np.asarray(state.ee_pos_m, dtype=float)
-        f = f_rec + OPERATOR_GAIN_NSPM * (dv + dx / OPERATOR_PATH_S) * HORIZONTAL
-        norm = float(np.linalg.norm(f))
+        i = min(max(bisect.bisect_right(t_list, tau) - 1, 0), last_index)  # at(series, tau)
+        f_rec, c_rec = intent_rows[i], cmd_rows[i]
+        # the speed and place the recorded tool had at this progress (horizontal: the arm holds z):
+        # f = f_rec + G (dv + dx / T) on x and y, scalar math (this runs at every control step)
+        vr, er = v_rec_rows[i], ee_rows[i]
+        ev, ep = state.ee_vel_mps, state.ee_pos_m
+        fx = f_rec[0] + OPERATOR_GAIN_NSPM * ((vr[0] - ev[0]) + (er[0] - ep[0]) / OPERATOR_PATH_S)
+        fy = f_rec[1] + OPERATOR_GAIN_NSPM * ((vr[1] - ev[1]) + (er[1] - ep[1]) / OPERATOR_PATH_S)
+        fz = f_rec[2]
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
         if norm > f_max > 0.0:
-            f *= f_max / norm
-        df = f - f_rec
-        yaw = float(state.coords[yaw_idx]) if yaw_idx is not None else 0.0
-        c, s_ = np.cos(yaw), np.sin(yaw)
-        dcmd = np.array([c * df[0] + s_ * df[1], -s_ * df[0] + c * df[1], 0.0]) / OPERATOR_ADMITTANCE_NSPM
-        return f, c_rec + (dcmd if yaw_idx is not None else 0.0)
+            scale = f_max / norm
+            fx, fy, fz = fx * scale, fy * scale, fz * scale
+        f = np.array([fx, fy, fz])
+        if yaw_idx is None:
+            return f, np.array(c_rec)
+        dfx, dfy = fx - f_rec[0], fy - f_rec[1]
+        yaw = float(state.coords[yaw_idx])
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        return f, np.array([
+            c_rec[0] + (c * dfx + s_ * dfy) / OPERATOR_ADMITTANCE_NSPM,
+            c_rec[1] + (-s_ * dfx + c * dfy) / OPERATOR_ADMITTANCE_NSPM,
+            c_rec[2],
+        ])  # fmt: skip
 
     def base_cmd(tt: float, state: SimState) -> FloatArray:
         return operator(tt, state)[1]
@@ -428,19 +446,25 @@ class ProgressClock:
         self.progress_m = np.maximum.accumulate((tool - self.origin) @ self.axis)
         self.tau_s = 0.0
         self._last_t = 0.0
+        # per-step lookups on Python floats (bisect): numpy's scalar calls cost microseconds each
+        self._progress = self.progress_m.tolist()
+        self._t = self.t_s.tolist()
+        self._origin = self.origin.tolist()
+        self._axis = self.axis.tolist()
 
     def target_s(self, tool_m: FloatArray) -> float:
         """The recorded instant the recorded tool first was LEAD_M ahead of ``tool_m``."""
-        s = float((np.asarray(tool_m, dtype=float) - self.origin) @ self.axis) + self.LEAD_M
-        i = int(np.searchsorted(self.progress_m, s, side="left"))
-        return float(self.t_s[min(i, len(self.t_s) - 1)])
+        o, a = self._origin, self._axis
+        s = (tool_m[0] - o[0]) * a[0] + (tool_m[1] - o[1]) * a[1] + (tool_m[2] - o[2]) * a[2] + self.LEAD_M
+        i = bisect.bisect_left(self._progress, float(s))  # np.searchsorted(progress, s, side="left")
+        return self._t[min(i, len(self._t) - 1)]
 
     def update(self, t: float, tool_m: FloatArray) -> float:
         """Advance the clock to replay time ``t`` (s) with the replayed tool at ``tool_m``."""
         dt = t - self._last_t
         if dt > 0.0:
-            rate = float(np.clip(1.0 + self.GAIN_PER_S * (self.target_s(tool_m) - self.tau_s), 0.0, self.MAX_RATE))
-            self.tau_s = min(self.tau_s + rate * dt, float(self.t_s[-1]))
+            rate = min(max(1.0 + self.GAIN_PER_S * (self.target_s(tool_m) - self.tau_s), 0.0), self.MAX_RATE)
+            self.tau_s = min(self.tau_s + rate * dt, self._t[-1])
             self._last_t = t
         return self.tau_s
 
