@@ -7,7 +7,7 @@ bec, dsec), on the default model at the paper's 1 kHz control rate:
 * ``reference``: trial 0 with ``SimConfig(kernel="reference")``, the plain-Python numpy engine
   (the engine before the compiled step: the baseline, measured in the same run);
 * ``compiled``: trial 0 with the default compiled step (sim/kernel.py), after one warm-up run
-  (numba loads or compiles the kernel once per process);
+  (numba loads or compiles the kernel once per process), best of ``--repeat`` (3);
 * ``batch``: trials 0..N-1 (``--batch``) through ``Simulator.run_batch``; per-trial throughput.
 
 Each figure is simulated s per wall s ("x real time") and per CPU s of the process (the machine
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import os
 import time
 
@@ -47,10 +48,17 @@ def _inputs(scenario: str, trials: range, cap_s: float) -> list[SimInputs]:
     return out
 
 
-def _timed(sim: Simulator, batch: list[SimInputs]) -> tuple[float, float, list[SimResult]]:
-    wall, cpu = time.perf_counter(), time.process_time()
-    results = sim.run_batch(batch)
-    return time.perf_counter() - wall, time.process_time() - cpu, results
+def _timed(sim: Simulator, batch: list[SimInputs], repeat: int = 1) -> tuple[float, float, list[SimResult]]:
+    """Best wall and CPU time (s) over ``repeat`` runs (a garbage collection before each: the
+    reference leaves millions of objects behind), and the results."""
+    best_w, best_c = np.inf, np.inf
+    results: list[SimResult] = []
+    for _ in range(repeat):
+        gc.collect()
+        wall, cpu = time.perf_counter(), time.process_time()
+        results = sim.run_batch(batch)
+        best_w, best_c = min(best_w, time.perf_counter() - wall), min(best_c, time.process_time() - cpu)
+    return best_w, best_c, results
 
 
 def _deviation(a: SimResult, b: SimResult) -> tuple[float, float]:
@@ -69,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=8, help="trials per batch (compiled)")
     parser.add_argument("--cap-s", type=float, default=4.0, help="cap on simulated time per run (s)")
+    parser.add_argument("--repeat", type=int, default=3, help="compiled runs: best of this many")
     parser.add_argument("--scenarios", default=",".join(load_scenarios()), help="comma-separated scenarios")
     args = parser.parse_args(argv)
     model, prims, body = RobotModel.default(), default_primitives(), load_body_model()
@@ -90,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             reference = Simulator(model, prims, SimConfig(controller=controller, law=law, kernel="reference"), table)
             compiled.run(runs[0])  # warm-up: numba loads (or compiles) the kernel once per process
             w_r, c_r, [res_r] = _timed(reference, runs[:1])
-            w_c, c_c, [res_c] = _timed(compiled, runs[:1])
-            w_b, c_b, many = _timed(compiled, runs)
+            w_c, c_c, [res_c] = _timed(compiled, runs[:1], args.repeat)
+            w_b, c_b, many = _timed(compiled, runs, args.repeat)
             sim_s = len(res_c.frame) * 1e-3
             sim_b = sum(len(r.frame) for r in many) * 1e-3
             peak, col = _deviation(res_c, res_r)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError
-from dsec_replay.io.profile import JointColumns
+from dsec_replay.io.profile import JointColumns, joint_index
 
 FloatArray = NDArray[np.float64]
 
@@ -104,20 +104,7 @@ def map_joint_blocks(names: Sequence[tuple[str, ...]], rows: Rows, joint_names: 
     cache: dict[tuple[str, ...], tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
 
     def index(i: int, key: tuple[str, ...]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        idx = cache.get(key)
-        if idx is None:
-            if len(set(key)) != len(key):
-                msg = f"JointState message {i} names a joint twice: {list(key)}"
-                raise InputError(msg)
-            src = [k for k, n in enumerate(key) if n in col]
-            dst = [col[key[k]] for k in src]
-            idx = (np.asarray(src, dtype=np.intp), np.asarray(dst, dtype=np.intp))
-            cache[key] = idx
-            seen.update(key[k] for k in src)
-            for n in key:
-                if n not in col:
-                    extra[n] = None
-        return idx
+        return joint_index(i, key, col, cache, seen, extra)
 
     i = 0
     for b in rows.blocks:

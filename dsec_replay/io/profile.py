@@ -683,6 +683,36 @@ class JointColumns:
     extra: tuple[str, ...] = field(default=())
 
 
+def joint_index(
+    i: int,
+    key: tuple[str, ...],
+    col: dict[str, int],
+    cache: dict[tuple[str, ...], tuple[NDArray[np.intp], NDArray[np.intp]]],
+    seen: set[str],
+    extra: dict[str, None],
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(positions in the message, target columns) of JointState message ``i``'s name list ``key``,
+    computed once per distinct list (``cache``); names found go to ``seen``, the others to ``extra``.
+
+    Raises:
+        InputError: the message names a joint twice.
+    """
+    idx = cache.get(key)
+    if idx is None:
+        if len(set(key)) != len(key):
+            msg = f"JointState message {i} names a joint twice: {list(key)}"
+            raise InputError(msg)
+        src = [k for k, n in enumerate(key) if n in col]
+        dst = [col[key[k]] for k in src]
+        idx = (np.asarray(src, dtype=np.intp), np.asarray(dst, dtype=np.intp))
+        cache[key] = idx
+        seen.update(key[k] for k in src)
+        for n in key:
+            if n not in col:
+                extra[n] = None
+    return idx
+
+
 def map_joint_columns(
     name_lists: Sequence[Sequence[str]],
     value_lists: Sequence[Sequence[float] | NDArray[Any]],
@@ -717,19 +747,7 @@ def map_joint_columns(
         if arr.shape[0] != len(key):
             msg = f"JointState message {i}: {arr.shape[0]} values for {len(key)} names"
             raise InputError(msg)
-        idx = cache.get(key)
-        if idx is None:
-            if len(set(key)) != len(key):
-                msg = f"JointState message {i} names a joint twice: {list(key)}"
-                raise InputError(msg)
-            src = [k for k, n in enumerate(key) if n in col]
-            dst = [col[key[k]] for k in src]
-            idx = (np.asarray(src, dtype=np.intp), np.asarray(dst, dtype=np.intp))
-            cache[key] = idx
-            seen.update(key[k] for k in src)
-            for n in key:
-                if n not in col:
-                    extra[n] = None
+        idx = joint_index(i, key, col, cache, seen, extra)
         out[i, idx[1]] = arr[idx[0]]
     for key in cache:
         seen.update(n for n in key if n in col)
