@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from dsec_replay.model.kinematics_kernel import point_jacobian
+from dsec_replay.sim.kernel_geometry import closest_points
 from dsec_replay.sim.kernel_layout import (
     C_BEC,
     C_DSEC,
@@ -56,7 +57,6 @@ from dsec_replay.sim.kernel_layout import (
     CI_N_GROUPS,
     CI_NV,
     CI_TRIGGER,
-    COINCIDENT_TOLERANCE_M,
     F_AXES_FREE,
     F_BASE_GAIN,
     F_BASE_LIM,
@@ -436,95 +436,10 @@ def _step_impl(
     _solve(low, tmp_nv, a_free)
 
     # ---- closest points of every pair
-    for p in range(n_prims):
-        lr = rot[prim_joint[p]]
-        lt = pos[prim_joint[p]]
-        for i in range(3):
-            acc_t = lt[i]
-            for j in range(3):
-                prim_r[p, i, j] = lr[i, 0] * prim_rot[p, 0, j] + lr[i, 1] * prim_rot[p, 1, j] + lr[i, 2] * prim_rot[p, 2, j]
-                acc_t += lr[i, j] * prim_off[p, j]
-            prim_t[p, i] = acc_t
-    for i in range(n_pairs):
-        p = pair_prim[i]
-        b = pair_body[i]
-        rad = body_radius[b]
-        if prim_box[p]:
-            # the point in the box frame, clamped to the box
-            lx0 = 0.0
-            lx1 = 0.0
-            lx2 = 0.0
-            for k in range(3):
-                dk = body_pos[b, k] - prim_t[p, k]
-                lx0 += prim_r[p, k, 0] * dk
-                lx1 += prim_r[p, k, 1] * dk
-                lx2 += prim_r[p, k, 2] * dk
-            local = (lx0, lx1, lx2)
-            h0, h1, h2 = prim_half_ext[p, 0], prim_half_ext[p, 1], prim_half_ext[p, 2]
-            c0 = min(max(lx0, -h0), h0)
-            c1 = min(max(lx1, -h1), h1)
-            c2 = min(max(lx2, -h2), h2)
-            e0, e1, e2 = lx0 - c0, lx1 - c1, lx2 - c2
-            core = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            if core < COINCIDENT_TOLERANCE_M:
-                # inside: the face with the least depth (ties: the first axis)
-                depth0, depth1, depth2 = h0 - abs(lx0), h1 - abs(lx1), h2 - abs(lx2)
-                ax = 0
-                dmin = depth0
-                if depth1 < dmin:
-                    ax, dmin = 1, depth1
-                if depth2 < dmin:
-                    ax, dmin = 2, depth2
-                sign = 1.0 if local[ax] >= 0.0 else -1.0
-                dl0 = sign if ax == 0 else 0.0
-                dl1 = sign if ax == 1 else 0.0
-                dl2 = sign if ax == 2 else 0.0
-                r0 = sign * h0 if ax == 0 else lx0
-                r1 = sign * h1 if ax == 1 else lx1
-                r2 = sign * h2 if ax == 2 else lx2
-                signed = -dmin
-            else:
-                dl0, dl1, dl2 = e0 / core, e1 / core, e2 / core
-                r0, r1, r2 = c0, c1, c2
-                signed = core
-            for k in range(3):
-                dirs[i, k] = prim_r[p, k, 0] * dl0 + prim_r[p, k, 1] * dl1 + prim_r[p, k, 2] * dl2
-                rp[i, k] = (prim_r[p, k, 0] * r0 + prim_r[p, k, 1] * r1 + prim_r[p, k, 2] * r2) + prim_t[p, k]
-            dist[i] = signed - rad
-        else:
-            half_len = prim_half_len[p]
-            rad_p = prim_radius[p]
-            a = 0.0
-            c = 0.0
-            for k in range(3):
-                ra = prim_t[p, k] - half_len * prim_r[p, k, 2]
-                d1 = (prim_t[p, k] + half_len * prim_r[p, k, 2]) - ra
-                a += d1 * d1
-                c += d1 * (ra - body_pos[b, k])
-            s = 0.0
-            if not a <= 1e-24:
-                s = min(max(-c / a, 0.0), 1.0)
-            core_sq = 0.0
-            for k in range(3):
-                ra = prim_t[p, k] - half_len * prim_r[p, k, 2]
-                rb = prim_t[p, k] + half_len * prim_r[p, k, 2]
-                rc = ra + s * (rb - ra)
-                rp[i, k] = rc  # the core point for now
-                dirs[i, k] = body_pos[b, k] - rc
-                core_sq += dirs[i, k] * dirs[i, k]
-            core = math.sqrt(core_sq)
-            if core < COINCIDENT_TOLERANCE_M:
-                norm = math.sqrt(fallback[i, 0] ** 2 + fallback[i, 1] ** 2 + fallback[i, 2] ** 2)
-                usable = math.isfinite(norm) and norm > 1e-12
-                for k in range(3):
-                    dirs[i, k] = (fallback[i, k] / norm) if usable else (1.0 if k == 0 else 0.0)
-            else:
-                for k in range(3):
-                    dirs[i, k] = dirs[i, k] / core
-            for k in range(3):
-                rp[i, k] += rad_p * dirs[i, k]
-            dist[i] = core - rad_p - rad
-    fallback[:, :] = dirs
+    closest_points(
+        rot, pos, prim_joint, prim_rot, prim_off, prim_box, prim_half_len, prim_radius, prim_half_ext, pair_prim,
+        pair_body, body_pos, body_radius, fallback, prim_r, prim_t, rp, dirs, dist,
+    )  # fmt: skip
 
     # ---- per-pair physics
     inv_total = 1.0 / total_mass
