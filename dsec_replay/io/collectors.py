@@ -7,6 +7,7 @@ streams.py (size); the columns each role gives are listed there.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from array import array
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -187,8 +188,10 @@ def _sorted_unique(times: IntArray) -> tuple[NDArray[np.intp], int, bool]:
 # ----------------------------------------------------------------------------- collectors
 
 
-class _Collector:
-    """Gathers per-message values of one topic; builds arrays once in :meth:`finish`."""
+class _Collector(ABC):
+    """Gathers per-message values of one topic; builds arrays once in :meth:`finish`.
+
+    A collector defines :meth:`take` (one message's values) and :meth:`columns` (the arrays)."""
 
     #: Has an :meth:`add_group` (bulk-decoded messages); the others read message by message.
     bulk = False
@@ -204,17 +207,22 @@ class _Collector:
         self.frame_ids: list[str] = []
 
     def add(self, m: Message) -> None:
-        self.log.append(m.log_time_ns)
-        stamp = header_stamp_ns(m.msg)
+        self._stamp(m.log_time_ns, m.msg)
+        self.take(m.msg)
+
+    def _stamp(self, log_time_ns: int, holder: Any) -> None:
+        """One sample's log time, header stamp and frame id (``holder``: what carries the header)."""
+        self.log.append(log_time_ns)
+        stamp = header_stamp_ns(holder)
         if stamp is None:
             self.has_header = False
         else:
             self.hdr.append(stamp)
-            self.frame_ids.append(str(getattr(m.msg.header, "frame_id", "")).lstrip("/"))
-        self.take(m.msg)
+            self.frame_ids.append(str(getattr(holder.header, "frame_id", "")).lstrip("/"))
 
+    @abstractmethod
     def take(self, msg: Any) -> None:
-        raise NotImplementedError
+        """Keep the values of one message (its time is recorded by :meth:`add`)."""
 
     def add_group(self, log_ns: IntArray, g: Group, first: Callable[[], Any]) -> bool:
         """Messages decoded in bulk (:mod:`dsec_replay.io.bulk`): False when this collector
@@ -237,8 +245,9 @@ class _Collector:
         else:
             self.frame_ids.extend(f.lstrip("/") for f in frames)
 
+    @abstractmethod
     def columns(self) -> dict[str, FloatArray]:
-        raise NotImplementedError
+        """The collected values as named arrays (one entry per sample)."""
 
     def not_finite(self) -> NDArray[np.bool_]:
         """(messages,) True where the recorded values hold a NaN/inf (not a value filled in)."""
@@ -283,7 +292,7 @@ class _Collector:
         self.decorate(stream)
         return stream
 
-    def decorate(self, stream: Stream) -> None:
+    def decorate(self, stream: Stream) -> None:  # noqa: B027  # an optional hook: no decoration by default
         """Set interpolation methods, quaternion groups... (per type)."""
 
 
@@ -482,17 +491,12 @@ class _IndexedPoint(_Collector):
         if element is None or holder is None:
             self.skipped += 1
             return
-        self.log.append(m.log_time_ns)
-        stamp = header_stamp_ns(holder)
-        if stamp is None:
-            self.has_header = False
-        else:
-            self.hdr.append(stamp)
-            self.frame_ids.append(str(getattr(holder.header, "frame_id", "")).lstrip("/"))
-        self.rows.append(self._xyz(element))
+        self._stamp(m.log_time_ns, holder)
+        self.take(element)
 
-    def take(self, msg: Any) -> None:  # pragma: no cover - add() is overridden
-        raise NotImplementedError
+    def take(self, msg: Any) -> None:
+        """``msg``: the selected pose (``add`` finds it in the array)."""
+        self.rows.append(self._xyz(msg))
 
     def columns(self) -> dict[str, FloatArray]:
         arr = np.asarray(self.rows, dtype=np.float64).reshape(len(self.rows), 3)

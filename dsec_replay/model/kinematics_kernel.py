@@ -34,7 +34,7 @@ def point_jacobian(jac: np.ndarray, mask: np.ndarray, p: np.ndarray, out: np.nda
 
 
 @njit(cache=True)
-def kinematics(
+def joint_placements(
     coords: np.ndarray,
     parent: np.ndarray,
     jtype: np.ndarray,
@@ -47,26 +47,14 @@ def kinematics(
     q_cos: np.ndarray,
     q_sin: np.ndarray,
     v_trig: np.ndarray,
-    ee_jid: int,
-    ee_rf: np.ndarray,
-    ee_tf: np.ndarray,
-    ee_mask: np.ndarray,
-    v: np.ndarray,
     rot: np.ndarray,
     pos: np.ndarray,
     jac: np.ndarray,
     q_pin: np.ndarray,
-    ee_r: np.ndarray,
-    ee_p: np.ndarray,
-    j_ee: np.ndarray,
-    j_ang: np.ndarray,
-    ee_v: np.ndarray,
 ) -> None:
-    """Joint placements ``rot``/``pos`` (nj, 3, 3)/(nj, 3), world Jacobian ``jac`` (6, nv), the
-    Pinocchio configuration ``q_pin`` (nq,) and the end effector: rotation, position, translational
-    and angular Jacobians (3, nv) and velocity (3,), all written in place."""
+    """Joint placements ``rot``/``pos`` (nj, 3, 3)/(nj, 3), the world Jacobian ``jac`` (6, nv) and
+    the Pinocchio configuration ``q_pin`` (nq,) of coordinates ``coords`` (nv,), in place."""
     nj = parent.shape[0]
-    nv = coords.shape[0]
     rot[0, :, :] = 0.0
     rot[0, 0, 0] = rot[0, 1, 1] = rot[0, 2, 2] = 1.0
     pos[0, :] = 0.0
@@ -130,6 +118,43 @@ def kinematics(
     for k in range(q_cos.shape[0]):
         q_pin[q_cos[k]] = math.cos(coords[v_trig[k]])
         q_pin[q_sin[k]] = math.sin(coords[v_trig[k]])
+
+
+@njit(cache=True)
+def kinematics(
+    coords: np.ndarray,
+    parent: np.ndarray,
+    jtype: np.ndarray,
+    axis: np.ndarray,
+    place_r: np.ndarray,
+    place_t: np.ndarray,
+    idx_v: np.ndarray,
+    q_plain: np.ndarray,
+    v_plain: np.ndarray,
+    q_cos: np.ndarray,
+    q_sin: np.ndarray,
+    v_trig: np.ndarray,
+    ee_jid: int,
+    ee_rf: np.ndarray,
+    ee_tf: np.ndarray,
+    ee_mask: np.ndarray,
+    v: np.ndarray,
+    rot: np.ndarray,
+    pos: np.ndarray,
+    jac: np.ndarray,
+    q_pin: np.ndarray,
+    ee_r: np.ndarray,
+    ee_p: np.ndarray,
+    j_ee: np.ndarray,
+    j_ang: np.ndarray,
+    ee_v: np.ndarray,
+) -> None:
+    """:func:`joint_placements`, then the end effector: rotation, position, translational and
+    angular Jacobians (3, nv) and velocity (3,) at velocities ``v``, all written in place."""
+    nv = coords.shape[0]
+    joint_placements(
+        coords, parent, jtype, axis, place_r, place_t, idx_v, q_plain, v_plain, q_cos, q_sin, v_trig, rot, pos, jac, q_pin
+    )
     for r in range(3):
         acc = pos[ee_jid, r]
         for col in range(3):
@@ -167,19 +192,10 @@ def placements_batch(
     jac: np.ndarray,
     q_pin: np.ndarray,
 ) -> None:
-    """:func:`kinematics` for N samples ``coords`` (N, nv): placements (N, nj, 3, 3) / (N, nj, 3),
-    WORLD Jacobians (N, 6, nv) and Pinocchio configurations (N, nq), in place."""
-    nv = coords.shape[1]
-    ee_r = np.empty((3, 3))
-    ee_p = np.empty(3)
-    j_ee = np.empty((3, nv))
-    j_ang = np.empty((3, nv))
-    ee_v = np.empty(3)
-    zeros = np.zeros(nv)
-    eye = np.eye(3)
-    origin = np.zeros(3)
+    """:func:`joint_placements` for N samples ``coords`` (N, nv): placements (N, nj, 3, 3) /
+    (N, nj, 3), WORLD Jacobians (N, 6, nv) and Pinocchio configurations (N, nq), in place."""
     for n in range(coords.shape[0]):
-        kinematics(
-            coords[n], parent, jtype, axis, place_r, place_t, idx_v, q_plain, v_plain, q_cos, q_sin, v_trig, 0, eye,
-            origin, zeros, zeros, rot[n], pos[n], jac[n], q_pin[n], ee_r, ee_p, j_ee, j_ang, ee_v,
+        joint_placements(
+            coords[n], parent, jtype, axis, place_r, place_t, idx_v, q_plain, v_plain, q_cos, q_sin, v_trig, rot[n],
+            pos[n], jac[n], q_pin[n],
         )  # fmt: skip
