@@ -16,8 +16,10 @@ Folder contents: ``report.html`` (verdict first, self-contained), ``report.md``,
 from __future__ import annotations
 
 import json
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,6 +44,21 @@ def _write_tables(analysis: Analysis, stage: Path) -> None:
     analysis.robot.to_parquet(stage / "robot.parquet", index=False)
 
 
+#: The longest wait (s) for the figure worker's drawing when the run stops early.
+SETTLE_S = 60.0
+
+
+@contextmanager
+def _settled() -> Iterator[list[Future[Any]]]:
+    """A list to put background work in; leaving waits (up to SETTLE_S) for what is in it."""
+    pending: list[Future[Any]] = []
+    try:
+        yield pending
+    finally:
+        if pending:
+            wait(pending, timeout=SETTLE_S)
+
+
 def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: str = "",
               clock: StepClock | None = None, export: bool = False,
               figure_worker: FigureWorker | None = None) -> dict[str, Any]:  # fmt: skip
@@ -58,10 +75,14 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
     from dsec_replay.render.timeline import write_timeline
 
     clock = clock or StepClock()
-    with staged_folder(out, force=force) as stage:
+    # (the worker's drawing is waited for before the staging is removed on an error or an interrupt:
+    # a file it writes under the removal would leave the staging folder behind)
+    with staged_folder(out, force=force) as stage, _settled() as background:
         (stage / "figures").mkdir()
         data = figure_data(analysis)
         pending = figure_worker.draw(data, stage / "figures") if figure_worker is not None else None
+        if pending is not None:
+            background.append(pending)
         doc = canonical(audit_analysis(analysis, AuditOptions(command=command)))
         head = headline(analysis.metrics, doc)
         metrics = {**analysis.metrics, "verdict": {k: head[k] for k in ("verdict", "sentence", "counts", "worst")}}
