@@ -762,10 +762,11 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 dt_cf = _period_s(cf_frame)
                 cq, cv = _coordinates(cf_frame, model)
                 cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
+                # with what the simulated controller computed and applied, not a re-derivation
                 res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
-                                source=cf.controller, dt_s=dt_cf)  # fmt: skip
-                # what the simulated controller computed and applied, not a re-derivation
-                pairs_cf = apply_controller_state(res.pairs, _sim_state(cf_frame, cf.result.pairs), "simulated")
+                                source=cf.controller, dt_s=dt_cf, state=_sim_state(cf_frame, cf.result.pairs),
+                                state_kind="simulated")  # fmt: skip
+                pairs_cf = res.pairs
                 cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
                 if "d_bec" in cf_frame:
                     cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()

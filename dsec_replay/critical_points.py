@@ -102,45 +102,189 @@ def _previous_good_directions(first: ClosestPoints) -> FloatArray:
     return filled
 
 
+def _check_track(track: HumanTrack, n: int) -> None:
+    """A body part's track must cover the N samples with finite positions (one-line error)."""
+    if track.a_m.shape != (n, 3) or (track.b_m is not None and track.b_m.shape != (n, 3)):
+        msg = f"body part {track.part.name!r}: positions must be ({n}, 3), got {track.a_m.shape}"
+        raise InputError(msg)
+    if not np.all(np.isfinite(track.a_m)) or (track.b_m is not None and not np.all(np.isfinite(track.b_m))):
+        msg = f"body part {track.part.name!r}: positions contain NaN (fill gaps before the physics)"
+        raise InputError(msg)
+
+
+def _numpy_points(
+    kin: Kinematics, prim: Primitive, track: HumanTrack, shape_r: FloatArray, shape_t: FloatArray
+) -> ClosestPoints:
+    """One pair's closest points over the N samples, numpy (coal for a mesh hull)."""
+    if isinstance(prim.shape, MeshHull):
+        from dsec_replay.model.meshes import closest_points_batch
+
+        hull = prim.shape
+        return closest_points_batch(hull.geometry, kin, hull.index, track.a_m, track.b_m, track.part.radius_m)
+    args = (prim.shape, shape_r, shape_t, track.a_m, track.b_m)
+    pts = closest_points(*args, human_radius_m=track.part.radius_m)
+    if pts.degenerate.any():
+        # geometry undefined at some samples: redo them with the previous direction
+        fallback = _previous_good_directions(pts)
+        pts = closest_points(*args, human_radius_m=track.part.radius_m, fallback_direction=fallback)
+    return pts
+
+
 def critical_pairs(
     model: RobotModel,
     kin: Kinematics,
     primitives: Sequence[Primitive],
     humans: Mapping[str, HumanTrack],
 ) -> list[CriticalPair]:
-    """Every primitive x body-part pair for the kinematics batch ``kin`` (N samples)."""
+    """Every primitive x body-part pair for the kinematics batch ``kin`` (N samples), numpy: the
+    reference of the compiled :func:`pair_geometry` (which the recompute uses)."""
     n = kin.jacobian_world.shape[0]
     placements: dict[str, tuple[FloatArray, FloatArray]] = {}
     out: list[CriticalPair] = []
     for track in humans.values():
-        if track.a_m.shape != (n, 3) or (track.b_m is not None and track.b_m.shape != (n, 3)):
-            msg = f"body part {track.part.name!r}: positions must be ({n}, 3), got {track.a_m.shape}"
-            raise InputError(msg)
-        if not np.all(np.isfinite(track.a_m)) or (track.b_m is not None and not np.all(np.isfinite(track.b_m))):
-            msg = f"body part {track.part.name!r}: positions contain NaN (fill gaps before the physics)"
-            raise InputError(msg)
+        _check_track(track, n)
     for prim in primitives:
         if prim.link not in placements:
             placements[prim.link] = model.link_placement(kin, prim.link)
         link_r, link_t = placements[prim.link]
         shape_r, shape_t = shape_world_placement(link_r, link_t, prim)
         for track in humans.values():
-            if isinstance(prim.shape, MeshHull):
-                from dsec_replay.model.meshes import closest_points_batch
-
-                hull = prim.shape
-                pts = closest_points_batch(hull.geometry, kin, hull.index, track.a_m, track.b_m, track.part.radius_m)
-                jac = model.point_jacobians(kin, prim.link, pts.robot_point_m)
-                closable = closable_mask(model, prim, shape_r, shape_t, track)
-                out.append(CriticalPair(pair_name(prim, track.part), prim, track.part, pts, jac, closable))
-                continue
-            args = (prim.shape, shape_r, shape_t, track.a_m, track.b_m)
-            pts = closest_points(*args, human_radius_m=track.part.radius_m)
-            if pts.degenerate.any():
-                # geometry undefined at some samples: redo them with the previous direction
-                fallback = _previous_good_directions(pts)
-                pts = closest_points(*args, human_radius_m=track.part.radius_m, fallback_direction=fallback)
+            pts = _numpy_points(kin, prim, track, shape_r, shape_t)
             jac = model.point_jacobians(kin, prim.link, pts.robot_point_m)
             closable = closable_mask(model, prim, shape_r, shape_t, track)
             out.append(CriticalPair(pair_name(prim, track.part), prim, track.part, pts, jac, closable))
     return out
+
+
+@dataclass(frozen=True)
+class PairGeometry:
+    """Every pair's critical points over N samples, stacked (P pairs): the compiled path.
+
+    Point and direction arrays are (3, P, N) and per-sample arrays (P, N), so that a pairs-table
+    column in pair blocks is a view (``robot_point_m[0].reshape(-1)`` is ``px``).
+
+    Attributes:
+        names, primitives, parts: per pair, in the order of :func:`critical_pairs`.
+        robot_point_m, human_point_m, direction: (3, P, N) world points (m) and unit r_hj.
+        distance_m: (P, N) signed distance (m); degenerate / closable: (P, N) as in :class:`CriticalPair`.
+        v_point_mps: (3, P, N) velocity of the robot point (m/s), J_j qdot.
+        inverse_mass_per_kg: (P, N) u^T J_j M^-1 J_j^T u along r_hj (1/kg, eq. 8).
+    """
+
+    names: list[str]
+    primitives: list[Primitive]
+    parts: list[BodyPart]
+    robot_point_m: FloatArray
+    human_point_m: FloatArray
+    direction: FloatArray
+    distance_m: FloatArray
+    degenerate: NDArray[np.bool_]
+    closable: NDArray[np.bool_]
+    v_point_mps: FloatArray
+    inverse_mass_per_kg: FloatArray
+
+    def points(self, i: int) -> ClosestPoints:
+        """Pair ``i``'s closest points as :class:`ClosestPoints` ((N, 3) views)."""
+        return ClosestPoints(self.robot_point_m[:, i].T, self.human_point_m[:, i].T, self.distance_m[i],
+                             self.direction[:, i].T, self.degenerate[i])  # fmt: skip
+
+
+def _compiled_shape(prim: Primitive, track: HumanTrack) -> bool:
+    """Whether the compiled closest points cover this pair (boxes: against a body point only)."""
+    if isinstance(prim.shape, MeshHull):
+        return False
+    return not (isinstance(prim.shape, Box) and track.b_m is not None)
+
+
+def pair_geometry(
+    model: RobotModel,
+    kin: Kinematics,
+    primitives: Sequence[Primitive],
+    humans: Mapping[str, HumanTrack],
+    velocities: FloatArray,
+) -> PairGeometry:
+    """Every primitive x body-part pair for the kinematics batch ``kin`` (N samples), with the robot
+    points' velocities and inverse effective masses: the numbers of :func:`critical_pairs` (and of
+    ``J qdot`` / :meth:`RobotModel.inverse_directional_mass` on them) from the compiled kernels of
+    :mod:`dsec_replay.critical_points_kernel`; mesh hulls and box x capsule pairs on the numpy path."""
+    from dsec_replay import critical_points_kernel as K
+
+    n = kin.jacobian_world.shape[0]
+    tracks = list(humans.values())
+    for track in tracks:
+        _check_track(track, n)
+    prims = list(primitives)
+    pairs = [(pi, bi) for pi in range(len(prims)) for bi in range(len(tracks))]
+    n_pairs = len(pairs)
+    rp = np.empty((3, n_pairs, n))
+    hp = np.empty((3, n_pairs, n))
+    dirs = np.empty((3, n_pairs, n))
+    dist = np.empty((n_pairs, n))
+    degen = np.zeros((n_pairs, n), dtype=bool)
+    closable = np.empty((n_pairs, n), dtype=bool)
+    compiled = [i for i, (pi, bi) in enumerate(pairs) if _compiled_shape(prims[pi], tracks[bi])]
+    if prims:
+        jids, f_rot, f_off = model.link_frames([p.link for p in prims])
+        prim_rot = np.einsum("pij,pjk->pik", f_rot, np.stack([p.rotation for p in prims]))
+        prim_off = f_off + np.einsum("pij,pj->pi", f_rot, np.stack([p.translation_m for p in prims]))
+    if compiled:
+        kind = np.array([K.KIND_BOX if isinstance(p.shape, Box) else K.KIND_ROUNDED for p in prims], dtype=np.int64)
+        half_len = np.array([0.5 * p.shape.length_m if isinstance(p.shape, Capsule) else 0.0 for p in prims])
+        radius = np.array([0.0 if isinstance(p.shape, Box | MeshHull) else float(p.shape.radius_m) for p in prims])
+        half_ext = np.array([p.shape.half_extents_m if isinstance(p.shape, Box) else (0.0, 0.0, 0.0) for p in prims],
+                            dtype=float).reshape(len(prims), 3)  # fmt: skip
+        body_a = np.ascontiguousarray(np.stack([t.a_m for t in tracks]), dtype=float)
+        body_b = np.ascontiguousarray(np.stack([t.a_m if t.b_m is None else t.b_m for t in tracks]), dtype=float)
+        body_r = np.array([t.part.radius_m for t in tracks], dtype=float)
+        sel = np.asarray(compiled, dtype=np.int64)
+        every = sel.size == n_pairs  # the usual case: the kernel writes the outputs themselves
+        c_rp, c_hp, c_dir = (rp, hp, dirs) if every else (np.empty((3, sel.size, n)) for _ in range(3))
+        c_dist, c_deg = (dist, degen) if every else (np.empty((sel.size, n)), np.empty((sel.size, n), dtype=bool))
+        K.pair_geometry(
+            np.ascontiguousarray(kin.joint_rotation), np.ascontiguousarray(kin.joint_translation_m), jids, prim_rot,
+            prim_off, kind, half_len, radius, half_ext, np.array([pairs[i][0] for i in compiled], dtype=np.int64),
+            np.array([pairs[i][1] for i in compiled], dtype=np.int64), body_a, body_b, body_r,
+            c_rp, c_hp, c_dir, c_dist, c_deg,
+        )  # fmt: skip
+        if not every:
+            rp[:, sel], hp[:, sel], dirs[:, sel], dist[sel], degen[sel] = c_rp, c_hp, c_dir, c_dist, c_deg
+    placements: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+    def placement(pi: int) -> tuple[FloatArray, FloatArray]:
+        """The shape's world placement, numpy's formula (for heights and the numpy pairs)."""
+        if pi not in placements:
+            placements[pi] = shape_world_placement(*model.link_placement(kin, prims[pi].link), prims[pi])
+        return placements[pi]
+
+    arm = ~model.base_dof_mask()
+    on_compiled = set(compiled)
+    for i, (pi, bi) in enumerate(pairs):
+        prim, track = prims[pi], tracks[bi]
+        if np.any(model.support_mask(prim.link) & arm):
+            closable[i] = True  # what closable_mask gives a primitive the arm moves, without its placement
+        else:
+            closable[i] = closable_mask(model, prim, *placement(pi), track)
+        if i in on_compiled:
+            continue
+        shape_r, shape_t = placement(pi)
+        pts = _numpy_points(kin, prim, track, shape_r, shape_t)
+        rp[:, i], hp[:, i], dirs[:, i] = pts.robot_point_m.T, pts.human_point_m.T, pts.direction.T
+        dist[i], degen[i] = pts.distance_m, pts.degenerate
+    v_point = np.empty((3, n_pairs, n))
+    inv_mass = np.empty((n_pairs, n))
+    if n_pairs:
+        masks = np.stack([model.support_mask(prims[pi].link) for pi, _ in pairs]).astype(float)
+        vel = np.ascontiguousarray(velocities, dtype=float)
+        failed = K.pair_motion(np.ascontiguousarray(kin.jacobian_world), np.ascontiguousarray(kin.mass_matrix), vel,
+                               masks, rp, dirs, v_point, inv_mass)  # fmt: skip
+        if failed:  # M not positive definite at some samples: numpy's solver (raises where singular)
+            bad = np.flatnonzero(np.isnan(inv_mass).any(axis=0))
+            sub = Kinematics(kin.joint_rotation[bad], kin.joint_translation_m[bad], kin.jacobian_world[bad],
+                             kin.mass_matrix[bad])  # fmt: skip
+            for i, (pi, _) in enumerate(pairs):
+                jac = model.point_jacobians(sub, prims[pi].link, rp[:, i, bad].T)
+                inv_mass[i, bad] = RobotModel.inverse_directional_mass(sub, jac, dirs[:, i, bad].T)
+    return PairGeometry(
+        [pair_name(prims[pi], tracks[bi].part) for pi, bi in pairs], [prims[pi] for pi, _ in pairs],
+        [tracks[bi].part for _, bi in pairs], rp, hp, dirs, dist, degen, closable, v_point, inv_mass,
+    )  # fmt: skip

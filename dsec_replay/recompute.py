@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from dsec_replay.critical_points import CriticalPair, HumanTrack, critical_pairs
+from dsec_replay.critical_points import HumanTrack, PairGeometry, pair_geometry
 from dsec_replay.errors import InputError
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
@@ -77,36 +77,42 @@ def sample_period_s(time_ns: NDArray[np.int64]) -> float:
     return float(np.median(dt)) * 1e-9
 
 
-def _pair_frame(
-    pair: CriticalPair,
-    time_ns: NDArray[np.int64],
+#: Per-sample pair columns computed per pair into (P, N) arrays, float unless listed in _BOOL_COLUMNS.
+_LAW_COLUMNS = ("v_proj_mps", "v_tan_mps", "v_rel_mps", "m_eff_kg", "m_eff_capped", "energy_j", "energy_bound_j",
+                "energy_bound_rate_jps", "p_ext_w", "d_dsec_nspm", "dsec_feasible", "f_imp_n", "danger_index_j",
+                "danger_threshold_j", "hazardous")  # fmt: skip
+_BOOL_COLUMNS = frozenset({"m_eff_capped", "dsec_feasible", "hazardous"})
+
+
+def _pair_laws(
+    geo: PairGeometry,
+    i: int,
     t_s: FloatArray,
-    velocities: FloatArray,
     body: BodyModel,
     params: LawParams,
     dt_s: float,
-    kin: Kinematics,
     total_mass_kg: float,
     p_damp_w: FloatArray | None,
-) -> dict[str, object]:
-    """The pairs-table columns of one pair (scalars for the per-pair constants)."""
-    pts = pair.points
-    region = body.region(pair.part.region)
+    out: Mapping[str, np.ndarray],
+) -> bool:
+    """Pair ``i``'s per-sample columns written into row ``i`` of ``out``'s (P, N) arrays (the
+    law's damping before the closest-of-link rule); returns whether the pair is monitored."""
+    pair_prim, part = geo.primitives[i], geo.parts[i]
+    region = body.region(part.region)
     bound_params = params.bound_for(region)
-
-    v_point = np.einsum("nkv,nv->nk", pair.jacobian, velocities)  # m/s
-    v_proj = energy.projected_speed_mps(v_point, pts.direction)
-    v_human = energy.time_derivative(pts.human_point_m, t_s)
-    v_rel = np.einsum("nk,nk->n", v_point - v_human, pts.direction)
-    inv_mass = RobotModel.inverse_directional_mass(kin, pair.jacobian, pts.direction)
+    direction = geo.direction[:, i].T  # (N, 3) views
+    v_point = geo.v_point_mps[:, i].T
+    distance = geo.distance_m[i]
+    v_proj = energy.projected_speed_mps(v_point, direction)
+    v_human = energy.time_derivative(geo.human_point_m[:, i].T, t_s)
+    v_rel = np.einsum("nk,nk->n", v_point - v_human, direction)
+    inv_mass = geo.inverse_mass_per_kg[i]
     # one robot mass for E_j, F_imp and the Danger Index: m_eff capped at the robot's total mass,
     # so that E_j -> 0 as v_proj -> 0 in every direction and no mass is infinite
     inv_capped = impact.capped_inverse_mass_per_kg(inv_mass, total_mass_kg)
-    m_eff = 1.0 / inv_capped
     e_j = energy.directional_energy_j(v_proj, inv_capped)
-    bound = energy.energy_bound_j(pts.distance_m, bound_params)
-    d_rate = energy.time_derivative(pts.distance_m, t_s)
-    bound_rate = energy.energy_bound_rate_jps(pts.distance_m, d_rate, bound_params)
+    bound = energy.energy_bound_j(distance, bound_params)
+    bound_rate = energy.energy_bound_rate_jps(distance, energy.time_derivative(distance, t_s), bound_params)
     p_ext = damping.estimate_p_ext_w(energy.time_derivative(e_j, t_s), p_damp_w)
     law = damping.dsec_damping(
         p_ext,
@@ -121,55 +127,32 @@ def _pair_frame(
         ),
         v_eps_mps=params.v_eps_mps,
     )
-    monitored = params.monitors(pair.primitive.name, pair.primitive.link, pair.part.name)
-    acts = pair.closable & monitored
-    d = np.where(acts, law.damping, 0.0)
+    monitored = params.monitors(pair_prim.name, pair_prim.link, part.name)
+    closable = geo.closable[i]
+    acts = closable & monitored
     f_imp = impact.impact_force_from_inverse_mass_n(v_rel, region.k_n_per_m, region.m_h_kg, inv_capped)
     di = impact.danger_index_j(f_imp, region.k_n_per_m, region.m_h_kg, inv_capped)
     threshold = impact.danger_threshold_j(region.transient_force_limit_n(), region.k_n_per_m, region.m_h_kg, inv_capped)
-    return {
-        "time_ns": time_ns,
-        "pair": pair.name,
-        "robot_link": pair.primitive.link,
-        "primitive": pair.primitive.name,
-        "body_part": pair.part.name,
-        "body_region": region.id,
-        "px": pts.robot_point_m[:, 0],
-        "py": pts.robot_point_m[:, 1],
-        "pz": pts.robot_point_m[:, 2],
-        "hx": pts.human_point_m[:, 0],
-        "hy": pts.human_point_m[:, 1],
-        "hz": pts.human_point_m[:, 2],
-        "rx": pts.direction[:, 0],
-        "ry": pts.direction[:, 1],
-        "rz": pts.direction[:, 2],
-        "distance_m": pts.distance_m,
+    values = {
         "v_proj_mps": v_proj,
-        "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * pts.direction, axis=1),
+        "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * direction, axis=1),
         "v_rel_mps": v_rel,
-        "m_eff_kg": m_eff,
+        "m_eff_kg": 1.0 / inv_capped,
         "m_eff_capped": inv_mass < inv_capped,
         "energy_j": e_j,
         "energy_bound_j": bound,
         "energy_bound_rate_jps": bound_rate,
         "p_ext_w": p_ext,
-        "p_damp_w": d * v_proj**2,
-        "d_dsec_nspm": d,
-        "binding": d > 0.0,
+        "d_dsec_nspm": np.where(acts, law.damping, 0.0),
         "dsec_feasible": law.feasible | ~acts,
-        "monitored": monitored,
-        "closable": pair.closable,
-        "controller_state": "recomputed",
         "f_imp_n": f_imp,
         "danger_index_j": di,
         "danger_threshold_j": threshold,
         "hazardous": impact.hazardous(di, threshold),
-        "direction_fallback": pts.degenerate,
     }
-
-
-#: Per-pair constant columns (one value per pair block).
-_CONSTANT_COLUMNS = ("pair", "robot_link", "primitive", "body_part", "body_region", "controller_state")
+    for col, value in values.items():
+        out[col][i] = value
+    return bool(monitored)
 
 
 def _repeated_strings(values: list[str], blocks: NDArray[np.int32]) -> object:
@@ -184,42 +167,93 @@ def _repeated_strings(values: list[str], blocks: NDArray[np.int32]) -> object:
     return pd.array(taken, dtype=inferred)
 
 
-def _pairs_table(frames: Sequence[dict[str, object]], n: int) -> pd.DataFrame:
-    """The pair blocks stacked into one table (the rows of ``pd.concat`` of per-pair frames, in
-    pair order, without building a frame per pair: measured 2.5x faster on the guidance fixture)."""
-    data: dict[str, object] = {}
-    blocks = np.repeat(np.arange(len(frames), dtype=np.int32), n)
-    for col in frames[0]:
-        if col in _CONSTANT_COLUMNS:
-            data[col] = _repeated_strings([str(f[col]) for f in frames], blocks)
-        elif col == "monitored":
-            data[col] = np.repeat(np.array([bool(f[col]) for f in frames]), n)
-        else:
-            data[col] = np.concatenate([np.asarray(f[col]) for f in frames])
-    return pd.DataFrame(data, index=pd.RangeIndex(n * len(frames)))
-
-
-def _closest_of_link(frames: Sequence[dict[str, object]], n: int) -> NDArray[np.bool_]:
-    """True on the rows whose pair is the closest of its (link, body part) at that instant: the
+def _closest_of_link(geo: PairGeometry) -> NDArray[np.bool_]:
+    """(P, N): True where the pair is the closest of its (link, body part) at that instant: the
     paper's critical point is the closest boundary point of each link (ties: the first pair).
 
-    ``frames``: the pair blocks (each ``n`` samples on one time grid, in table order); the
-    result is per row of the stacked table. Per (link, body part) group the blocks' distances
-    are stacked (pairs x samples): the minimum ignores NaN, and the first pair attaining it wins.
+    Per (link, body part) group the pairs' distances (pairs x samples): the minimum ignores NaN,
+    and the first pair attaining it wins.
     """
-    out = np.zeros(n * len(frames), dtype=bool)
-    groups: dict[tuple[object, object], list[int]] = {}
-    for i, f in enumerate(frames):
-        groups.setdefault((f["robot_link"], f["body_part"]), []).append(i)
+    out = np.zeros(geo.distance_m.shape, dtype=bool)
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, (prim, part) in enumerate(zip(geo.primitives, geo.parts, strict=True)):
+        groups.setdefault((prim.link, part.name), []).append(i)
     for members in groups.values():
-        dist = np.stack([np.asarray(frames[i]["distance_m"], dtype=float) for i in members])
+        dist = geo.distance_m[members]
         with np.errstate(invalid="ignore"):
             winner = dist <= np.fmin.reduce(dist, axis=0)
         first = np.argmax(winner, axis=0)
         won = winner.any(axis=0)
         for k, i in enumerate(members):
-            out[i * n : (i + 1) * n] = won & (first == k)
+            out[i] = won & (first == k)
     return out
+
+
+def _pairs_table(
+    geo: PairGeometry, time_ns: NDArray[np.int64], source: str, laws: Mapping[str, np.ndarray],
+    monitored: Sequence[bool], replaced: NDArray[np.bool_] | None, state_kind: str,
+) -> pd.DataFrame:  # fmt: skip
+    """The pairs table in pair blocks: every (P, N) / (3, P, N) array's rows as one column (views
+    where the layout allows), the per-pair constants as Arrow strings, no consolidation copy."""
+    n_pairs, n = geo.distance_m.shape
+    blocks = np.repeat(np.arange(n_pairs, dtype=np.int32), n)
+    data: dict[str, object] = {
+        "time_ns": np.tile(time_ns, n_pairs),
+        "source": _repeated_strings([source], np.zeros(n_pairs * n, dtype=np.int32)),
+        "pair": _repeated_strings(geo.names, blocks),
+        "robot_link": _repeated_strings([p.link for p in geo.primitives], blocks),
+        "primitive": _repeated_strings([p.name for p in geo.primitives], blocks),
+        "body_part": _repeated_strings([p.name for p in geo.parts], blocks),
+        "body_region": _repeated_strings([p.region for p in geo.parts], blocks),
+    }
+    for k, axis in enumerate("xyz"):
+        data[f"p{axis}"] = geo.robot_point_m[k].reshape(-1)
+    for k, axis in enumerate("xyz"):
+        data[f"h{axis}"] = geo.human_point_m[k].reshape(-1)
+    for k, axis in enumerate("xyz"):
+        data[f"r{axis}"] = geo.direction[k].reshape(-1)
+    data["distance_m"] = geo.distance_m.reshape(-1)
+    for col in _LAW_COLUMNS:
+        data[col] = laws[col].reshape(-1)
+    data["p_damp_w"] = laws["p_damp_w"].reshape(-1)
+    data["binding"] = laws["binding"].reshape(-1)
+    data["monitored"] = np.repeat(np.asarray(monitored, dtype=bool), n)
+    data["closable"] = geo.closable.reshape(-1)
+    kinds = np.zeros(n_pairs * n, dtype=np.int32) if replaced is None else replaced.reshape(-1).astype(np.int32)
+    data["controller_state"] = _repeated_strings(["recomputed", state_kind], kinds)
+    data["direction_fallback"] = geo.degenerate.reshape(-1)
+    return pd.DataFrame({c: data[c] for c in PAIR_COLUMNS}, index=pd.RangeIndex(n_pairs * n), copy=False)
+
+
+def _apply_state(
+    columns: Mapping[str, np.ndarray], names: Sequence[str], state: Mapping[str, Mapping[str, FloatArray]]
+) -> NDArray[np.bool_]:
+    """Write a controller's own state into (P, N) column arrays in place (rows: ``names``' pairs);
+    returns (P, N) True where some value was replaced. Rules of :func:`apply_controller_state`."""
+    row_of = {name: i for i, name in enumerate(names)}
+    n_pairs, n = np.shape(columns["d_dsec_nspm"])
+    replaced = np.zeros((n_pairs, n), dtype=bool)
+    for name, cols in state.items():
+        i = row_of.get(name)
+        if i is None:
+            continue
+        for col, values in cols.items():
+            if col not in STATE_COLUMNS:
+                msg = f"unknown controller-state column {col!r}"
+                raise InputError(msg)
+            vals = np.asarray(values, dtype=float)
+            if vals.shape != (n,):
+                msg = f"controller state {name}/{col}: {vals.shape} values for {n} samples"
+                raise InputError(msg)
+            ok = np.isfinite(vals)
+            target = columns[col][i]
+            target[ok] = vals[ok] > 0.5 if target.dtype == bool else vals[ok]
+            replaced[i] |= ok
+        if "d_dsec_nspm" in cols and "binding" not in cols:
+            columns["binding"][i] = columns["d_dsec_nspm"][i] > 0.0
+        if "d_dsec_nspm" in cols and "p_damp_w" not in cols:
+            columns["p_damp_w"][i] = columns["d_dsec_nspm"][i] * columns["v_proj_mps"][i] ** 2
+    return replaced
 
 
 def apply_controller_state(
@@ -228,59 +262,37 @@ def apply_controller_state(
     """Replace the re-derived controller columns by what the controller itself computed.
 
     Args:
-        pairs: a pairs table of ONE source (rows in pair blocks on the same time grid).
+        pairs: a pairs table of ONE source, as :func:`recompute` makes it (rows in pair blocks of
+            equal length on the same time grid).
         state: pair name -> column name (one of :data:`STATE_COLUMNS`) -> (N,) values on that
             grid; NaN keeps the re-derived value at that sample.
         kind: ``"simulated"`` or ``"recorded"``, written to ``controller_state`` where replaced.
     """
     out = pairs.copy(deep=False)  # copy-on-write: the columns replaced below leave ``pairs`` as it was
-    # each touched column once as numpy (pandas indexing per pair and column dominated: 6 s on
-    # the guidance fixture), the rows of every pair from one factorization of the pair column
     codes, names = pd.factorize(out["pair"], sort=False)
-    code_of = {str(v): k for k, v in enumerate(names)}
-    columns: dict[str, np.ndarray] = {}
-
-    def column(col: str) -> np.ndarray:
-        if col not in columns:
-            columns[col] = out[col].to_numpy(copy=True)
-        return columns[col]
-
-    for name, cols in state.items():
-        rows = np.flatnonzero(codes == code_of[name]) if name in code_of else np.zeros(0, dtype=np.intp)
-        if not rows.size:
-            continue
-        replaced = np.zeros(rows.size, dtype=bool)
-        for col, values in cols.items():
-            if col not in STATE_COLUMNS:
-                msg = f"unknown controller-state column {col!r}"
-                raise InputError(msg)
-            vals = np.asarray(values, dtype=float)
-            if vals.shape != (rows.size,):
-                msg = f"controller state {name}/{col}: {vals.shape} values for {rows.size} samples"
-                raise InputError(msg)
-            ok = np.isfinite(vals)
-            target = column(col)
-            if target.dtype == bool:
-                current = target[rows]
-                current[ok] = vals[ok] > 0.5
-            else:
-                if target.dtype != float:
-                    target = columns[col] = target.astype(float)
-                current = target[rows]
-                current[ok] = vals[ok]
-            target[rows] = current
-            replaced |= ok
-        if "d_dsec_nspm" in cols and "binding" not in cols:
-            column("binding")[rows] = column("d_dsec_nspm")[rows] > 0.0
-        if "d_dsec_nspm" in cols and "p_damp_w" not in cols:
-            column("p_damp_w")[rows] = column("d_dsec_nspm")[rows] * column("v_proj_mps")[rows] ** 2
-        ks = column("controller_state")
-        if ks.dtype != object:
-            ks = columns["controller_state"] = ks.astype(object)
-        touched = rows[replaced]
-        ks[touched] = kind
+    n_pairs = len(names)
+    n = len(out) // max(n_pairs, 1)
+    if n_pairs == 0 or not np.array_equal(codes, np.repeat(np.arange(n_pairs), n)):
+        if n_pairs and len(out):
+            msg = "apply_controller_state needs a pairs table of one source in pair blocks (as recompute makes it)"
+            raise InputError(msg)
+        return out
+    touched = {c for cols in state.values() for c in cols} | {"binding", "p_damp_w", "d_dsec_nspm", "v_proj_mps"}
+    columns = {c: out[c].to_numpy(copy=True).reshape(n_pairs, n) for c in touched if c in out}
+    for col in list(columns):
+        if col in STATE_COLUMNS and columns[col].dtype not in (bool, float):
+            columns[col] = columns[col].astype(float)
+    replaced = _apply_state(columns, [str(v) for v in names], state)
     for col, values in columns.items():
-        out[col] = pd.array(values, dtype=pairs[col].dtype) if col == "controller_state" else values
+        if col != "v_proj_mps":
+            out[col] = values.reshape(-1)
+    if replaced.any():
+        kinds, labels = pd.factorize(out["controller_state"], sort=False)
+        labels = [str(x) for x in labels]
+        if kind not in labels:
+            labels.append(kind)
+        kinds = np.where(replaced.reshape(-1), labels.index(kind), kinds).astype(np.int32)
+        out["controller_state"] = pd.array(_repeated_strings(labels, kinds), dtype=pairs["controller_state"].dtype)
     return out
 
 
@@ -298,6 +310,8 @@ def recompute(
     p_damp_w: Mapping[str, FloatArray] | None = None,
     dt_s: float | None = None,
     kin: Kinematics | None = None,
+    state: Mapping[str, Mapping[str, FloatArray]] | None = None,
+    state_kind: str = "simulated",
 ) -> Recomputed:
     """All per-pair and global quantities of one run.
 
@@ -315,6 +329,9 @@ def recompute(
         dt_s: control period of the laws (s); default: the median sample period.
         kin: the kinematics of ``coords`` when the caller has them (``model.kinematics(coords)``,
             the run's costliest step: the sensitivity shifts reuse the recorded run's).
+        state: the controller's own state per pair (as :func:`apply_controller_state` takes it),
+            written over the re-derived columns before the table is built; ``state_kind`` names it
+            in ``controller_state`` (``simulated`` or ``recorded``).
     """
     params = params.resolve(model.total_mass_kg)
     time_ns = np.asarray(time_ns, dtype=np.int64)
@@ -335,33 +352,33 @@ def recompute(
     elif kin.mass_matrix.shape != (n, model.nv, model.nv):
         msg = f"kinematics of {kin.mass_matrix.shape[0]} samples given for {n} samples"
         raise InputError(msg)
-    pairs = critical_pairs(model, kin, primitives, humans)
-    frames = [
-        _pair_frame(
-            p, time_ns, t_s, velocities, body, params, dt_s, kin, model.total_mass_kg,
-            None if p_damp_w is None else p_damp_w.get(p.name),
-        )
-        for p in pairs
-    ]  # fmt: skip
-    if frames:
-        pair_df = _pairs_table(frames, n)
+    geo = pair_geometry(model, kin, primitives, humans, velocities)
+    n_pairs = len(geo.names)
+    if n_pairs:
+        laws = {c: np.empty((n_pairs, n), dtype=bool if c in _BOOL_COLUMNS else float) for c in _LAW_COLUMNS}
+        monitored = [
+            _pair_laws(geo, i, t_s, body, params, dt_s, model.total_mass_kg,
+                       None if p_damp_w is None else p_damp_w.get(geo.names[i]), laws)
+            for i in range(n_pairs)
+        ]  # fmt: skip
         # of a link's primitives only the closest one per body part applies damping
-        keep = _closest_of_link(frames, n)
-        d = np.where(keep, pair_df["d_dsec_nspm"].to_numpy(), 0.0)
-        pair_df["d_dsec_nspm"] = d
-        pair_df["binding"] = d > 0.0
-        pair_df["p_damp_w"] = d * pair_df["v_proj_mps"].to_numpy() ** 2
+        d = laws["d_dsec_nspm"] = np.where(_closest_of_link(geo), laws["d_dsec_nspm"], 0.0)
+        laws["binding"] = d > 0.0
+        laws["p_damp_w"] = d * laws["v_proj_mps"] ** 2
+        # what the controller itself computed and applied, where the caller has it
+        replaced = None if state is None else _apply_state(laws, geo.names, state)
+        pair_df = _pairs_table(geo, time_ns, source, laws, monitored, replaced, state_kind)
     else:
         pair_df = pd.DataFrame({c: [] for c in PAIR_COLUMNS if c != "source"})
-    pair_df.insert(1, "source", source)
-    pair_df = pair_df[PAIR_COLUMNS]
+        pair_df.insert(1, "source", source)
+        pair_df = pair_df[PAIR_COLUMNS]
 
     ke = energy.kinetic_energy_j(kin.mass_matrix, velocities)
     p_ext = damping.estimate_p_ext_w(energy.time_derivative(ke, t_s))
-    if params.bec_bound == "fixed" or not frames:
+    if params.bec_bound == "fixed" or not n_pairs:
         bec_bound = np.full(n, params.bec_bound_value_j)
     else:
-        bec_bound = np.min(np.stack([np.asarray(f["energy_bound_j"]) for f in frames]), axis=0)
+        bec_bound = laws["energy_bound_j"].min(axis=0)
     bec = damping.bec_damping(
         p_ext,
         ke,

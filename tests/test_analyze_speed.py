@@ -18,13 +18,16 @@ import pandas as pd
 import pytest
 
 from dsec_replay import analysis as A
+from dsec_replay.critical_points import CriticalPair
 from dsec_replay.errors import InputError
-from dsec_replay.model.robot import RobotModel
+from dsec_replay.model.robot import Kinematics, RobotModel
 from dsec_replay.overlap import Forked
+from dsec_replay.physics import damping, energy, impact
+from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.params import LawParams
 from dsec_replay.recompute import (
     STATE_COLUMNS,
     Recomputed,
-    _pair_frame,
     apply_controller_state,
     recompute,
 )
@@ -53,6 +56,99 @@ def _recompute(run: dict[str, Any], **kw: Any) -> Recomputed:
                      **kw)  # fmt: skip
 
 
+def _reference_pair_frame(
+    pair: CriticalPair,
+    time_ns: np.ndarray,
+    t_s: np.ndarray,
+    velocities: np.ndarray,
+    body: BodyModel,
+    params: LawParams,
+    dt_s: float,
+    kin: Kinematics,
+    total_mass_kg: float,
+    p_damp_w: np.ndarray | None,
+) -> dict[str, object]:
+    """The pairs-table columns of one pair (scalars for the per-pair constants): the former numpy
+    implementation on :func:`critical_pairs` (LU solve per pair), kept as the reference of the
+    compiled path."""
+    pts = pair.points
+    region = body.region(pair.part.region)
+    bound_params = params.bound_for(region)
+
+    v_point = np.einsum("nkv,nv->nk", pair.jacobian, velocities)  # m/s
+    v_proj = energy.projected_speed_mps(v_point, pts.direction)
+    v_human = energy.time_derivative(pts.human_point_m, t_s)
+    v_rel = np.einsum("nk,nk->n", v_point - v_human, pts.direction)
+    inv_mass = RobotModel.inverse_directional_mass(kin, pair.jacobian, pts.direction)
+    # one robot mass for E_j, F_imp and the Danger Index: m_eff capped at the robot's total mass,
+    # so that E_j -> 0 as v_proj -> 0 in every direction and no mass is infinite
+    inv_capped = impact.capped_inverse_mass_per_kg(inv_mass, total_mass_kg)
+    m_eff = 1.0 / inv_capped
+    e_j = energy.directional_energy_j(v_proj, inv_capped)
+    bound = energy.energy_bound_j(pts.distance_m, bound_params)
+    d_rate = energy.time_derivative(pts.distance_m, t_s)
+    bound_rate = energy.energy_bound_rate_jps(pts.distance_m, d_rate, bound_params)
+    p_ext = damping.estimate_p_ext_w(energy.time_derivative(e_j, t_s), p_damp_w)
+    law = damping.dsec_damping(
+        p_ext,
+        e_j,
+        bound,
+        bound_rate,
+        v_proj,
+        dt_s,
+        trigger=params.trigger,
+        d_max_nspm=(
+            damping.stable_dsec_d_max_nspm(inv_capped, dt_s) if params.dsec_d_max_nspm is None else params.dsec_d_max_nspm
+        ),
+        v_eps_mps=params.v_eps_mps,
+    )
+    monitored = params.monitors(pair.primitive.name, pair.primitive.link, pair.part.name)
+    acts = pair.closable & monitored
+    d = np.where(acts, law.damping, 0.0)
+    f_imp = impact.impact_force_from_inverse_mass_n(v_rel, region.k_n_per_m, region.m_h_kg, inv_capped)
+    di = impact.danger_index_j(f_imp, region.k_n_per_m, region.m_h_kg, inv_capped)
+    threshold = impact.danger_threshold_j(region.transient_force_limit_n(), region.k_n_per_m, region.m_h_kg, inv_capped)
+    return {
+        "time_ns": time_ns,
+        "pair": pair.name,
+        "robot_link": pair.primitive.link,
+        "primitive": pair.primitive.name,
+        "body_part": pair.part.name,
+        "body_region": region.id,
+        "px": pts.robot_point_m[:, 0],
+        "py": pts.robot_point_m[:, 1],
+        "pz": pts.robot_point_m[:, 2],
+        "hx": pts.human_point_m[:, 0],
+        "hy": pts.human_point_m[:, 1],
+        "hz": pts.human_point_m[:, 2],
+        "rx": pts.direction[:, 0],
+        "ry": pts.direction[:, 1],
+        "rz": pts.direction[:, 2],
+        "distance_m": pts.distance_m,
+        "v_proj_mps": v_proj,
+        "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * pts.direction, axis=1),
+        "v_rel_mps": v_rel,
+        "m_eff_kg": m_eff,
+        "m_eff_capped": inv_mass < inv_capped,
+        "energy_j": e_j,
+        "energy_bound_j": bound,
+        "energy_bound_rate_jps": bound_rate,
+        "p_ext_w": p_ext,
+        "p_damp_w": d * v_proj**2,
+        "d_dsec_nspm": d,
+        "binding": d > 0.0,
+        "dsec_feasible": law.feasible | ~acts,
+        "monitored": monitored,
+        "closable": pair.closable,
+        "controller_state": "recomputed",
+        "f_imp_n": f_imp,
+        "danger_index_j": di,
+        "danger_threshold_j": threshold,
+        "hazardous": impact.hazardous(di, threshold),
+        "direction_fallback": pts.degenerate,
+    }
+
+
 def _reference_closest_of_link(pairs: pd.DataFrame) -> np.ndarray:
     """The former rule by pandas: per (time, link, body part) the first row at the minimum distance."""
     keys = [pairs["time_ns"], pairs["robot_link"], pairs["body_part"]]
@@ -76,7 +172,7 @@ def test_pairs_table_equals_the_per_pair_concatenation(run: dict[str, Any]) -> N
     dt_s = float(np.median(np.diff(t))) * 1e-9
     blocks = [
         pd.DataFrame({k: (np.full(len(t), v) if np.isscalar(v) else v) for k, v in
-                      _pair_frame(p, t, t_s, run["v"], lr.body_model, law, dt_s, kin, lr.model.total_mass_kg, None).items()})
+                      _reference_pair_frame(p, t, t_s, run["v"], lr.body_model, law, dt_s, kin, lr.model.total_mass_kg, None).items()})
         for p in critical_pairs(lr.model, kin, lr.primitives, run["humans"])
     ]  # fmt: skip
     ref = pd.concat(blocks, ignore_index=True)
@@ -85,7 +181,9 @@ def test_pairs_table_equals_the_per_pair_concatenation(run: dict[str, Any]) -> N
     ref["d_dsec_nspm"], ref["binding"], ref["p_damp_w"] = d, d > 0.0, d * ref["v_proj_mps"].to_numpy() ** 2
     got = _recompute(run).pairs
     ref.insert(1, "source", "recorded")
-    pd.testing.assert_frame_equal(got, ref[got.columns], check_exact=True)
+    # the compiled geometry and one Cholesky per sample against numpy's per-pair path: rounding only
+    # (backward differences of E_j and of the distance amplify it to ~1e-10 relative)
+    pd.testing.assert_frame_equal(got, ref[got.columns], check_exact=False, rtol=1e-8, atol=1e-10)
     assert keep.sum() < len(ref)  # the rule did pick: some links carry several primitives
 
 
@@ -150,6 +248,21 @@ def test_controller_state_by_pair_codes_equals_the_reference(run: dict[str, Any]
     pd.testing.assert_frame_equal(got, _reference_apply(pairs, state, "simulated"), check_exact=True)
     pd.testing.assert_frame_equal(pairs, before, check_exact=True)  # the input is left as it was
     assert (got["controller_state"] == "simulated").any() and got["controller_state"].dtype == pairs["controller_state"].dtype
+
+
+def test_state_given_to_recompute_equals_applying_it_to_the_table(run: dict[str, Any]) -> None:
+    pairs = _recompute(run).pairs
+    names = list(pairs["pair"].unique())
+    n = int((pairs["pair"] == names[0]).sum())
+    rng = np.random.default_rng(3)
+    state = {names[1]: {"d_dsec_nspm": rng.uniform(0.0, 2.0, n)},
+             names[4]: {c: rng.uniform(0.0, 2.0, n) for c in STATE_COLUMNS}}  # fmt: skip
+    state[names[1]]["d_dsec_nspm"][::3] = np.nan
+    applied = apply_controller_state(pairs, state, "simulated")
+    given = _recompute(run, state=state, state_kind="simulated").pairs
+    pd.testing.assert_frame_equal(given, applied, check_exact=True)
+    with pytest.raises(InputError, match="unknown controller-state column"):
+        _recompute(run, state={names[0]: {"f_imp_n": np.zeros(n)}})
 
 
 def test_recorded_kinematics_computed_once(monkeypatch: pytest.MonkeyPatch) -> None:
