@@ -289,7 +289,7 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
     print("End to end: the process from start to exit (imports, counterfactual replays, figures, timeline); "
           "CPU s: the process and the children it waited for (the load of a shared machine moves wall time, "
           "less so CPU time). "
-          "`replays` is the simulator (the counterfactuals, its own benchmark above); `rest` is everything "
+          "`replays` is the simulator (the counterfactuals, its own benchmark above; with the replays side by side: the first one and the wait for the others and their physics); `rest` is everything "
           "else, from the command's step budget. Goal: >= 2x on guidance, >= 5x on a 10-minute recording.\n")  # fmt: skip
     print("Code under test (the package each child imported):\n")
     for tree_label, tree in trees:  # each row says whose code it ran
@@ -311,7 +311,9 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
                 print(f"| {label} | {duration:.2f} | {tree_label} | failed (exit {proc.code}) | | | | | | | | "
                       f"{shlex.quote(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else '')} |")  # fmt: skip
                 continue
-            replays = steps.get("replays", 0.0)
+            # the replays' wall time: the first controller's, then the wait for the others' (and their
+            # physics) from a forked child, when the code under test runs them side by side
+            replays = sum(v for k, v in steps.items() if k == "replays" or k.startswith("replays+"))
             rest = proc.wall_s - replays
             detail = ", ".join(f"{k} {v:.1f}" for k, v in steps.items() if k != "total")
             print(f"| {label} | {duration:.2f} | {tree_label} | {proc.wall_s:.1f} | {duration / proc.wall_s:.2f}x | "

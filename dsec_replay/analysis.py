@@ -750,12 +750,13 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             ee = end_effector_link(model)
             ft = sensor_link(model, rt) or ee
             impedance = ImpedanceParams(**options.impedance)
-            replays = replay(rt, model, primitives, body_model, options.controllers, law=law,  # type: ignore[arg-type]
-                             ee_link=ee, ft_link=ft, impedance=impedance,
-                             target=None if task["kind"] == "collision" else target,
-                             synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
-            clock.step("replays", ", ".join(f"{cf.controller} to {(int(cf.frame.index[-1]) - t0) * 1e-9:.2f} s"
-                                            for cf in replays))  # fmt: skip
+
+            def replays_of(controllers: Sequence[str]) -> list[Any]:
+                return replay(rt, model, primitives, body_model, controllers, law=law,  # type: ignore[arg-type]
+                              ee_link=ee, ft_link=ft, impedance=impedance,
+                              target=None if task["kind"] == "collision" else target,
+                              synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
+
             def physics(cf: Any) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]:
                 """Metrics, pairs and robot tables and end-effector path of one replay."""
                 cf_frame = cf.frame
@@ -782,28 +783,37 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 m["simulated_until_s"] = until_s
                 return m, pairs_cf, cf_robot, _ee_path(model, res.kin, ee_link, len(cf_robot))
 
-            # the first replay's physics here, the others' in one forked child meanwhile (same tables)
+            # the first controller's replay and physics here, the others' in one forked child meanwhile
+            # (each replay is independent of the others: the same tables as one after the other)
             Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
 
-            def later() -> list[Physics]:
-                return [physics(cf) for cf in replays[1:]]
+            def until_s(cf: Any) -> float:
+                return (int(cf.frame.index[-1]) - t0) * 1e-9
 
-            rest: Forked[list[Physics]] = Forked(later, enabled=len(replays) > 1)
+            def replayed(controllers: Sequence[str]) -> list[tuple[str, float, Physics]]:
+                return [(cf.controller, until_s(cf), physics(cf)) for cf in replays_of(controllers)]
+
+            controllers = list(options.controllers)
+            rest: Forked[list[tuple[str, float, Physics]]] = Forked(partial(replayed, controllers[1:]),
+                                                                    enabled=len(controllers) > 1)  # fmt: skip
             forked.append(rest)
-            computed: list[Physics] = []
-            if replays:
-                computed.append(physics(replays[0]))
-                clock.step(f"physics {replays[0].controller}")
-            if len(replays) > 1:
-                computed.extend(rest.result())
-            for cf, (m, pairs_cf, cf_robot, ee_xyz) in zip(replays, computed, strict=True):
-                ee_path_m[cf.controller] = ee_xyz
-                sources[cf.controller] = m
+            computed: list[tuple[str, float, Physics]] = []
+            if controllers:
+                (first,) = replays_of(controllers[:1])
+                clock.step("replays", f"{first.controller} to {until_s(first):.2f} s")
+                computed.append((first.controller, until_s(first), physics(first)))
+                clock.step(f"physics {first.controller}")
+            if len(controllers) > 1:
+                later = rest.result()
+                computed.extend(later)
+                names = "+".join(c for c, _, _ in later)
+                ends = ", ".join(f"{c} to {u:.2f} s" for c, u, _ in later)
+                clock.step(f"replays+physics {names}", f"{ends}{' (forked child)' if rest.where == 'child' else ''}")
+            for controller, _, (m, pairs_cf, cf_robot, ee_xyz) in computed:
+                ee_path_m[controller] = ee_xyz
+                sources[controller] = m
                 all_pairs.append(pairs_cf)
                 all_robot.append(cf_robot)
-            if len(replays) > 1:
-                names = "+".join(cf.controller for cf in replays[1:])
-                clock.step(f"physics {names}", "forked child" if rest.where == "child" else "")
         elif options.counterfactual:
             notes.append(f"no counterfactual replays: {cf_reason}")
     except BaseException:
