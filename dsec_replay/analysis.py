@@ -42,6 +42,7 @@ from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.completion import (
     DEFAULT_TARGET_RADIUS_M,
     Target,
@@ -586,10 +587,11 @@ def _shift_headlines(
         rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded",
                         kin=kin)  # fmt: skip
         est = estimate_contact_forces(model, frame, q, v, rec.pairs)
-        ev = _without_guiding(recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n),
+        groups = pair_groups(rec.pairs)
+        ev = _without_guiding(recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n, groups),
                               rec.pairs, guiding)  # fmt: skip
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
-                           bec_column=bec_damping_column(law.bec_weighting))  # fmt: skip
+                           bec_column=bec_damping_column(law.bec_weighting), groups=groups)  # fmt: skip
         shifts[label] = _headline(m)
     return shifts
 
@@ -722,12 +724,14 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     task, target, done = _task(rt, options, model, robot, rec.kin)
     guiding = guiding_parts(model, robot, humans, rec.kin) if task["kind"] == "guidance" else []
     task["guiding_parts"] = guiding
+    rec_groups = pair_groups(rec.pairs)  # the table per pair, once for the evidence and the metrics
     ev = _without_guiding(
-        recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n), rec.pairs, guiding
-    )
-    sources: dict[str, Any] = {
-        "recorded": source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col)
-    }
+        recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n, rec_groups),
+        rec.pairs, guiding,
+    )  # fmt: skip
+    recorded = source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col,
+                              groups=rec_groups)  # fmt: skip
+    sources: dict[str, Any] = {"recorded": recorded}
     sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding, rec.kin))
     sources["recorded"].update(done)
     all_pairs = [rec.pairs]
@@ -772,10 +776,11 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 if "d_bec" in cf_frame:
                     cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
                     cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
-                forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in pairs_cf["pair"].unique()
-                          if f"fc~{p}" in cf_frame}  # fmt: skip
-                evidence: Evidence = simulated_evidence(pairs_cf, forces)
-                m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col)
+                groups = pair_groups(pairs_cf)
+                forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in groups if f"fc~{p}" in cf_frame}
+                evidence: Evidence = simulated_evidence(pairs_cf, forces, groups)
+                m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col,
+                                   groups=groups)  # fmt: skip
                 m.update(_motion_metrics(model, cf_robot, pairs_cf, task["kind"], guiding, res.kin))
                 summary = summarize(cf.result)
                 until_s = (int(cf_frame.index[-1]) - t0) * 1e-9

@@ -18,6 +18,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.errors import PhysicsError
+from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
 from dsec_replay.physics.observer import contact_force_n, momentum_observer
 
@@ -56,7 +57,7 @@ def estimate_contact_forces(
     except PhysicsError as err:
         return Estimate({}, f"no momentum-observer estimate: {err}")
     out: dict[str, FloatArray] = {}
-    for name, g in pairs.groupby("pair", sort=False):
+    for name, g in pair_groups(pairs).items():
         link = str(g["robot_link"].iloc[0])
         points = g[["px", "py", "pz"]].to_numpy(dtype=float)
         jac = model.point_jacobians(kin, link, points)

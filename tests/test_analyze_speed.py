@@ -336,3 +336,20 @@ def test_pinned_by_instant_pairs_equals_the_loop() -> None:
         verdicts.append(_pinned(touch))
         assert verdicts[-1] == _reference_pinned(touch), trial
     assert any(verdicts) and not all(verdicts)
+
+
+def test_pair_groups_are_the_groupby_groups(run: dict[str, Any]) -> None:
+    from dsec_replay.metrics.blocks import pair_groups
+
+    pairs = _recompute(run).pairs
+    blocks = pair_groups(pairs)  # slices of the pair blocks
+    reference = {str(k): g for k, g in pairs.groupby("pair", sort=False)}
+    assert list(blocks) == list(reference)
+    for name, g in reference.items():
+        pd.testing.assert_frame_equal(blocks[name], g, check_exact=True)
+    shuffled = pairs.sample(frac=1.0, random_state=0)  # not in blocks: the groupby's groups
+    again = pair_groups(shuffled)
+    assert set(again) == set(reference)
+    for name, g in shuffled.groupby("pair", sort=False):
+        pd.testing.assert_frame_equal(again[str(name)], g, check_exact=True)
+    assert pair_groups(pairs.iloc[:0]) == {}

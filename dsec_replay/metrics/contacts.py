@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.physics import impact
 from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.physics.observer import detect_contact, free_motion_threshold
@@ -78,8 +79,9 @@ class Evidence:
     estimated_n: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
 
-def _by_pair(pairs: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    return {str(k): g for k, g in pairs.groupby("pair", sort=False)}
+def _by_pair(pairs: pd.DataFrame, groups: Mapping[str, pd.DataFrame] | None) -> Mapping[str, pd.DataFrame]:
+    """``groups`` when the caller has them (:func:`~dsec_replay.metrics.blocks.pair_groups` of ``pairs``)."""
+    return pair_groups(pairs) if groups is None else groups
 
 
 def recorded_evidence(
@@ -87,6 +89,7 @@ def recorded_evidence(
     wrench_force_n: NDArray[np.float64] | None,
     sensed_links: set[str],
     estimated_n: Mapping[str, NDArray[np.float64]] | None = None,
+    groups: Mapping[str, pd.DataFrame] | None = None,
 ) -> Evidence:
     """Contact windows of a recorded source (one source's pairs table, pair blocks on one grid).
 
@@ -98,8 +101,9 @@ def recorded_evidence(
             recording has every DOF's effort (:mod:`dsec_replay.estimate`): pairs the sensor does
             not see get ``estimated`` windows from it (on above max(5 N, the free-motion
             threshold), off below half of it, the body part's closest such pair within 2 cm).
+        groups: the table per pair, when the caller has it (:func:`~dsec_replay.metrics.blocks.pair_groups`).
     """
-    groups = _by_pair(pairs)
+    groups = _by_pair(pairs, groups)
     touching: dict[str, NDArray[np.bool_]] = {}
     force: dict[str, NDArray[np.float64]] = {}
     kind: dict[str, str] = {}
@@ -162,12 +166,13 @@ def recorded_evidence(
     return Evidence(touching, force, kind, note, estimated)
 
 
-def simulated_evidence(pairs: pd.DataFrame, contact_force_n: Mapping[str, NDArray[np.float64]]) -> Evidence:
+def simulated_evidence(pairs: pd.DataFrame, contact_force_n: Mapping[str, NDArray[np.float64]],
+                       groups: Mapping[str, pd.DataFrame] | None = None) -> Evidence:  # fmt: skip
     """Contact windows of a counterfactual: the simulator's contact force per pair (> 0)."""
     touching: dict[str, NDArray[np.bool_]] = {}
     force: dict[str, NDArray[np.float64]] = {}
     kind: dict[str, str] = {}
-    for p, g in _by_pair(pairs).items():
+    for p, g in _by_pair(pairs, groups).items():
         f = contact_force_n.get(p)
         if f is None or len(f) != len(g):
             touching[p] = g["distance_m"].to_numpy() <= 0.0
@@ -200,7 +205,7 @@ def _spells(mask: NDArray[np.bool_], t_ns: NDArray[np.int64]) -> list[tuple[int,
 _KIND_RANK = {k: i for i, k in enumerate(("measured", "simulated", "estimated", "predicted"))}
 
 
-def _part_groups(groups: dict[str, pd.DataFrame], evidence: Evidence) -> list[list[str]]:
+def _part_groups(groups: Mapping[str, pd.DataFrame], evidence: Evidence) -> list[list[str]]:
     """Pairs that touch, grouped per body part (and time grid: one source's pairs share one)."""
     parts: dict[tuple[str, int], list[str]] = {}
     for p, g in groups.items():
@@ -210,10 +215,11 @@ def _part_groups(groups: dict[str, pd.DataFrame], evidence: Evidence) -> list[li
     return list(parts.values())
 
 
-def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int) -> list[dict[str, Any]]:
+def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int,
+                   groups: Mapping[str, pd.DataFrame] | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """One record per contact of one source (one body part, its bounces merged), ordered by start (docs/metrics.md)."""
     events: list[dict[str, Any]] = []
-    groups = _by_pair(pairs)
+    groups = _by_pair(pairs, groups)
     for plist in _part_groups(groups, evidence):
         t = groups[plist[0]]["time_ns"].to_numpy(dtype=np.int64)
         masks = {p: np.asarray(evidence.touching[p], dtype=bool) for p in plist}

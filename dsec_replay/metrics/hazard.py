@@ -29,19 +29,19 @@ def hazard(
     np.divide(d, v, out=ttc, where=closing & (d > 0.0))
     closable = pairs["closable"].to_numpy(dtype=bool) if "closable" in pairs else np.ones(len(d), dtype=bool)
     inside = (d > 0.0) & closable & ((d <= distance_m) | (ttc <= time_s))
-    rows = pairs[inside]
-    out: dict[str, Any] = {"horizon": {"distance_m": distance_m, "time_to_contact_s": time_s}, "samples": int(inside.sum())}
+    rows = np.flatnonzero(inside)  # the peaks' rows by position (filtering every column cost more than the rest)
+    out: dict[str, Any] = {"horizon": {"distance_m": distance_m, "time_to_contact_s": time_s}, "samples": int(rows.size)}
     for key, col in (("peak_predicted_impact_force_n", "f_imp_n"), ("peak_danger_index", "danger_index_j")):
-        if not len(rows):
+        if not rows.size:
             out[key] = None
             out[f"{key}_at"] = None
             continue
-        k = int(np.argmax(rows[col].to_numpy()))
-        r = rows.iloc[k]
-        out[key] = float(r[col])
+        values = pairs[col].to_numpy()
+        k = int(rows[int(np.argmax(values[rows]))])
+        out[key] = float(values[k])
         out[f"{key}_at"] = {
-            "pair": str(r["pair"]),
-            "time_s": (int(r["time_ns"]) - t0_ns) * 1e-9,
-            "distance_m": float(r["distance_m"]),
+            "pair": str(pairs["pair"].iloc[k]),
+            "time_s": (int(pairs["time_ns"].iloc[k]) - t0_ns) * 1e-9,
+            "distance_m": float(d[k]),
         }
     return out

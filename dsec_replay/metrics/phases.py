@@ -12,11 +12,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
+
+from dsec_replay.metrics.blocks import pair_groups
 
 #: E_j / Ē_j up to 1 + this counts as on the bound, not over it.
 BOUND_TOLERANCE = 0.01
@@ -60,10 +63,10 @@ def energy_by_phase(
     mask = pairs["monitored"].to_numpy(dtype=bool) & pairs["closable"].to_numpy(dtype=bool)
     acts = pairs.loc[mask, ["time_ns", "pair", "energy_j", "energy_bound_j"]]
     times = np.unique(pairs["time_ns"].to_numpy())
-    contact_times = set(times[in_contact].tolist()) if len(times) == len(in_contact) else set()
+    contact_times = times[in_contact] if len(times) == len(in_contact) else times[:0]
     t = acts["time_ns"].to_numpy()
     before = acts[t < first_contact_ns] if first_contact_ns is not None else acts
-    during = acts[np.isin(t, list(contact_times))] if contact_times else acts.iloc[0:0]
+    during = acts[np.isin(t, contact_times)] if contact_times.size else acts.iloc[0:0]
     return {
         "tolerance": tolerance,
         "before_contact": _phase(before, dt_s, t0_ns, tolerance),
@@ -71,10 +74,12 @@ def energy_by_phase(
     }
 
 
-def braking_by_pair(pairs: pd.DataFrame, dt_s: float, touched: set[str]) -> list[dict[str, Any]]:
-    """Per pair with any DSEC damping: braking time (s), dissipated energy (J), closest distance."""
+def braking_by_pair(pairs: pd.DataFrame, dt_s: float, touched: set[str],
+                    groups: Mapping[str, pd.DataFrame] | None = None) -> list[dict[str, Any]]:  # fmt: skip
+    """Per pair with any DSEC damping: braking time (s), dissipated energy (J), closest distance
+    (``groups``: :func:`~dsec_replay.metrics.blocks.pair_groups` of ``pairs`` when the caller has it)."""
     out: list[dict[str, Any]] = []
-    for name, g in pairs.groupby("pair", sort=False):
+    for name, g in (pair_groups(pairs) if groups is None else groups).items():
         on = g["binding"].to_numpy(dtype=bool)
         if not on.any():
             continue

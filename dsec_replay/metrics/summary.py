@@ -9,11 +9,13 @@ largest Danger Index over the whole run (every pair, apart or touching), with it
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.contacts import Evidence, contact_events, contact_mask, worst_contact
 from dsec_replay.metrics.hazard import hazard
 from dsec_replay.metrics.phases import (
@@ -53,15 +55,18 @@ def source_metrics(
     dt_s: float,
     bec_column: str,
     tolerance: float = BOUND_TOLERANCE,
+    groups: Mapping[str, pd.DataFrame] | None = None,
 ) -> dict[str, Any]:
-    """Contacts, worst contact, phase-split bound, hazard horizon and braking of one source."""
-    events = contact_events(pairs, evidence, body_model, t0_ns)
+    """Contacts, worst contact, phase-split bound, hazard horizon and braking of one source
+    (``groups``: :func:`~dsec_replay.metrics.blocks.pair_groups` of ``pairs`` when the caller has it)."""
+    groups = pair_groups(pairs) if groups is None else groups
+    events = contact_events(pairs, evidence, body_model, t0_ns, groups)
     worst = worst_contact(events)
     times = np.unique(pairs["time_ns"].to_numpy())
     in_contact = contact_mask(times, events, t0_ns)
     first = min((e["start_ns"] for e in events), default=None)
     phases = energy_by_phase(pairs, in_contact, first, dt_s, t0_ns, tolerance=tolerance)
-    braking = braking_by_pair(pairs, dt_s, {e["pair"] for e in events})
+    braking = braking_by_pair(pairs, dt_s, {e["pair"] for e in events}, groups)
     peak = max(events, key=lambda e: e["peak_force_n"]) if events else None
     bec_on = robot[bec_column].to_numpy() > 0.0 if bec_column in robot else np.zeros(len(robot), dtype=bool)
     return {
