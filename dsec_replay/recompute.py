@@ -77,43 +77,63 @@ def sample_period_s(time_ns: NDArray[np.int64]) -> float:
     return float(np.median(dt)) * 1e-9
 
 
-#: Per-sample pair columns computed per pair into (P, N) arrays, float unless listed in _BOOL_COLUMNS.
+#: Per-sample pair columns of :func:`_pair_laws`, (P, N) arrays, in table order.
 _LAW_COLUMNS = ("v_proj_mps", "v_tan_mps", "v_rel_mps", "m_eff_kg", "m_eff_capped", "energy_j", "energy_bound_j",
                 "energy_bound_rate_jps", "p_ext_w", "d_dsec_nspm", "dsec_feasible", "f_imp_n", "danger_index_j",
                 "danger_threshold_j", "hazardous")  # fmt: skip
-_BOOL_COLUMNS = frozenset({"m_eff_capped", "dsec_feasible", "hazardous"})
 
 
 def _pair_laws(
     geo: PairGeometry,
-    i: int,
     t_s: FloatArray,
     body: BodyModel,
     params: LawParams,
     dt_s: float,
     total_mass_kg: float,
-    p_damp_w: FloatArray | None,
-    out: Mapping[str, np.ndarray],
-) -> bool:
-    """Pair ``i``'s per-sample columns written into row ``i`` of ``out``'s (P, N) arrays (the
-    law's damping before the closest-of-link rule); returns whether the pair is monitored."""
-    pair_prim, part = geo.primitives[i], geo.parts[i]
-    region = body.region(part.region)
-    bound_params = params.bound_for(region)
-    direction = geo.direction[:, i].T  # (N, 3) views
-    v_point = geo.v_point_mps[:, i].T
-    distance = geo.distance_m[i]
+    p_damp_w: Mapping[str, FloatArray] | None,
+) -> tuple[dict[str, np.ndarray], list[bool]]:
+    """Every pair's per-sample columns as (P, N) arrays, all pairs at once (each pair's region
+    parameters broadcast as a (P, 1) column); the law's damping before the closest-of-link rule.
+    Returns the columns and whether each pair is monitored."""
+    n_pairs = len(geo.names)
+    regions = [body.region(part.region) for part in geo.parts]
+    bounds = [params.bound_for(region) for region in regions]
+
+    def column(values: Sequence[float]) -> FloatArray:
+        return np.asarray(values, dtype=float).reshape(n_pairs, 1)
+
+    e_max, e_min, decay = (column([getattr(b, f) for b in bounds]) for f in ("e_max_j", "e_min_j", "decay_per_m"))
+    k_c = column([r.k_n_per_m for r in regions])
+    m_h = column([r.m_h_kg for r in regions])
+    f_t = column([r.transient_force_limit_n() for r in regions])
+    monitored = [bool(params.monitors(prim.name, prim.link, part.name)) for prim, part in
+                 zip(geo.primitives, geo.parts, strict=True)]  # fmt: skip
+    acts = geo.closable & np.asarray(monitored, dtype=bool).reshape(n_pairs, 1)
+
+    def rate(x: np.ndarray) -> np.ndarray:
+        """Causal backward difference along the samples (the last axis)."""
+        return np.moveaxis(energy.time_derivative(np.moveaxis(x, -1, 0), t_s), 0, -1)
+
+    direction = np.moveaxis(geo.direction, 0, -1)  # (P, N, 3) views
+    v_point = np.moveaxis(geo.v_point_mps, 0, -1)
+    distance = geo.distance_m
     v_proj = energy.projected_speed_mps(v_point, direction)
-    v_human = energy.time_derivative(geo.human_point_m[:, i].T, t_s)
-    v_rel = np.einsum("nk,nk->n", v_point - v_human, direction)
-    inv_mass = geo.inverse_mass_per_kg[i]
+    v_human = np.moveaxis(rate(geo.human_point_m), 0, -1)
+    v_rel = np.einsum("...k,...k->...", v_point - v_human, direction)
+    inv_mass = geo.inverse_mass_per_kg
     # one robot mass for E_j, F_imp and the Danger Index: m_eff capped at the robot's total mass,
     # so that E_j -> 0 as v_proj -> 0 in every direction and no mass is infinite
     inv_capped = impact.capped_inverse_mass_per_kg(inv_mass, total_mass_kg)
     e_j = energy.directional_energy_j(v_proj, inv_capped)
-    bound = energy.energy_bound_j(distance, bound_params)
-    bound_rate = energy.energy_bound_rate_jps(distance, energy.time_derivative(distance, t_s), bound_params)
-    p_ext = damping.estimate_p_ext_w(energy.time_derivative(e_j, t_s), p_damp_w)
+    bound = energy.bound_from_arrays_j(distance, e_max, e_min, decay)
+    bound_rate = energy.bound_rate_from_arrays_jps(distance, rate(distance), e_max, decay)
+    p_damp = None
+    if p_damp_w:
+        p_damp = np.zeros((n_pairs, len(t_s)))
+        for i, name in enumerate(geo.names):
+            if name in p_damp_w:
+                p_damp[i] = p_damp_w[name]
+    p_ext = damping.estimate_p_ext_w(rate(e_j), p_damp)
     law = damping.dsec_damping(
         p_ext,
         e_j,
@@ -127,15 +147,12 @@ def _pair_laws(
         ),
         v_eps_mps=params.v_eps_mps,
     )
-    monitored = params.monitors(pair_prim.name, pair_prim.link, part.name)
-    closable = geo.closable[i]
-    acts = closable & monitored
-    f_imp = impact.impact_force_from_inverse_mass_n(v_rel, region.k_n_per_m, region.m_h_kg, inv_capped)
-    di = impact.danger_index_j(f_imp, region.k_n_per_m, region.m_h_kg, inv_capped)
-    threshold = impact.danger_threshold_j(region.transient_force_limit_n(), region.k_n_per_m, region.m_h_kg, inv_capped)
-    values = {
+    f_imp = impact.impact_force_from_inverse_mass_n(v_rel, k_c, m_h, inv_capped)
+    di = impact.danger_index_j(f_imp, k_c, m_h, inv_capped)
+    threshold = impact.danger_threshold_j(f_t, k_c, m_h, inv_capped)
+    laws = {
         "v_proj_mps": v_proj,
-        "v_tan_mps": np.linalg.norm(v_point - v_proj[:, None] * direction, axis=1),
+        "v_tan_mps": np.sqrt(np.sum((v_point - v_proj[..., None] * direction) ** 2, axis=-1)),
         "v_rel_mps": v_rel,
         "m_eff_kg": 1.0 / inv_capped,
         "m_eff_capped": inv_mass < inv_capped,
@@ -150,9 +167,7 @@ def _pair_laws(
         "danger_threshold_j": threshold,
         "hazardous": impact.hazardous(di, threshold),
     }
-    for col, value in values.items():
-        out[col][i] = value
-    return bool(monitored)
+    return laws, monitored
 
 
 def _repeated_strings(values: list[str], blocks: NDArray[np.int32]) -> object:
@@ -355,12 +370,7 @@ def recompute(
     geo = pair_geometry(model, kin, primitives, humans, velocities)
     n_pairs = len(geo.names)
     if n_pairs:
-        laws = {c: np.empty((n_pairs, n), dtype=bool if c in _BOOL_COLUMNS else float) for c in _LAW_COLUMNS}
-        monitored = [
-            _pair_laws(geo, i, t_s, body, params, dt_s, model.total_mass_kg,
-                       None if p_damp_w is None else p_damp_w.get(geo.names[i]), laws)
-            for i in range(n_pairs)
-        ]  # fmt: skip
+        laws, monitored = _pair_laws(geo, t_s, body, params, dt_s, model.total_mass_kg, p_damp_w)
         # of a link's primitives only the closest one per body part applies damping
         d = laws["d_dsec_nspm"] = np.where(_closest_of_link(geo), laws["d_dsec_nspm"], 0.0)
         laws["binding"] = d > 0.0
