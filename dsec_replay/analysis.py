@@ -295,8 +295,10 @@ def _motion_metrics(
     if not guidance:
         return out
     # the guiding hand is at the handle throughout: its nearness is the guidance, not a contact
-    others = pairs[~pairs["body_part"].isin(list(guiding))] if len(guiding) else pairs
-    near = others.groupby("time_ns")["distance_m"].min() < CONTACT_GAP_M
+    # (two columns, not a filtered copy of the whole table: ~0.1 s per source on the guidance fixture)
+    keep = ~pairs["body_part"].isin(list(guiding)).to_numpy(dtype=bool) if len(guiding) else slice(None)
+    distance = pd.Series(pairs["distance_m"].to_numpy()[keep])
+    near = distance.groupby(pairs["time_ns"].to_numpy()[keep]).min() < CONTACT_GAP_M
     mask = near.reindex(t_ns, fill_value=False).to_numpy()
     wrench = robot[["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]].to_numpy(dtype=float)
     ft = sensor_link(model)

@@ -247,7 +247,7 @@ def pair_motion(
     n = jac.shape[0]
     nv = jac.shape[2]
     n_pairs = pair_mask.shape[0]
-    low = np.zeros((n, nv, nv))  # per sample M = L L^T (lower triangle)
+    low = np.zeros((n, nv, nv))  # per sample M = L L^T (lower triangle), the diagonal stored inverted
     ok = np.ones(n, dtype=np.bool_)
     failed = 0
     for k in range(n):
@@ -260,13 +260,13 @@ def pair_motion(
             if not acc > 0.0:
                 ok[k] = False
                 break
-            d = math.sqrt(acc)
-            lk[c, c] = d
+            inv_d = 1.0 / math.sqrt(acc)
+            lk[c, c] = inv_d
             for r in range(c + 1, nv):
                 acc2 = m[r, c]
                 for j in range(c):
                     acc2 -= lk[r, j] * lk[c, j]
-                lk[r, c] = acc2 / d
+                lk[r, c] = acc2 * inv_d
         if not ok[k]:
             failed += 1
     ju = np.empty(nv)
@@ -304,7 +304,7 @@ def pair_motion(
                 sr = ju[r]
                 for j in range(r):
                     sr -= lk[r, j] * y[j]
-                y[r] = sr / lk[r, r]
+                y[r] = sr * lk[r, r]
                 acc3 += y[r] * y[r]
             inv_mass[i, k] = max(acc3, 0.0)
     return failed
