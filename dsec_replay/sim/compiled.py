@@ -20,7 +20,7 @@ from dsec_replay.sim import kernel_kinematics as kinematics
 from dsec_replay.sim import kernel_layout as K
 from dsec_replay.sim.constants import RunConstants
 from dsec_replay.sim.contact import HuntCrossley
-from dsec_replay.sim.spec import CONTACT_COLUMNS, SimInputs, SimResult, SimState
+from dsec_replay.sim.spec import CONTACT_COLUMNS, Path, SimInputs, SimResult, SimState
 
 
 class Packed:
@@ -174,12 +174,17 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     step_kernel = kernel.step
     prepare = kinematics.prepare
 
+    grid = path_grid(paths, n_steps, dt)
     for step in range(n_steps + 1):
         t = step * dt
-        for i, path in enumerate(paths):
-            pp, pv = path(t)
-            path_pos[i] = pp
-            path_vel[i] = pv
+        if grid is not None:
+            path_pos[:] = grid[0][step]
+            path_vel[:] = grid[1][step]
+        else:
+            for i, path in enumerate(paths):
+                pp, pv = path(t)
+                path_pos[i] = pp
+                path_vel[i] = pv
         prepare(*prepared)
         m_upper, bias, grav = mass_bias_gravity(q_pin, v)
         bp = body_pos.copy()
@@ -224,7 +229,26 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             raise PhysicsError(msg)
         if stop:
             break
-    frame = pd.DataFrame(log[:n_logged], columns=columns)
-    frame["time_ns"] = np.round(frame["time_ns"].to_numpy() * 1e9).astype(np.int64)
     contacts = pd.DataFrame(events, columns=list(CONTACT_COLUMNS))
-    return SimResult(frame.set_index("time_ns"), contacts, [lay.names[i] for i in c.mon], done_at)
+    return SimResult(log_frame(log[:n_logged], columns), contacts, [lay.names[i] for i in c.mon], done_at)
+
+
+def path_grid(paths: list[Path], n_steps: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Every body's path position and velocity (n_steps + 1, nb, 3) at the control steps' times
+    ``step * dt``, when every path can be sampled on a grid at once (a ``sample(times)`` method,
+    as :class:`dsec_replay.sim.replay_time.TrackPath`: the same numbers as its per-step
+    calls); else None (the paths are called per step)."""
+    samplers = [getattr(p, "sample", None) for p in paths]
+    if not samplers or any(f is None for f in samplers):
+        return None
+    times = np.arange(n_steps + 1) * dt  # step * dt, as the loop's t
+    samples = [f(times) for f in samplers]  # type: ignore[misc]
+    return np.stack([p for p, _ in samples], axis=1), np.stack([v for _, v in samples], axis=1)
+
+
+def log_frame(rows: np.ndarray, columns: list[str]) -> pd.DataFrame:
+    """The result frame of logged rows (time in s first, as ``columns``): the rows' memory as the
+    frame's one float block, without a copy (a copy of the ~40 MB log of a 10 s run cost 0.03 to
+    0.4 s, most of it the kernel's page handling), indexed by ``time_ns`` (int64 ns)."""
+    index = pd.Index(np.round(rows[:, 0] * 1e9).astype(np.int64), name=columns[0])
+    return pd.DataFrame(rows[:, 1:], index=index, columns=columns[1:], copy=False)

@@ -92,6 +92,7 @@ from dsec_replay.sim.engine import (
     SimState,
     Simulator,
 )
+from dsec_replay.sim.replay_time import ProgressClock, TrackPath
 from dsec_replay.sim.runner import region_table
 from dsec_replay.tracks import causal_linear_fit
 
@@ -179,12 +180,16 @@ def _smooth(track: FloatArray, window: int) -> FloatArray:
     return np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in range(3)], axis=1)
 
 
-def _min_gap(model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive], track: FloatArray, radius: float) -> FloatArray:
-    """Smallest surface distance (m) between a body-part track and any robot primitive, per sample."""
+def _placements(model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive]) -> list[tuple[FloatArray, FloatArray]]:
+    """Every primitive's world placement (rotation (N, 3, 3), translation (N, 3)) per sample."""
+    return [shape_world_placement(*model.link_placement(kin, prim.link), prim) for prim in primitives]
+
+
+def _min_gap(primitives: Sequence[Primitive], placements: Sequence[tuple[FloatArray, FloatArray]], track: FloatArray, radius: float) -> FloatArray:
+    """Smallest surface distance (m) between a body-part track and any robot primitive, per sample
+    (``placements``: :func:`_placements`, computed once for all the parts)."""
     out = np.full(track.shape[0], np.inf)
-    for prim in primitives:
-        rot, trans = model.link_placement(kin, prim.link)
-        sr, st = shape_world_placement(rot, trans, prim)
+    for prim, (sr, st) in zip(primitives, placements, strict=True):
         cp = closest_points(prim.shape, sr, st, track, None, human_radius_m=radius)
         out = np.minimum(out, cp.distance_m)
     return out
@@ -205,7 +210,7 @@ def _done(model: RobotModel, target: Target, ee_link: str) -> Callable[[float, S
 
     def done(t: float, state: SimState) -> bool:
         if link == ee_link:
-            v_ = state.ee_vel_mps
+            v_ = state.ee_vel_mps.tolist()  # Python floats: numpy's scalars cost ~0.1 us an operation
             pos, speed = state.ee_pos_m, math.sqrt(v_[0] * v_[0] + v_[1] * v_[1] + v_[2] * v_[2])
         else:
             _, trans = model.link_placement(model.kinematics(state.coords[None, :]), link)
@@ -232,6 +237,24 @@ def inputs_from_run_table(
     synchronize: bool = False,
     sustained: bool = False,
 ) -> SimInputs:
+    """The controller-independent inputs of a recorded run (see the module docstring and
+    :func:`recorded_inputs`), as one replay's inputs."""
+    return sim_inputs(recorded_inputs(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link,
+                                      extend_s=extend_s, synchronize=synchronize, sustained=sustained))  # fmt: skip
+
+
+def recorded_inputs(
+    rt: RunTable,
+    model: RobotModel,
+    body_model: BodyModel,
+    primitives: Sequence[Primitive],
+    *,
+    ee_link: str = "ee_link",
+    ft_link: str = "arm_ft_link",
+    extend_s: float = 1.0,
+    synchronize: bool = False,
+    sustained: bool = False,
+) -> RecordedInputs:
     """The controller-independent inputs of a recorded run (see the module docstring).
 
     ``sustained`` (guidance tasks): contacts are part of the task (a forearm the tool slides
@@ -263,6 +286,7 @@ def inputs_from_run_table(
     t_list = t.tolist()  # the per-step callbacks look times up with bisect (numpy's scalar calls cost microseconds)
     bodies: list[Body] = []
     near_any = np.zeros(len(t), dtype=bool)
+    placements: list[tuple[FloatArray, FloatArray]] | None = None
     for name, part in parts.items():
         raw = part.point_m
         if not np.isfinite(raw).any():
@@ -277,23 +301,15 @@ def inputs_from_run_table(
         if not guiding:
             # the person's own motion is known up to the first contact; after it the track shows
             # the robot pushing the part, so the part's intended position is held from there
-            gap = _min_gap(model, kin, primitives, track, radius)
+            if placements is None:
+                placements = _placements(model, kin, primitives)
+            gap = _min_gap(primitives, placements, track, radius)
             touching = np.where(gap < CONTACT_GAP_M)[0]
             if touching.size:
                 if not sustained:
                     track[touching[0] :] = track[touching[0]]
                 near_any[touching[0] :] = True
-        vel = np.gradient(track, t, axis=0)
-
-        def path(tt: float, tr: FloatArray = track, vl: FloatArray = vel) -> tuple[FloatArray, FloatArray]:
-            i = bisect.bisect_left(t_list, tt)  # np.searchsorted(t, tt), without numpy's per-call cost
-            if i <= 0:
-                return tr[0].copy(), vl[0].copy()
-            if i >= len(t):
-                return tr[-1].copy(), np.zeros(3)
-            w = (tt - t[i - 1]) / (t[i] - t[i - 1])
-            return tr[i - 1] + w * (tr[i] - tr[i - 1]), vl[i - 1].copy()
-
+        path = TrackPath(t, track, np.gradient(track, t, axis=0), t_list)
         k_b, d_b = REGION_COUPLING.get(region.id, DEFAULT_COUPLING)
         if guiding:
             offset = tuple(float(x) for x in np.median(track - ee, axis=0))
@@ -339,21 +355,60 @@ def inputs_from_run_table(
         for i in range(len(t)):
             intent[i] = intent[i - 1] if (near_any[i] and i > 0) else f_world[i]
 
+    dt_med = max(float(np.median(np.diff(t))), 1e-6)
+    v_rec = np.gradient(_smooth(ee, max(1, round(0.1 / dt_med))), t, axis=0)
+    return RecordedInputs(
+        t=t, t_list=t_list, goal=goal, cmd=cmd, intent=intent,
+        f_max=float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0,
+        intent_rows=intent.tolist(), cmd_rows=cmd.tolist(), v_rec_rows=np.asarray(v_rec, dtype=float).tolist(),
+        ee_rows=ee.tolist(), clock=ProgressClock(t, ee) if synchronize else None,
+        yaw_idx=model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None,
+        bodies=bodies,
+        duration_s=float(t[-1]) + (max(extend_s, float(t[-1])) if synchronize else extend_s),
+        stop_after_contact_s=STOP_AFTER_CONTACT_S if near_any.any() and not sustained else None,
+        coords0=q[0].copy(), velocities0=v[0].copy(),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RecordedInputs:
+    """What :func:`recorded_inputs` takes from a recorded run, on the recording's time grid
+    ``t`` (s from the first row): the same for every controller; :func:`sim_inputs` turns it
+    into one replay's inputs (with its own operator's clock)."""
+
+    t: FloatArray
+    t_list: list[float]
+    goal: FloatArray
+    cmd: FloatArray
+    intent: FloatArray
+    #: the operator's numbers as Python floats (the per-step callbacks' scalar math)
+    f_max: float
+    intent_rows: list[list[float]]
+    cmd_rows: list[list[float]]
+    v_rec_rows: list[list[float]]
+    ee_rows: list[list[float]]
+    #: the operator's clock at its start (synchronized replays; :meth:`ProgressClock.fresh` per replay)
+    clock: ProgressClock | None
+    yaw_idx: int | None
+    bodies: list[Body]
+    duration_s: float
+    stop_after_contact_s: float | None
+    coords0: FloatArray
+    velocities0: FloatArray
+
+
+def sim_inputs(rec: RecordedInputs) -> SimInputs:
+    """One replay's inputs: the recorded inputs behind the input callbacks, and (synchronized)
+    a fresh operator's clock (state: one set per controller)."""
+    t_list, goal, cmd, intent, yaw_idx = rec.t_list, rec.goal, rec.cmd, rec.intent, rec.yaw_idx
     last_index = len(t_list) - 1
 
     def at(series: FloatArray, tt: float) -> FloatArray:
         i = min(max(bisect.bisect_right(t_list, tt) - 1, 0), last_index)
         return series[i].copy()
 
-    clock = ProgressClock(t, ee) if synchronize else None
-    dt_med = max(float(np.median(np.diff(t))), 1e-6)
-    v_rec = np.gradient(_smooth(ee, max(1, round(0.1 / dt_med))), t, axis=0)
-    f_max = float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0
-    yaw_idx = model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None
-    intent_rows: list[list[float]] = intent.tolist()
-    cmd_rows: list[list[float]] = cmd.tolist()
-    v_rec_rows: list[list[float]] = np.asarray(v_rec, dtype=float).tolist()
-    ee_rows: list[list[float]] = ee.tolist()
+    clock = rec.clock.fresh() if rec.clock is not None else None
+    f_max, intent_rows, cmd_rows, v_rec_rows, ee_rows = rec.f_max, rec.intent_rows, rec.cmd_rows, rec.v_rec_rows, rec.ee_rows
 
     memo: list[object] = [None, None, None]  # (time, state, result) of the last call
 
@@ -372,13 +427,15 @@ def inputs_from_run_table(
         operator's reaction to a speed that differs from the recorded one at that progress."""
         if clock is None:
             return at(intent, tt), at(cmd, tt)
-        tau = clock.update(tt, state.ee_pos_m)
+        # scalar math on Python floats (this runs at every control step; numpy's scalars cost
+        # ~0.1 us an operation): the same IEEE operations, the same numbers
+        ev, ep = state.ee_vel_mps.tolist(), state.ee_pos_m.tolist()
+        tau = clock.update(tt, ep)
         i = min(max(bisect.bisect_right(t_list, tau) - 1, 0), last_index)  # at(series, tau)
         f_rec, c_rec = intent_rows[i], cmd_rows[i]
         # the speed and place the recorded tool had at this progress (horizontal: the arm holds z):
-        # f = f_rec + G (dv + dx / T) on x and y, scalar math (this runs at every control step)
+        # f = f_rec + G (dv + dx / T) on x and y
         vr, er = v_rec_rows[i], ee_rows[i]
-        ev, ep = state.ee_vel_mps, state.ee_pos_m
         fx = f_rec[0] + OPERATOR_GAIN_NSPM * ((vr[0] - ev[0]) + (er[0] - ep[0]) / OPERATOR_PATH_S)
         fy = f_rec[1] + OPERATOR_GAIN_NSPM * ((vr[1] - ev[1]) + (er[1] - ep[1]) / OPERATOR_PATH_S)
         fz = f_rec[2]
@@ -408,65 +465,15 @@ def inputs_from_run_table(
         return at(goal, tt if clock is None else clock.tau_s)
 
     return SimInputs(
-        duration_s=float(t[-1]) + (max(extend_s, float(t[-1])) if synchronize else extend_s),
-        stop_after_contact_s=STOP_AFTER_CONTACT_S if near_any.any() and not sustained else None,
-        coords0=q[0].copy(),
-        velocities0=v[0].copy(),
+        duration_s=rec.duration_s,
+        stop_after_contact_s=rec.stop_after_contact_s,
+        coords0=rec.coords0.copy(),
+        velocities0=rec.velocities0.copy(),
         ee_goal_base=ee_goal,
         base_cmd=base_cmd,
         intent_force=intent_force,
-        bodies=bodies,
+        bodies=list(rec.bodies),
     )
-
-
-class ProgressClock:
-    """The operator's clock of a synchronized guidance replay: which recorded instant's push the
-    operator applies now.
-
-    The operator of a guidance task closes the loop: a controller that lets the tool move
-    faster gets the next part of the push sooner, one that resists it gets it later, and the
-    run ends where the recorded run ended, not wherever an open-loop push would carry the tool.
-    Progress is the recorded tool's travel along its overall direction (start to end, running
-    maximum); ``tau`` advances at ``1 + GAIN (tau* - tau)`` (clipped to [0, MAX_RATE]), where
-    ``tau*`` is the recorded instant at which the recorded tool first was LEAD_M ahead of the
-    replayed tool's progress. On a self-replay the replayed tool follows the recorded one and
-    ``tau`` is the clock (ahead by LEAD_M / speed, 10 ms at 0.5 m/s)."""
-
-    GAIN_PER_S = 5.0
-    MAX_RATE = 3.0
-    LEAD_M = 0.005
-
-    def __init__(self, t_s: FloatArray, tool_m: FloatArray) -> None:
-        self.t_s = np.asarray(t_s, dtype=float)
-        tool = np.asarray(tool_m, dtype=float)
-        self.origin = tool[0].copy()
-        span = tool[-1] - tool[0]
-        norm = float(np.linalg.norm(span))
-        self.axis = span / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
-        self.progress_m = np.maximum.accumulate((tool - self.origin) @ self.axis)
-        self.tau_s = 0.0
-        self._last_t = 0.0
-        # per-step lookups on Python floats (bisect): numpy's scalar calls cost microseconds each
-        self._progress = self.progress_m.tolist()
-        self._t = self.t_s.tolist()
-        self._origin = self.origin.tolist()
-        self._axis = self.axis.tolist()
-
-    def target_s(self, tool_m: FloatArray) -> float:
-        """The recorded instant the recorded tool first was LEAD_M ahead of ``tool_m``."""
-        o, a = self._origin, self._axis
-        s = (tool_m[0] - o[0]) * a[0] + (tool_m[1] - o[1]) * a[1] + (tool_m[2] - o[2]) * a[2] + self.LEAD_M
-        i = bisect.bisect_left(self._progress, float(s))  # np.searchsorted(progress, s, side="left")
-        return self._t[min(i, len(self._t) - 1)]
-
-    def update(self, t: float, tool_m: FloatArray) -> float:
-        """Advance the clock to replay time ``t`` (s) with the replayed tool at ``tool_m``."""
-        dt = t - self._last_t
-        if dt > 0.0:
-            rate = min(max(1.0 + self.GAIN_PER_S * (self.target_s(tool_m) - self.tau_s), 0.0), self.MAX_RATE)
-            self.tau_s = min(self.tau_s + rate * dt, self._t[-1])
-            self._last_t = t
-        return self.tau_s
 
 
 def _recorded_goal_base(frame: pd.DataFrame, t: FloatArray, base_xy: FloatArray, yaw: FloatArray) -> FloatArray | None:
@@ -485,9 +492,12 @@ def _recorded_goal_base(frame: pd.DataFrame, t: FloatArray, base_xy: FloatArray,
 
 
 def sim_frame_to_run_frame(result: SimResult, start_ns: int = 0) -> pd.DataFrame:
-    """A simulated frame in the column names of an ingested run table (base as base_x, ...)."""
+    """A simulated frame in the column names of an ingested run table (base as base_x, ...).
+
+    No copy of the data: under pandas' copy-on-write (pandas 3) the renamed frame shares the
+    simulation's block until either is written to (pandas 2's ``rename`` copies); its index is
+    its own."""
     frame = result.frame.rename(columns={f"q_{n}": n for n in BASE_COORDINATES})
-    frame = frame.copy()
     frame.index = frame.index + int(start_ns)
     return frame
 
@@ -519,10 +529,13 @@ def replay(
     (:class:`~dsec_replay.sim.engine.SimConfig`; the reference is for verification).
     """
     law = law or LawParams()
-    out = []
+    out: list[Counterfactual] = []
+    if not controllers:
+        return out
+    recorded = _recorded(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize, sustained)
     for controller in controllers:
-        # the inputs carry the operator's clock (state): one set per controller
-        inputs = _inputs(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize, sustained)
+        # the inputs carry the operator's clock (state): one set per controller, from the same tables
+        inputs = _inputs(recorded, model, target, ee_link)
         config = SimConfig(controller=controller, law=law, ee_link=ee_link, ft_link=ft_link,
                            impedance=impedance or ImpedanceParams(), kernel=kernel)
         sim = Simulator(model, primitives, config, region_table(body_model, law, model.total_mass_kg))
@@ -541,15 +554,19 @@ def simulator_settings(impedance: ImpedanceParams | None = None) -> dict[str, ob
     }  # fmt: skip
 
 
-def _inputs(
+def _recorded(
     rt: RunTable, model: RobotModel, body_model: BodyModel, primitives: Sequence[Primitive], ee_link: str,
     ft_link: str, target: Target | None, synchronize: bool, sustained: bool,
-) -> SimInputs:  # fmt: skip
-    inputs = inputs_from_run_table(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link,
-                                   synchronize=synchronize and target is not None, sustained=sustained)  # fmt: skip
+) -> RecordedInputs:  # fmt: skip
+    if target is not None and target.link is not None and target.link not in model.link_names:
+        msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
+        raise InputError(msg)
+    return recorded_inputs(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link,
+                           synchronize=synchronize and target is not None, sustained=sustained)  # fmt: skip
+
+
+def _inputs(recorded: RecordedInputs, model: RobotModel, target: Target | None, ee_link: str) -> SimInputs:
+    inputs = sim_inputs(recorded)
     if target is not None:
-        if target.link is not None and target.link not in model.link_names:
-            msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
-            raise InputError(msg)
         inputs = replace(inputs, done=_done(model, target, ee_link))
     return inputs
