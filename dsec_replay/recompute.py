@@ -170,16 +170,21 @@ def _pair_laws(
     return laws, monitored
 
 
-def _repeated_strings(values: list[str], blocks: NDArray[np.int32]) -> object:
-    """``values[blocks]`` as the string column pandas infers from Python strings (``str``, Arrow
-    storage), built by an Arrow ``take``: a tenth of the time of inferring it from an object array."""
-    inferred = pd.Series(values).dtype  # what pandas makes of these strings (pandas 3: str, Arrow)
-    if not (isinstance(inferred, pd.StringDtype) and inferred.storage == "pyarrow"):
-        return np.asarray(values, dtype=object)[blocks]
-    import pyarrow as pa
+#: The categories of the ``source`` and ``controller_state`` columns every table shares (so that the
+#: sources' tables stack without leaving the categorical dtype; another source name is appended).
+SOURCE_CATEGORIES = ("recorded", "fi", "bec", "dsec")
+STATE_KINDS = ("recomputed", "simulated", "recorded")
 
-    taken = pa.array(values, type=pa.large_string()).take(pa.array(blocks))
-    return pd.array(taken, dtype=inferred)
+
+def _labels(per_row: Sequence[str], rows: NDArray[np.integer], categories: Sequence[str] = ()) -> pd.Categorical:
+    """``per_row[rows]`` as a categorical column: the distinct labels as categories (``categories``
+    first, then the others in order of appearance), one small integer code per row. The pairs
+    table's seven label columns were Arrow strings, ~35 B per row and column: 181 MB of a 30 s
+    recording's 690 MB peak; as categories they take one byte per row."""
+    cats = list(dict.fromkeys([*categories, *per_row]))
+    code_of = {c: i for i, c in enumerate(cats)}
+    codes = np.asarray([code_of[v] for v in per_row], dtype=np.int16)
+    return pd.Categorical.from_codes(codes[rows] if len(codes) else np.zeros(len(rows), dtype=np.int16), categories=cats)
 
 
 def _closest_of_link(geo: PairGeometry) -> NDArray[np.bool_]:
@@ -214,12 +219,12 @@ def _pairs_table(
     blocks = np.repeat(np.arange(n_pairs, dtype=np.int32), n)
     data: dict[str, object] = {
         "time_ns": np.tile(time_ns, n_pairs),
-        "source": _repeated_strings([source], np.zeros(n_pairs * n, dtype=np.int32)),
-        "pair": _repeated_strings(geo.names, blocks),
-        "robot_link": _repeated_strings([p.link for p in geo.primitives], blocks),
-        "primitive": _repeated_strings([p.name for p in geo.primitives], blocks),
-        "body_part": _repeated_strings([p.name for p in geo.parts], blocks),
-        "body_region": _repeated_strings([p.region for p in geo.parts], blocks),
+        "source": _labels([source], np.zeros(n_pairs * n, dtype=np.int32), SOURCE_CATEGORIES),
+        "pair": _labels(geo.names, blocks),
+        "robot_link": _labels([p.link for p in geo.primitives], blocks),
+        "primitive": _labels([p.name for p in geo.primitives], blocks),
+        "body_part": _labels([p.name for p in geo.parts], blocks),
+        "body_region": _labels([p.region for p in geo.parts], blocks),
     }
     for k, axis in enumerate("xyz"):
         data[f"p{axis}"] = geo.robot_point_m[k].reshape(-1)
@@ -235,7 +240,7 @@ def _pairs_table(
     data["monitored"] = np.repeat(np.asarray(monitored, dtype=bool), n)
     data["closable"] = geo.closable.reshape(-1)
     kinds = np.zeros(n_pairs * n, dtype=np.int32) if replaced is None else replaced.reshape(-1).astype(np.int32)
-    data["controller_state"] = _repeated_strings(["recomputed", state_kind], kinds)
+    data["controller_state"] = _labels(["recomputed", state_kind], kinds, STATE_KINDS)
     data["direction_fallback"] = geo.degenerate.reshape(-1)
     return pd.DataFrame({c: data[c] for c in PAIR_COLUMNS}, index=pd.RangeIndex(n_pairs * n), copy=False)
 
@@ -307,7 +312,7 @@ def apply_controller_state(
         if kind not in labels:
             labels.append(kind)
         kinds = np.where(replaced.reshape(-1), labels.index(kind), kinds).astype(np.int32)
-        out["controller_state"] = pd.array(_repeated_strings(labels, kinds), dtype=pairs["controller_state"].dtype)
+        out["controller_state"] = _labels(labels, kinds, STATE_KINDS)
     return out
 
 
@@ -379,9 +384,10 @@ def recompute(
         replaced = None if state is None else _apply_state(laws, geo.names, state)
         pair_df = _pairs_table(geo, time_ns, source, laws, monitored, replaced, state_kind)
     else:
-        pair_df = pd.DataFrame({c: [] for c in PAIR_COLUMNS if c != "source"})
-        pair_df.insert(1, "source", source)
-        pair_df = pair_df[PAIR_COLUMNS]
+        pair_df = pd.DataFrame({c: [] for c in PAIR_COLUMNS})
+        for col in ("source", "pair", "robot_link", "primitive", "body_part", "body_region", "controller_state"):
+            cats = SOURCE_CATEGORIES if col == "source" else STATE_KINDS if col == "controller_state" else ()
+            pair_df[col] = _labels([source] if col == "source" else [], np.zeros(0, dtype=np.int32), cats)
 
     ke = energy.kinetic_energy_j(kin.mass_matrix, velocities)
     p_ext = damping.estimate_p_ext_w(energy.time_derivative(ke, t_s))
