@@ -183,6 +183,9 @@ def test_pairs_table_equals_the_per_pair_concatenation(run: dict[str, Any]) -> N
     ref.insert(1, "source", "recorded")
     # the compiled geometry and one Cholesky per sample against numpy's per-pair path: rounding only
     # (backward differences of E_j and of the distance amplify it to ~1e-10 relative)
+    labels = [c for c in got.columns if isinstance(got[c].dtype, pd.CategoricalDtype)]
+    assert set(labels) == {"source", "pair", "robot_link", "primitive", "body_part", "body_region", "controller_state"}
+    got = got.astype({c: ref[c].dtype for c in labels})  # the reference's label columns are strings
     pd.testing.assert_frame_equal(got, ref[got.columns], check_exact=False, rtol=1e-8, atol=1e-10)
     assert keep.sum() < len(ref)  # the rule did pick: some links carry several primitives
 
