@@ -30,7 +30,9 @@ def _peak_mb(cmd: list[str], tree: Path = ROOT) -> tuple[float, float, int]:
     project from ``tree``."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     t0 = time.perf_counter()
-    res = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True, env=env, check=False)
+    # in the tree: ``python -m`` puts the working folder first on sys.path (PYTHONPATH alone would
+    # leave the caller's checkout imported when the benchmark is started from it)
+    res = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True, env=env, check=False, cwd=tree)
     wall = time.perf_counter() - t0
     m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", res.stderr)
     return (int(m.group(1)) / 1024 if m else float("nan")), wall, res.returncode
