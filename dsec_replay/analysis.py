@@ -28,7 +28,7 @@ import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from functools import partial
+from functools import cached_property, partial
 from pathlib import Path
 from typing import Any
 
@@ -113,7 +113,10 @@ class Analysis:
     run_table: RunTable
     model: RobotModel
     model_source: str
-    pairs: pd.DataFrame
+    #: per source (recorded first, then the replays in order), its rows of the pairs table: the
+    #: pipeline reads these (one table per source, never concatenated: 1 M rows x 38 columns on
+    #: a 10 s guidance run); :attr:`pairs` is the concatenation, for callers that want one table
+    pair_tables: dict[str, pd.DataFrame]
     robot: pd.DataFrame
     metrics: dict[str, Any]
     primitives: list[Primitive] = field(default_factory=list)
@@ -124,6 +127,21 @@ class Analysis:
     #: per source, the end-effector link's world position (N, 3) in m on its robot rows (the
     #: path figure draws it: renderers compute nothing)
     ee_path_m: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @cached_property
+    def pairs(self) -> pd.DataFrame:
+        """The pairs table of every source in one (concatenated on first use, then kept: a second
+        copy of the rows; the pipeline uses :attr:`pair_tables` instead)."""
+        tables = list(self.pair_tables.values())
+        return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
+
+    def source_pairs(self, source: str) -> pd.DataFrame:
+        """The pairs table rows of ``source`` (an empty table with the columns if it has none)."""
+        table = self.pair_tables.get(source)
+        if table is not None:
+            return table
+        first = next(iter(self.pair_tables.values()), None)
+        return first.iloc[:0] if first is not None else pd.DataFrame()
 
 
 def input_sha256(path: Path) -> str:
@@ -730,7 +748,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     }
     sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding, rec.kin))
     sources["recorded"].update(done)
-    all_pairs = [rec.pairs]
+    pair_tables = {"recorded": rec.pairs}
     all_robot = [robot]
     ee_link = end_effector_link(model)
     ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
@@ -812,7 +830,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             for controller, _, (m, pairs_cf, cf_robot, ee_xyz) in computed:
                 ee_path_m[controller] = ee_xyz
                 sources[controller] = m
-                all_pairs.append(pairs_cf)
+                pair_tables[controller] = pairs_cf
                 all_robot.append(cf_robot)
         elif options.counterfactual:
             notes.append(f"no counterfactual replays: {cf_reason}")
@@ -873,7 +891,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     cf_notes = [n for n in notes if n.startswith("no counterfactual")]
     if cf_notes:
         metrics["counterfactual_note"] = cf_notes[0]
-    return Analysis(rt, model, model_source, pd.concat(all_pairs, ignore_index=True),
+    return Analysis(rt, model, model_source, pair_tables,
                     pd.concat(all_robot, ignore_index=True), metrics, list(primitives), options.rerun,
                     estimate.force_n, ee_path_m=ee_path_m)  # fmt: skip
 

@@ -419,7 +419,7 @@ def _estimated_peak(analysis: Analysis, touch: pd.DataFrame, start_ns: int, end_
     pairs = [p for p in sorted(set(touch["pair"].astype(str))) if p in est]
     if not pairs:
         return None
-    rec = analysis.pairs[analysis.pairs["source"] == "recorded"]
+    rec = analysis.source_pairs("recorded")
     peak = 0.0
     for p in pairs:
         t = rec.loc[rec["pair"] == p, "time_ns"].to_numpy()
@@ -469,8 +469,8 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     """The audit document (plain JSON types, not yet rounded) for one analysed recording."""
     options = options or AuditOptions()
     body_model = body_model or load_body_model()
-    pairs = analysis.pairs[analysis.pairs["source"] == "recorded"]
-    parts = sorted(set(pairs["body_part"].astype(str)))
+    pairs = analysis.source_pairs("recorded")
+    parts = sorted({str(p) for p in pairs["body_part"].unique()})  # (not a Python set of every row's name)
     overrides = _region_overrides(options.body_region, body_model, parts)
     wrench = _wrench_magnitude_n(analysis.robot[analysis.robot["source"] == "recorded"])
     sensed = set(analysis.metrics.get("model", {}).get("sensed_links", []))  # the run's sensor link and its rigid children

@@ -151,7 +151,7 @@ def test_figures_without_contacts_or_replays(analysis: Analysis, tmp_path: Path)
     rec = dict(metrics["sources"]["recorded"], contacts=[], worst_contact=None)
     metrics["sources"] = {"recorded": rec}
     only = dataclasses.replace(
-        analysis, metrics=metrics, pairs=analysis.pairs[analysis.pairs["source"] == "recorded"],
+        analysis, metrics=metrics, pair_tables={"recorded": analysis.pair_tables["recorded"]},
         robot=analysis.robot[analysis.robot["source"] == "recorded"],
     )  # fmt: skip
     written = F.figures(only, tmp_path)

@@ -279,7 +279,7 @@ def write_export(analysis: Analysis, folder: Path) -> list[str]:
     folder = Path(folder)
     sources = source_order(analysis)
     by_source = pairs_by_source(analysis)
-    empty = analysis.pairs.iloc[:0]
+    empty = analysis.source_pairs("")  # no source of that name: the columns, no rows
     top = {s: ranked_pairs(analysis, s, by_source.get(s, empty))[:TOP_PAIRS] for s in sources}
     worst = {s: t[0] for s, t in top.items() if t}
     written: list[str] = []

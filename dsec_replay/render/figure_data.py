@@ -113,20 +113,21 @@ def figure_data(analysis: Analysis | FigureData) -> FigureData:
 
     link = end_effector_link(analysis.model)
     robot = analysis.robot[[c for c in ROBOT_COLUMNS if c in analysis.robot]]
-    pairs = analysis.pairs
+    first = analysis.source_pairs("recorded")
     rows: dict[tuple[str, str], pd.DataFrame] = {}
-    wanted = _wanted_pairs(analysis)
-    if len(pairs) and wanted:
+    names: dict[str, np.ndarray] = {}  # per source, its pair column (once)
+    for source, pair in sorted(_wanted_pairs(analysis)):
+        pairs = analysis.source_pairs(source)
         cols = [c for c in PAIR_COLUMNS if c in pairs]
-        src, name = pairs["source"].to_numpy(), pairs["pair"].to_numpy()
-        for source, pair in sorted(wanted):
-            rows[(source, pair)] = pairs.loc[(src == source) & (name == pair), cols].reset_index(drop=True)
+        if source not in names:
+            names[source] = pairs["pair"].to_numpy() if "pair" in pairs else np.zeros(0, dtype=object)
+        rows[(source, pair)] = pairs.loc[names[source] == pair, cols].reset_index(drop=True)
     humans = []
     for name, part in analysis.run_table.human_parts().items():
         pts = part.point_m[part.valid & np.all(np.isfinite(part.point_m), axis=1)]
         humans.append(HumanPath(str(name), str(part.region), np.asarray(pts, dtype=float)))
     return FigureData(
         metrics=analysis.metrics, robot=robot.reset_index(drop=True), pair_rows=rows,
-        first_pair=str(pairs["pair"].iloc[0]) if len(pairs) else "", ee_link=link,
+        first_pair=str(first["pair"].iloc[0]) if len(first) else "", ee_link=link,
         ee_path_m=ee_path(analysis, link), footprint=_footprint(analysis), humans=humans,
     )  # fmt: skip

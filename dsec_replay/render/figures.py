@@ -2,7 +2,7 @@
 
 Renderers draw what the metrics computed: the contacts, their body regions and ISO/TS 15066
 limits come from ``analysis.metrics["sources"][s]["contacts"]``, the time series from
-``analysis.pairs`` / ``analysis.robot``. The four figures follow the paper's layouts:
+``analysis.pair_tables`` / ``analysis.robot``. The four figures follow the paper's layouts:
 
 * ``force.png`` (Fig. 6 a-c): contact force per source with F_QS / F_T of the worst contact's
   region, contact windows shaded, the end of the recording marked where a replay ran past it;
@@ -350,7 +350,8 @@ def plotted_pair(analysis: Analysis | FigureData) -> tuple[str, str]:
             return source, str(s["worst_contact"]["pair"])
     if isinstance(analysis, FigureData):
         return "recorded", analysis.first_pair
-    return "recorded", str(analysis.pairs["pair"].iloc[0]) if len(analysis.pairs) else ""
+    first = analysis.source_pairs("recorded")
+    return "recorded", str(first["pair"].iloc[0]) if len(first) else ""
 
 
 def _legend(ax: Axes, twin: Axes) -> None:

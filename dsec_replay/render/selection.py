@@ -102,8 +102,8 @@ def _region_limits(
 
 
 def pairs_by_source(analysis: Analysis) -> dict[str, pd.DataFrame]:
-    """The ``pairs`` table split by source (one pass over the table)."""
-    return {str(s): g for s, g in analysis.pairs.groupby("source", sort=False)}
+    """The ``pairs`` table by source (the analysis keeps one table per source: nothing is split)."""
+    return dict(analysis.pair_tables)
 
 
 def ranked_pairs(
@@ -112,7 +112,7 @@ def ranked_pairs(
     """Pairs of a source, worst first: pairs in contact (largest peak force first), then by
     decreasing max ``E_j / Ē_j`` (ties by name). ``pairs``: the source's rows, if at hand."""
     if pairs is None:
-        pairs = analysis.pairs[analysis.pairs["source"] == source]
+        pairs = analysis.source_pairs(source)
     if not len(pairs):
         return []
     contacts = contacts_of(analysis, source)
@@ -122,12 +122,16 @@ def ranked_pairs(
             peak_force.get(str(c["pair"]), 0.0), float(c["peak_force_n"])
         )
     ratio = energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy())
-    peak = pd.Series(ratio).groupby(pairs["pair"].astype(str).to_numpy()).max()
-    order = sorted(
-        peak.index, key=lambda p: (p not in peak_force, -peak_force.get(p, 0.0), -float(peak[p]), p)
-    )
-    first = pairs[["pair", "primitive", "body_part", "body_region"]].drop_duplicates("pair")
-    first = first.set_index("pair")
+    # per pair its largest ratio (NaN skipped, as a groupby max) and its first row, from the
+    # pair column's codes (no per-row Python strings: 1 M rows on a guidance run)
+    codes, names = pd.factorize(pairs["pair"], sort=False)
+    highest = np.full(len(names), np.nan)
+    np.fmax.at(highest, codes, ratio)
+    peak = dict(zip((str(n) for n in names), highest.tolist(), strict=True))
+    order = sorted(peak, key=lambda p: (p not in peak_force, -peak_force.get(p, 0.0), -float(peak[p]), p))
+    _, at = np.unique(codes, return_index=True)
+    first = pairs[["pair", "primitive", "body_part", "body_region"]].iloc[np.sort(at)]
+    first = first.set_index(first["pair"].astype(str))
     return [
         PairInfo(str(p), str(first.at[p, "primitive"]), str(first.at[p, "body_part"]),
                  str(first.at[p, "body_region"]), _region_limits(analysis, str(first.at[p, "body_region"]), contacts))

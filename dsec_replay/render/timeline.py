@@ -493,7 +493,7 @@ def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive]) 
 
     sources = source_order(analysis)
     by_source = pairs_by_source(analysis)
-    empty = analysis.pairs.iloc[:0]
+    empty = analysis.source_pairs("")  # no source of that name: the columns, no rows
     top = {s: ranked_pairs(analysis, s, by_source.get(s, empty))[:TOP_PAIRS] for s in sources}
     worst = {s: t[0] for s, t in top.items() if t}
     sha = str((analysis.metrics.get("input") or {}).get("sha256", ""))
