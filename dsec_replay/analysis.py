@@ -61,7 +61,7 @@ from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
-from dsec_replay.overlap import Forked
+from dsec_replay.overlap import Forked, import_meanwhile
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
@@ -808,8 +808,10 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 m["simulated_until_s"] = until_s
                 return m, pairs_cf, cf_robot, _ee_path(model, res.kin, ee_link, len(cf_robot))
 
-            # the first controller's replay and physics here, the others' in one forked child meanwhile
-            # (each replay is independent of the others: the same tables as one after the other)
+            # the first controller's replay and physics here, each other controller's in its own forked
+            # child meanwhile (each replay is independent of the others: the same tables as one after
+            # the other; one child per replay keeps both cores busy to the end, where one child for
+            # all of them left this process waiting ~1.5 s on the guidance fixture)
             Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
 
             def until_s(cf: Any) -> float:
@@ -819,21 +821,25 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 return [(cf.controller, until_s(cf), physics(cf)) for cf in replays_of(controllers)]
 
             controllers = list(options.controllers)
-            rest: Forked[list[tuple[str, float, Physics]]] = Forked(partial(replayed, controllers[1:]),
-                                                                    enabled=len(controllers) > 1)  # fmt: skip
-            forked.append(rest)
+            rest: list[Forked[list[tuple[str, float, Physics]]]] = [
+                Forked(partial(replayed, [c])) for c in controllers[1:]
+            ]
+            forked.extend(rest)
             computed: list[tuple[str, float, Physics]] = []
             if controllers:
                 (first,) = replays_of(controllers[:1])
                 clock.step("replays", f"{first.controller} to {until_s(first):.2f} s")
                 computed.append((first.controller, until_s(first), physics(first)))
                 clock.step(f"physics {first.controller}")
-            if len(controllers) > 1:
-                later = rest.result()
+            if rest:
+                if options.rerun and any(job.running for job in rest):
+                    import_meanwhile("rerun")  # the timeline's 0.8 s import, while this process waits
+                later = [x for job in rest for x in job.result()]
                 computed.extend(later)
                 names = "+".join(c for c, _, _ in later)
                 ends = ", ".join(f"{c} to {u:.2f} s" for c, u, _ in later)
-                clock.step(f"replays+physics {names}", f"{ends}{' (forked child)' if rest.where == 'child' else ''}")
+                where = sorted({job.where for job in rest})
+                clock.step(f"replays+physics {names}", f"{ends} (in {' and '.join(where)})")
             for controller, _, (m, pairs_cf, cf_robot, ee_xyz) in computed:
                 ee_path_m[controller] = ee_xyz
                 sources[controller] = m

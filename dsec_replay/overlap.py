@@ -13,9 +13,11 @@ parent's to report) and leaves with ``os._exit``: no ``finally`` of the parent r
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import os
 import signal
+import threading
 import traceback
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -57,6 +59,11 @@ class Forked(Generic[T]):
         send.close()
         self._proc, self._conn = proc, recv
 
+    @property
+    def running(self) -> bool:
+        """Whether a child is computing the value (False: it will be computed here, or is done)."""
+        return self._conn is not None
+
     def result(self) -> T:
         """The child's value (waiting for it), else ``fn()`` computed here."""
         if self._conn is not None:
@@ -85,3 +92,20 @@ class Forked(Generic[T]):
         if self._conn is not None:
             self._conn.close()
         self._conn = self._proc = None
+
+
+def import_meanwhile(module: str) -> threading.Thread:
+    """Import ``module`` in a daemon thread, for a process about to wait on a child (the wait
+    releases the GIL, the import uses it): a later ``import module`` takes the finished module, or
+    waits on Python's import lock for the thread to finish it. An import error stays for the
+    later import to raise, where the caller handles it."""
+
+    def run() -> None:
+        try:
+            importlib.import_module(module)
+        except Exception:  # the caller's own import reports it
+            return
+
+    thread = threading.Thread(target=run, name=f"import {module}", daemon=True)
+    thread.start()
+    return thread

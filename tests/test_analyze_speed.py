@@ -356,3 +356,19 @@ def test_pair_groups_are_the_groupby_groups(run: dict[str, Any]) -> None:
     for name, g in shuffled.groupby("pair", sort=False):
         pd.testing.assert_frame_equal(again[str(name)], g, check_exact=True)
     assert pair_groups(pairs.iloc[:0]) == {}
+
+
+def test_import_meanwhile_and_running() -> None:
+    import sys
+
+    from dsec_replay.overlap import import_meanwhile
+
+    job = Forked(lambda: 7)
+    assert job.running or job.where == "parent"  # a child computes it (where forking works)
+    assert job.result() == 7 and not job.running
+    thread = import_meanwhile("colorsys")
+    thread.join(10)
+    assert "colorsys" in sys.modules
+    missing = import_meanwhile("no_such_module_for_dsec_replay")
+    missing.join(10)  # the error stays for the caller's own import
+    assert not missing.is_alive() and "no_such_module_for_dsec_replay" not in sys.modules
