@@ -81,6 +81,43 @@ def _segment_params(
 
 
 @njit(cache=True)
+def box_point(
+    l0: float, l1: float, l2: float, h0: float, h1: float, h2: float
+) -> tuple[float, float, float, float, float, float, float]:
+    """The closest point of a box (half extents h, its own frame) to the point l (box frame):
+    (box point, unit direction from it towards l, signed distance), all in the box frame. Outside:
+    the clamp of l, the direction of the gap; inside (within the coincidence tolerance of the
+    surface or deeper): the face with the least depth (ties: the first axis), its outward normal,
+    minus the depth. Shared by the simulator's step (``sim/kernel_geometry.py``) and
+    :func:`pair_geometry`; :func:`dsec_replay.model.distance.closest_points_box_point` is its numpy form."""
+    c0 = min(max(l0, -h0), h0)
+    c1 = min(max(l1, -h1), h1)
+    c2 = min(max(l2, -h2), h2)
+    e0, e1, e2 = l0 - c0, l1 - c1, l2 - c2
+    core = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if core >= COINCIDENT_TOLERANCE_M:
+        return c0, c1, c2, e0 / core, e1 / core, e2 / core, core
+    dep0, dep1, dep2 = h0 - abs(l0), h1 - abs(l1), h2 - abs(l2)
+    axis = 0
+    dmin = dep0
+    if dep1 < dmin:
+        axis, dmin = 1, dep1
+    if dep2 < dmin:
+        axis, dmin = 2, dep2
+    lx = l0 if axis == 0 else (l1 if axis == 1 else l2)
+    sign = 1.0 if lx >= 0.0 else -1.0
+    return (
+        sign * h0 if axis == 0 else l0,
+        sign * h1 if axis == 1 else l1,
+        sign * h2 if axis == 2 else l2,
+        sign if axis == 0 else 0.0,
+        sign if axis == 1 else 0.0,
+        sign if axis == 2 else 0.0,
+        -dmin,
+    )
+
+
+@njit(cache=True)
 def pair_geometry(
     rot: np.ndarray,
     pos: np.ndarray,
@@ -151,32 +188,7 @@ def pair_geometry(
                 l0 = r00 * dx + r10 * dy + r20 * dz
                 l1 = r01 * dx + r11 * dy + r21 * dz
                 l2 = r02 * dx + r12 * dy + r22 * dz
-                c0 = min(max(l0, -h0), h0)
-                c1 = min(max(l1, -h1), h1)
-                c2 = min(max(l2, -h2), h2)
-                e0, e1, e2 = l0 - c0, l1 - c1, l2 - c2
-                core = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                if core < COINCIDENT_TOLERANCE_M:
-                    # inside: the face with the least depth (ties: the first axis), its outward normal
-                    dep0, dep1, dep2 = h0 - abs(l0), h1 - abs(l1), h2 - abs(l2)
-                    axis = 0
-                    dmin = dep0
-                    if dep1 < dmin:
-                        axis, dmin = 1, dep1
-                    if dep2 < dmin:
-                        axis, dmin = 2, dep2
-                    lx = (l0, l1, l2)[axis]
-                    sign = -1.0 if lx < 0.0 else 1.0
-                    n0 = sign if axis == 0 else 0.0
-                    n1 = sign if axis == 1 else 0.0
-                    n2 = sign if axis == 2 else 0.0
-                    c0 = sign * h0 if axis == 0 else l0
-                    c1 = sign * h1 if axis == 1 else l1
-                    c2 = sign * h2 if axis == 2 else l2
-                    signed = -dmin
-                else:
-                    n0, n1, n2 = e0 / core, e1 / core, e2 / core
-                    signed = core
+                c0, c1, c2, n0, n1, n2, signed = box_point(l0, l1, l2, h0, h1, h2)
                 u0 = r00 * n0 + r01 * n1 + r02 * n2
                 u1 = r10 * n0 + r11 * n1 + r12 * n2
                 u2 = r20 * n0 + r21 * n1 + r22 * n2

@@ -2,7 +2,8 @@
 
 The same formulas as :func:`dsec_replay.model.distance.closest_points_rounded` (a sphere or
 capsule against a body point) and :func:`dsec_replay.model.distance.closest_points_box_point`
-(a box against a body point), as scalar loops: the placement of every primitive from its joint,
+(a box against a body point: the scalar ``box_point`` shared with the recompute's kernel,
+:mod:`dsec_replay.critical_points_kernel`), as scalar loops: the placement of every primitive from its joint,
 then per pair the robot point, the unit direction towards the body and the signed distance.
 """
 
@@ -13,6 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
+from dsec_replay.critical_points_kernel import box_point
 from dsec_replay.sim.kernel_layout import COINCIDENT_TOLERANCE_M
 
 
@@ -66,34 +68,8 @@ def closest_points(
                 lx0 += prim_r[p, k, 0] * dk
                 lx1 += prim_r[p, k, 1] * dk
                 lx2 += prim_r[p, k, 2] * dk
-            local = (lx0, lx1, lx2)
             h0, h1, h2 = prim_half_ext[p, 0], prim_half_ext[p, 1], prim_half_ext[p, 2]
-            c0 = min(max(lx0, -h0), h0)
-            c1 = min(max(lx1, -h1), h1)
-            c2 = min(max(lx2, -h2), h2)
-            e0, e1, e2 = lx0 - c0, lx1 - c1, lx2 - c2
-            core = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            if core < COINCIDENT_TOLERANCE_M:
-                # inside: the face with the least depth (ties: the first axis)
-                depth0, depth1, depth2 = h0 - abs(lx0), h1 - abs(lx1), h2 - abs(lx2)
-                ax = 0
-                dmin = depth0
-                if depth1 < dmin:
-                    ax, dmin = 1, depth1
-                if depth2 < dmin:
-                    ax, dmin = 2, depth2
-                sign = 1.0 if local[ax] >= 0.0 else -1.0
-                dl0 = sign if ax == 0 else 0.0
-                dl1 = sign if ax == 1 else 0.0
-                dl2 = sign if ax == 2 else 0.0
-                r0 = sign * h0 if ax == 0 else lx0
-                r1 = sign * h1 if ax == 1 else lx1
-                r2 = sign * h2 if ax == 2 else lx2
-                signed = -dmin
-            else:
-                dl0, dl1, dl2 = e0 / core, e1 / core, e2 / core
-                r0, r1, r2 = c0, c1, c2
-                signed = core
+            r0, r1, r2, dl0, dl1, dl2, signed = box_point(lx0, lx1, lx2, h0, h1, h2)
             for k in range(3):
                 dirs[i, k] = prim_r[p, k, 0] * dl0 + prim_r[p, k, 1] * dl1 + prim_r[p, k, 2] * dl2
                 rp[i, k] = (prim_r[p, k, 0] * r0 + prim_r[p, k, 1] * r1 + prim_r[p, k, 2] * r2) + prim_t[p, k]
