@@ -36,6 +36,8 @@ from dsec_replay.model.distance import COINCIDENT_TOLERANCE_M
 KIND_ROUNDED, KIND_BOX = 0, 1
 #: squared length (m^2) under which a segment is a point, and the relative parallel test: as numpy's path
 _POINT_SEGMENT_SQ_M2 = 1e-24
+#: samples per chunk of :func:`pair_motion` (their factors: 256 x nv x nv doubles, ~160 kB for nv = 9)
+_MOTION_CHUNK = 256
 _PARALLEL_RELATIVE = 1e-12
 
 
@@ -259,64 +261,70 @@ def pair_motion(
     n = jac.shape[0]
     nv = jac.shape[2]
     n_pairs = pair_mask.shape[0]
-    low = np.zeros((n, nv, nv))  # per sample M = L L^T (lower triangle), the diagonal stored inverted
-    ok = np.ones(n, dtype=np.bool_)
-    failed = 0
-    for k in range(n):
-        m = mass[k]
-        lk = low[k]
-        for c in range(nv):
-            acc = m[c, c]
-            for j in range(c):
-                acc -= lk[c, j] * lk[c, j]
-            if not acc > 0.0:
-                ok[k] = False
-                break
-            inv_d = 1.0 / math.sqrt(acc)
-            lk[c, c] = inv_d
-            for r in range(c + 1, nv):
-                acc2 = m[r, c]
-                for j in range(c):
-                    acc2 -= lk[r, j] * lk[c, j]
-                lk[r, c] = acc2 * inv_d
-        if not ok[k]:
-            failed += 1
+    # samples in chunks whose factors and Jacobians stay in the cache while every pair reads them
+    # (one pass per pair over all samples' M and J streamed ~2 GB on a 60 k-sample run)
+    chunk = _MOTION_CHUNK
+    low = np.zeros((chunk, nv, nv))  # per sample M = L L^T (lower triangle), the diagonal stored inverted
+    ok = np.ones(chunk, dtype=np.bool_)
     ju = np.empty(nv)
     y = np.empty(nv)
-    for i in range(n_pairs):
-        mask = pair_mask[i]
-        for k in range(n):
-            px, py, pz = robot_point[0, i, k], robot_point[1, i, k], robot_point[2, i, k]
-            ux, uy, uz = direction[0, i, k], direction[1, i, k], direction[2, i, k]
-            jk = jac[k]
-            vx = 0.0
-            vy = 0.0
-            vz = 0.0
+    failed = 0
+    for k0 in range(0, n, chunk):
+        k1 = min(k0 + chunk, n)
+        for k in range(k0, k1):
+            m = mass[k]
+            lk = low[k - k0]
+            ok[k - k0] = True
             for c in range(nv):
-                mk = mask[c]
-                wx, wy, wz = jk[3, c] * mk, jk[4, c] * mk, jk[5, c] * mk
-                j0 = jk[0, c] * mk + (wy * pz - wz * py)
-                j1 = jk[1, c] * mk + (wz * px - wx * pz)
-                j2 = jk[2, c] * mk + (wx * py - wy * px)
-                qd = vel[k, c]
-                vx += j0 * qd
-                vy += j1 * qd
-                vz += j2 * qd
-                ju[c] = j0 * ux + j1 * uy + j2 * uz
-            v_point[0, i, k] = vx
-            v_point[1, i, k] = vy
-            v_point[2, i, k] = vz
-            if not ok[k]:
-                inv_mass[i, k] = np.nan
-                continue
-            # ju^T M^-1 ju = |L^-1 ju|^2 (forward substitution only)
-            lk = low[k]
-            acc3 = 0.0
-            for r in range(nv):
-                sr = ju[r]
-                for j in range(r):
-                    sr -= lk[r, j] * y[j]
-                y[r] = sr * lk[r, r]
-                acc3 += y[r] * y[r]
-            inv_mass[i, k] = max(acc3, 0.0)
+                acc = m[c, c]
+                for j in range(c):
+                    acc -= lk[c, j] * lk[c, j]
+                if not acc > 0.0:
+                    ok[k - k0] = False
+                    break
+                inv_d = 1.0 / math.sqrt(acc)
+                lk[c, c] = inv_d
+                for r in range(c + 1, nv):
+                    acc2 = m[r, c]
+                    for j in range(c):
+                        acc2 -= lk[r, j] * lk[c, j]
+                    lk[r, c] = acc2 * inv_d
+            if not ok[k - k0]:
+                failed += 1
+        for i in range(n_pairs):
+            mask = pair_mask[i]
+            for k in range(k0, k1):
+                px, py, pz = robot_point[0, i, k], robot_point[1, i, k], robot_point[2, i, k]
+                ux, uy, uz = direction[0, i, k], direction[1, i, k], direction[2, i, k]
+                jk = jac[k]
+                vx = 0.0
+                vy = 0.0
+                vz = 0.0
+                for c in range(nv):
+                    mk = mask[c]
+                    wx, wy, wz = jk[3, c] * mk, jk[4, c] * mk, jk[5, c] * mk
+                    j0 = jk[0, c] * mk + (wy * pz - wz * py)
+                    j1 = jk[1, c] * mk + (wz * px - wx * pz)
+                    j2 = jk[2, c] * mk + (wx * py - wy * px)
+                    qd = vel[k, c]
+                    vx += j0 * qd
+                    vy += j1 * qd
+                    vz += j2 * qd
+                    ju[c] = j0 * ux + j1 * uy + j2 * uz
+                v_point[0, i, k] = vx
+                v_point[1, i, k] = vy
+                v_point[2, i, k] = vz
+                if not ok[k - k0]:
+                    inv_mass[i, k] = np.nan
+                    continue
+                # ju^T M^-1 ju = |L^-1 ju|^2 (forward substitution only)
+                lk = low[k - k0]
+                acc3 = 0.0
+                for r in range(nv):
+                    sr = ju[r]
+                    for j in range(r):
+                        sr -= lk[r, j] * y[j]
+                    y[r] = sr * lk[r, r]
+                    acc3 += y[r] * y[r]
+                inv_mass[i, k] = max(acc3, 0.0)
     return failed

@@ -261,6 +261,10 @@ class Aligned:
     median_period_ns: float | None = None
 
 
+#: Columns resampled together by :func:`align_columns` (per block: one bracket, few temporaries).
+_COLUMN_BLOCK = 16
+
+
 def align_columns(
     name: str,
     times_ns: IntArray,
@@ -313,14 +317,17 @@ def align_columns(
             raise ValueError(msg)
         by_method[m].append(c)
     for m, cols in by_method.items():
-        if not cols:
-            continue
-        v = np.stack([np.asarray(columns[c], dtype=np.float64) for c in cols], axis=-1)
         fn = interp_linear if m == "linear" else hold
-        res, bad = fn(t, v, grid, thr)
-        for k, c in enumerate(cols):
-            out[c] = res[:, k]
-        flag |= bad
+        # a few columns at a time: a wide stream (a controller's per-pair state: 333 columns) as one
+        # (grid x columns) block made ~1 GB of temporaries and took 4.4 s on a 120 s recording
+        for start in range(0, len(cols), _COLUMN_BLOCK):
+            block = cols[start : start + _COLUMN_BLOCK]
+            v = np.stack([np.asarray(columns[c], dtype=np.float64) for c in block], axis=-1)
+            res, bad = fn(t, v, grid, thr)
+            rows = np.ascontiguousarray(res.T)  # each column contiguous (a strided view made every later copy slow)
+            for k, c in enumerate(block):
+                out[c] = rows[k]
+            flag |= bad
     gaps = [Gap(name, a, b) for a, b in find_gaps(t, thr)]
     if grid.size and t.size:
         lead = grid < t[0]

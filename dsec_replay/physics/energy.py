@@ -156,23 +156,32 @@ def kinetic_energy_j(mass_matrix: ArrayLike, velocities: ArrayLike) -> FloatArra
     return 0.5 * np.einsum("ni,nij,nj->n", v, m, v)
 
 
-def time_derivative(values: ArrayLike, time_s: ArrayLike) -> FloatArray:
-    """Causal backward difference dx/dt (units of x per s); the first sample gets 0.
+def time_derivative(values: ArrayLike, time_s: ArrayLike, *, axis: int = 0) -> FloatArray:
+    """Causal backward difference dx/dt (units of x per s) along ``axis`` (the samples); the first
+    sample gets 0.
 
     Causal on purpose: the controller being replayed only knows the past. Repeated time stamps
-    (dt <= 0) raise :class:`PhysicsError` instead of dividing by zero.
+    (dt <= 0) raise :class:`PhysicsError` instead of dividing by zero. ``axis=-1`` differentiates
+    (..., N) arrays along their last axis (the recompute's (pairs x samples) layout, contiguous:
+    a transposed view differentiated along axis 0 was 10x slower on long runs).
     """
     x = _arr(values)
     t = _arr(time_s)
-    if x.shape[0] != t.shape[0]:
-        msg = f"values ({x.shape[0]}) and times ({t.shape[0]}) differ in length"
+    ax = axis % x.ndim if x.ndim else 0
+    n = x.shape[ax] if x.ndim else 0
+    if n != t.shape[0]:
+        msg = f"values ({n}) and times ({t.shape[0]}) differ in length"
         raise PhysicsError(msg)
     out = np.zeros_like(x)
-    if x.shape[0] < 2:
+    if n < 2:
         return out
     dt = np.diff(t)
     if np.any(dt <= 0.0):
         msg = "time stamps must be strictly increasing to differentiate"
         raise PhysicsError(msg)
-    out[1:] = np.diff(x, axis=0) / dt.reshape((-1,) + (1,) * (x.ndim - 1))
+    shape = [1] * x.ndim
+    shape[ax] = n - 1
+    later = [slice(None)] * x.ndim
+    later[ax] = slice(1, None)
+    out[tuple(later)] = np.diff(x, axis=ax) / dt.reshape(shape)
     return out
