@@ -762,11 +762,14 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     notes: list[str] = [] if estimate.reason is None else [estimate.reason]
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
-    # the sensitivity needs the recorded source only: its six shifts in a forked child during the
-    # replays (without replays: half in a child, half here); two processes at a time on the
-    # 2-core machines measured (a third only competes), the same headlines either way
-    halves = [SENSITIVITY_AXES] if replaying else [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
-    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes), enabled=i == 0)
+    # the sensitivity needs the recorded source only: its six shifts in two halves, during the
+    # replays each in a forked child (two smaller jobs end together with the rest: one child with all
+    # six was the last process running on a 120 s recording, 8 s after short replays); without
+    # replays half in a child and half here (two processes at a time on the 2-core machines); the
+    # same headlines either way
+    halves = [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes),
+                         enabled=replaying or i == 0)
                   for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
     forked: list[Forked[Any]] = list(shift_jobs)
     try:

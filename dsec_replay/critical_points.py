@@ -204,24 +204,24 @@ def _compiled_shape(prim: Primitive, track: HumanTrack) -> bool:
     return not (isinstance(prim.shape, Box) and track.b_m is not None)
 
 
-def pair_geometry(
-    model: RobotModel,
-    kin: Kinematics,
-    primitives: Sequence[Primitive],
-    humans: Mapping[str, HumanTrack],
-    velocities: FloatArray,
-) -> PairGeometry:
-    """Every primitive x body-part pair for the kinematics batch ``kin`` (N samples), with the robot
-    points' velocities and inverse effective masses: the numbers of :func:`critical_pairs` (and of
-    ``J qdot`` / :meth:`RobotModel.inverse_directional_mass` on them) from the compiled kernels of
-    :mod:`dsec_replay.critical_points_kernel`; mesh hulls and box x capsule pairs on the numpy path."""
+@dataclass(frozen=True)
+class _Points:
+    """The closest points of every pair (see :class:`PairGeometry`) and the pairs' indices."""
+
+    pairs: list[tuple[int, int]]
+    robot_point_m: FloatArray
+    human_point_m: FloatArray
+    direction: FloatArray
+    distance_m: FloatArray
+    degenerate: NDArray[np.bool_]
+
+
+def _points(model: RobotModel, kin: Kinematics, prims: list[Primitive], tracks: list[HumanTrack]) -> _Points:
+    """Every (primitive, body part) pair's closest points over the N samples: compiled where
+    :func:`_compiled_shape` allows, numpy / coal for the others."""
     from dsec_replay import critical_points_kernel as K
 
     n = kin.jacobian_world.shape[0]
-    tracks = list(humans.values())
-    for track in tracks:
-        _check_track(track, n)
-    prims = list(primitives)
     pairs = [(pi, bi) for pi in range(len(prims)) for bi in range(len(tracks))]
     n_pairs = len(pairs)
     rp = np.empty((3, n_pairs, n))
@@ -229,7 +229,6 @@ def pair_geometry(
     dirs = np.empty((3, n_pairs, n))
     dist = np.empty((n_pairs, n))
     degen = np.zeros((n_pairs, n), dtype=bool)
-    closable = np.empty((n_pairs, n), dtype=bool)
     compiled = [i for i, (pi, bi) in enumerate(pairs) if _compiled_shape(prims[pi], tracks[bi])]
     if prims:
         jids, f_rot, f_off = model.link_frames([p.link for p in prims])
@@ -264,20 +263,64 @@ def pair_geometry(
             placements[pi] = shape_world_placement(*model.link_placement(kin, prims[pi].link), prims[pi])
         return placements[pi]
 
+    for i in sorted(set(range(n_pairs)) - set(compiled)):
+        pi, bi = pairs[i]
+        pts = _numpy_points(kin, prims[pi], tracks[bi], *placement(pi))
+        rp[:, i], hp[:, i], dirs[:, i] = pts.robot_point_m.T, pts.human_point_m.T, pts.direction.T
+        dist[i], degen[i] = pts.distance_m, pts.degenerate
+    return _Points(pairs, rp, hp, dirs, dist, degen)
+
+
+def pair_distances(
+    model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive], humans: Mapping[str, HumanTrack]
+) -> FloatArray:
+    """(P, N) signed surface distances (m) of every primitive x body-part pair (the order of
+    :func:`pair_geometry`), without the pairs' motion: what a contact-gap test needs."""
+    n = kin.jacobian_world.shape[0]
+    tracks = list(humans.values())
+    for track in tracks:
+        _check_track(track, n)
+    return _points(model, kin, list(primitives), tracks).distance_m
+
+
+def pair_geometry(
+    model: RobotModel,
+    kin: Kinematics,
+    primitives: Sequence[Primitive],
+    humans: Mapping[str, HumanTrack],
+    velocities: FloatArray,
+) -> PairGeometry:
+    """Every primitive x body-part pair for the kinematics batch ``kin`` (N samples), with the robot
+    points' velocities and inverse effective masses: the numbers of :func:`critical_pairs` (and of
+    ``J qdot`` / :meth:`RobotModel.inverse_directional_mass` on them) from the compiled kernels of
+    :mod:`dsec_replay.critical_points_kernel`; mesh hulls and box x capsule pairs on the numpy path."""
+    from dsec_replay import critical_points_kernel as K
+
+    n = kin.jacobian_world.shape[0]
+    tracks = list(humans.values())
+    for track in tracks:
+        _check_track(track, n)
+    prims = list(primitives)
+    pts = _points(model, kin, prims, tracks)
+    pairs, rp, hp, dirs, dist, degen = (pts.pairs, pts.robot_point_m, pts.human_point_m, pts.direction,
+                                        pts.distance_m, pts.degenerate)  # fmt: skip
+    n_pairs = len(pairs)
+    closable = np.empty((n_pairs, n), dtype=bool)
+    placements: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+    def placement(pi: int) -> tuple[FloatArray, FloatArray]:
+        """The shape's world placement, numpy's formula (for heights and the numpy pairs)."""
+        if pi not in placements:
+            placements[pi] = shape_world_placement(*model.link_placement(kin, prims[pi].link), prims[pi])
+        return placements[pi]
+
     arm = ~model.base_dof_mask()
-    on_compiled = set(compiled)
     for i, (pi, bi) in enumerate(pairs):
         prim, track = prims[pi], tracks[bi]
         if np.any(model.support_mask(prim.link) & arm):
             closable[i] = True  # what closable_mask gives a primitive the arm moves, without its placement
         else:
             closable[i] = closable_mask(model, prim, *placement(pi), track)
-        if i in on_compiled:
-            continue
-        shape_r, shape_t = placement(pi)
-        pts = _numpy_points(kin, prim, track, shape_r, shape_t)
-        rp[:, i], hp[:, i], dirs[:, i] = pts.robot_point_m.T, pts.human_point_m.T, pts.direction.T
-        dist[i], degen[i] = pts.distance_m, pts.degenerate
     v_point = np.empty((3, n_pairs, n))
     inv_mass = np.empty((n_pairs, n))
     if n_pairs:

@@ -72,11 +72,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from dsec_replay.critical_points import HumanTrack, pair_distances
 from dsec_replay.errors import InputError
 from dsec_replay.io.runtable import RunTable
 from dsec_replay.metrics.completion import DONE_SPEED_MPS, Target
-from dsec_replay.model.distance import closest_points, shape_world_placement
-from dsec_replay.model.primitives import Primitive
+from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.physics.params import LawParams
@@ -180,19 +180,14 @@ def _smooth(track: FloatArray, window: int) -> FloatArray:
     return np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in range(3)], axis=1)
 
 
-def _placements(model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive]) -> list[tuple[FloatArray, FloatArray]]:
-    """Every primitive's world placement (rotation (N, 3, 3), translation (N, 3)) per sample."""
-    return [shape_world_placement(*model.link_placement(kin, prim.link), prim) for prim in primitives]
-
-
-def _min_gap(primitives: Sequence[Primitive], placements: Sequence[tuple[FloatArray, FloatArray]], track: FloatArray, radius: float) -> FloatArray:
+def _min_gap(model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive], name: str, region: str,
+             track: FloatArray, radius: float) -> FloatArray:  # fmt: skip
     """Smallest surface distance (m) between a body-part track and any robot primitive, per sample
-    (``placements``: :func:`_placements`, computed once for all the parts)."""
-    out = np.full(track.shape[0], np.inf)
-    for prim, (sr, st) in zip(primitives, placements, strict=True):
-        cp = closest_points(prim.shape, sr, st, track, None, human_radius_m=radius)
-        out = np.minimum(out, cp.distance_m)
-    return out
+    (the compiled critical points, :func:`dsec_replay.critical_points.pair_distances`)."""
+    if not primitives:
+        return np.full(track.shape[0], np.inf)
+    part = HumanTrack(BodyPart(name, region, radius), np.ascontiguousarray(track, dtype=float))
+    return pair_distances(model, kin, primitives, {name: part}).min(axis=0)
 
 
 def is_guiding(track_m: FloatArray, ee_m: FloatArray) -> bool:
@@ -286,7 +281,6 @@ def recorded_inputs(
     t_list = t.tolist()  # the per-step callbacks look times up with bisect (numpy's scalar calls cost microseconds)
     bodies: list[Body] = []
     near_any = np.zeros(len(t), dtype=bool)
-    placements: list[tuple[FloatArray, FloatArray]] | None = None
     for name, part in parts.items():
         raw = part.point_m
         if not np.isfinite(raw).any():
@@ -301,9 +295,7 @@ def recorded_inputs(
         if not guiding:
             # the person's own motion is known up to the first contact; after it the track shows
             # the robot pushing the part, so the part's intended position is held from there
-            if placements is None:
-                placements = _placements(model, kin, primitives)
-            gap = _min_gap(primitives, placements, track, radius)
+            gap = _min_gap(model, kin, primitives, name, part.region, track, radius)
             touching = np.where(gap < CONTACT_GAP_M)[0]
             if touching.size:
                 if not sustained:
