@@ -211,6 +211,21 @@ def _counterfactual(metrics: dict[str, Any], part: str, force_limit_n: float) ->
     return out
 
 
+def _rows_between(rows: pd.DataFrame, order: tuple[np.ndarray, np.ndarray], lo_ns: int, hi_ns: int) -> pd.DataFrame:
+    """The rows with lo_ns <= time_ns <= hi_ns, in their order; ``order``: the stable time order of
+    ``rows``' positions and their times sorted (:func:`_time_order`, once per body part)."""
+    positions, ts = order
+    picked = np.sort(positions[int(np.searchsorted(ts, lo_ns, "left")) : int(np.searchsorted(ts, hi_ns, "right"))])
+    return rows.iloc[picked]
+
+
+def _time_order(rows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """``rows``' positions in stable time order, and their times in that order."""
+    t = rows["time_ns"].to_numpy()
+    order = np.argsort(t, kind="stable")
+    return order, t[order]
+
+
 def _event(
     analysis: Analysis,
     part: str,
@@ -220,12 +235,18 @@ def _event(
     times_ns: np.ndarray,
     wrench: pd.Series | None,
     sensed: set[str],
+    order: tuple[np.ndarray, np.ndarray],
 ) -> dict[str, Any]:
     frame = analysis.run_table.frame
     t0 = int(frame.index[0])
     t_end = int(frame.index[-1])
     a, b = span
     start_ns, end_ns = int(times_ns[a]), int(times_ns[b])
+    lo_ns = start_ns - int(APPROACH_WINDOW_S * 1e9)
+    # the part's rows from the earliest window (approach, bound) to the end of the event, in their table order (the
+    # same rows as filtering the whole table, found by the sorted times: per event the filters
+    # made the audit quadratic in the run's length, 40 s of a 10-minute recording)
+    rows = _rows_between(rows, order, start_ns - int(max(APPROACH_WINDOW_S, BOUND_WINDOW_S) * 1e9), end_ns)
     touch = rows[(rows["time_ns"] >= start_ns) & (rows["time_ns"] <= end_ns) & (rows["distance_m"] < CONTACT_GAP_M)]
     links = sorted(set(touch["robot_link"].astype(str)))
     deepest = touch.loc[touch["distance_m"].idxmin()]
@@ -250,8 +271,8 @@ def _event(
 
     # tracking of the part around the event (approach window to end)
     gap_col = f"gap_{part}"
-    lo_ns = start_ns - int(APPROACH_WINDOW_S * 1e9)
-    window = frame.loc[(frame.index >= lo_ns) & (frame.index <= end_ns)]
+    index = frame.index.to_numpy()
+    window = frame.iloc[int(np.searchsorted(index, lo_ns, "left")) : int(np.searchsorted(index, end_ns, "right"))]
     coords = [f"{part}_{c}" for c in "xyz"]
     if gap_col in window:
         missing = window[gap_col].astype(bool).to_numpy()
@@ -479,11 +500,12 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     events: list[dict[str, Any]] = []
     for part in parts:
         rows = pairs[pairs["body_part"] == part]
+        order = _time_order(rows)
         region = overrides.get(part) or body_model.region(str(rows["body_region"].iloc[0]))
         closest = rows.groupby("time_ns")["distance_m"].min().reindex(times_ns)
         mask = (closest.to_numpy() < CONTACT_GAP_M) & np.isfinite(closest.to_numpy())
         for span in _spells(mask, t_s):
-            events.append(_event(analysis, part, region, rows, span, times_ns, wrench, sensed))
+            events.append(_event(analysis, part, region, rows, span, times_ns, wrench, sensed, order))
     events.sort(key=lambda e: (e["start_s"], e["body_part"]))
     for i, ev in enumerate(events, start=1):
         ev["id"] = i
