@@ -212,8 +212,9 @@ def _labels(per_row: Sequence[str], rows: NDArray[np.integer], categories: Seque
     recording's 690 MB peak; as categories they take one byte per row."""
     cats = list(dict.fromkeys([*categories, *per_row]))
     code_of = {c: i for i, c in enumerate(cats)}
-    codes = np.asarray([code_of[v] for v in per_row], dtype=np.int16)
-    return pd.Categorical.from_codes(codes[rows] if len(codes) else np.zeros(len(rows), dtype=np.int16), categories=cats)
+    dtype = np.int16 if len(cats) < np.iinfo(np.int16).max else np.int32
+    codes = np.asarray([code_of[v] for v in per_row], dtype=dtype)
+    return pd.Categorical.from_codes(codes[rows] if len(codes) else np.zeros(len(rows), dtype=dtype), categories=cats)
 
 
 def _closest_of_link(geo: PairGeometry) -> NDArray[np.bool_]:
