@@ -57,14 +57,21 @@ def _primitives(rng: np.random.Generator) -> list[Primitive]:
     return out
 
 
-def test_random_placements_equal_the_numpy_path() -> None:
-    rng = np.random.default_rng(11)
-    n = 400
+def _run(seed: int, n: int) -> tuple[np.random.Generator, np.ndarray, Kinematics, list[Primitive], np.ndarray]:
+    """Random coordinates and velocities of the default model, their kinematics, random primitives
+    and a random body point track (``n`` samples)."""
+    rng = np.random.default_rng(seed)
     q = _random_coords(rng, n)
     v = rng.normal(0.0, 0.5, (n, MODEL.nv))
     kin = MODEL.kinematics(q)
     prims = _primitives(rng)
     a = rng.uniform(-1.0, 1.0, (n, 3)) + np.array([0.5, 0.0, 0.8])
+    return rng, v, kin, prims, a
+
+
+def test_random_placements_equal_the_numpy_path() -> None:
+    n = 400
+    rng, v, kin, prims, a = _run(11, n)
     humans = {
         "point": HumanTrack(BodyPart("point", "hand", 0.0), a),
         "sphere": HumanTrack(BodyPart("sphere", "chest", 0.12), a[::-1].copy()),
@@ -101,13 +108,8 @@ def test_inside_boxes_and_coincident_cores_equal_the_numpy_path() -> None:
 
 
 def test_numpy_only_pairs_and_meshes_keep_their_path() -> None:
-    rng = np.random.default_rng(3)
     n = 50
-    q = _random_coords(rng, n)
-    v = rng.normal(0.0, 0.5, (n, MODEL.nv))
-    kin = MODEL.kinematics(q)
-    prims = _primitives(rng)
-    a = rng.uniform(-1.0, 1.0, (n, 3)) + np.array([0.5, 0.0, 0.8])
+    rng, v, kin, prims, a = _run(3, n)
     humans = {  # boxes x a capsule part: numpy's segment-box closest points, inside the same run
         "hand": HumanTrack(BodyPart("hand", "hand", 0.03), a),
         "forearm": HumanTrack(BodyPart("forearm", "forearm", 0.04), a, a + rng.normal(0.0, 0.2, (n, 3))),
