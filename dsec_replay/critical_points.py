@@ -216,7 +216,23 @@ class _Points:
     degenerate: NDArray[np.bool_]
 
 
-def _points(model: RobotModel, kin: Kinematics, prims: list[Primitive], tracks: list[HumanTrack]) -> _Points:
+class _Placements:
+    """Primitives' world placements (numpy's formula), computed on first use: the heights of
+    :func:`closable_mask` and the numpy pairs need them, most primitives never do."""
+
+    def __init__(self, model: RobotModel, kin: Kinematics, prims: list[Primitive]) -> None:
+        self._model, self._kin, self._prims = model, kin, prims
+        self._done: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+    def __call__(self, pi: int) -> tuple[FloatArray, FloatArray]:
+        if pi not in self._done:
+            prim = self._prims[pi]
+            self._done[pi] = shape_world_placement(*self._model.link_placement(self._kin, prim.link), prim)
+        return self._done[pi]
+
+
+def _points(model: RobotModel, kin: Kinematics, prims: list[Primitive], tracks: list[HumanTrack],
+            placement: _Placements) -> _Points:  # fmt: skip
     """Every (primitive, body part) pair's closest points over the N samples: compiled where
     :func:`_compiled_shape` allows, numpy / coal for the others."""
     from dsec_replay import critical_points_kernel as K
@@ -255,14 +271,6 @@ def _points(model: RobotModel, kin: Kinematics, prims: list[Primitive], tracks: 
         )  # fmt: skip
         if not every:
             rp[:, sel], hp[:, sel], dirs[:, sel], dist[sel], degen[sel] = c_rp, c_hp, c_dir, c_dist, c_deg
-    placements: dict[int, tuple[FloatArray, FloatArray]] = {}
-
-    def placement(pi: int) -> tuple[FloatArray, FloatArray]:
-        """The shape's world placement, numpy's formula (for heights and the numpy pairs)."""
-        if pi not in placements:
-            placements[pi] = shape_world_placement(*model.link_placement(kin, prims[pi].link), prims[pi])
-        return placements[pi]
-
     for i in sorted(set(range(n_pairs)) - set(compiled)):
         pi, bi = pairs[i]
         pts = _numpy_points(kin, prims[pi], tracks[bi], *placement(pi))
@@ -280,7 +288,8 @@ def pair_distances(
     tracks = list(humans.values())
     for track in tracks:
         _check_track(track, n)
-    return _points(model, kin, list(primitives), tracks).distance_m
+    prims = list(primitives)
+    return _points(model, kin, prims, tracks, _Placements(model, kin, prims)).distance_m
 
 
 def pair_geometry(
@@ -301,19 +310,12 @@ def pair_geometry(
     for track in tracks:
         _check_track(track, n)
     prims = list(primitives)
-    pts = _points(model, kin, prims, tracks)
+    placement = _Placements(model, kin, prims)  # shared: a base-only numpy pair needs it twice
+    pts = _points(model, kin, prims, tracks, placement)
     pairs, rp, hp, dirs, dist, degen = (pts.pairs, pts.robot_point_m, pts.human_point_m, pts.direction,
                                         pts.distance_m, pts.degenerate)  # fmt: skip
     n_pairs = len(pairs)
     closable = np.empty((n_pairs, n), dtype=bool)
-    placements: dict[int, tuple[FloatArray, FloatArray]] = {}
-
-    def placement(pi: int) -> tuple[FloatArray, FloatArray]:
-        """The shape's world placement, numpy's formula (for heights and the numpy pairs)."""
-        if pi not in placements:
-            placements[pi] = shape_world_placement(*model.link_placement(kin, prims[pi].link), prims[pi])
-        return placements[pi]
-
     arm = ~model.base_dof_mask()
     for i, (pi, bi) in enumerate(pairs):
         prim, track = prims[pi], tracks[bi]
