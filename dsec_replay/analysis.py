@@ -66,7 +66,7 @@ from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
 from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
-from dsec_replay.sim.counterfactual import is_guiding, replay, simulator_settings
+from dsec_replay.sim.counterfactual import is_guiding, replay, replay_inputs, simulator_settings
 from dsec_replay.sim.engine import ImpedanceParams
 from dsec_replay.sim.evaluate import summarize
 from dsec_replay.tracks import causal_linear_fit
@@ -193,6 +193,17 @@ def _coordinates(frame: pd.DataFrame, model: RobotModel) -> tuple[np.ndarray, np
         q[:, i] = frame[qc].interpolate(limit_direction="both").to_numpy()
         v[:, i] = frame[f"v_{name}"].interpolate(limit_direction="both").fillna(0.0).to_numpy()
     return q, v
+
+
+def _coordinate_table(frame: pd.DataFrame, model: RobotModel, q: np.ndarray, v: np.ndarray) -> pd.DataFrame:
+    """``time_ns`` and the coordinates and velocities of a run, named as in its robot table
+    (:func:`_robot_table`: base coordinates by name, joints ``q_<name>``, velocities ``v_<name>``)."""
+    cols: dict[str, Any] = {"time_ns": frame.index.to_numpy()}
+    for i, name in enumerate(model.coordinate_names):
+        cols[name if name in BASE_COORDINATES else f"q_{name}"] = q[:, i]
+    for i, name in enumerate(model.coordinate_names):
+        cols[f"v_{name}"] = v[:, i]
+    return pd.DataFrame(cols)
 
 
 def _humans(
@@ -541,16 +552,18 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
 
 
 def _recorded_source(
-    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams
-) -> tuple[Recomputed, dict[str, Any], Estimate]:
-    """Physics of the recorded run, with the recorded controller's own state where it has one."""
+    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams,
+    kin: Kinematics | None = None,
+) -> tuple[Recomputed, dict[str, Any], Estimate]:  # fmt: skip
+    """Physics of the recorded run, with the recorded controller's own state where it has one
+    (``kin``: the kinematics of its coordinates when already computed)."""
     rt, model = run.run_table, run.model
     frame = rt.frame
     q, v = _coordinates(frame, model)
     state = _recorded_state(rt)
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
-                    source="recorded", p_damp_w=p_damp or None)  # fmt: skip
+                    source="recorded", p_damp_w=p_damp or None, kin=kin)  # fmt: skip
     estimate = estimate_contact_forces(model, frame, q, v, rec.pairs)
     info: dict[str, Any] = {"recorded": bool(state), "residual": {}}
     if state:
@@ -738,28 +751,18 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         raise InputError(msg)
     t0 = int(frame.index[0])
     bec_col = bec_damping_column(law.bec_weighting)
-    rec, ctrl_info, estimate = _recorded_source(run, options, humans, law)
-    robot = _robot_table(rec, frame)
+    # the kinematics first (the recorded run's and the replays' inputs share them): with them the
+    # task, then the replays and the sensitivity start in forked children while this process
+    # computes the recorded run's physics (both cores busy from here on)
+    q, v = _coordinates(frame, model)
+    kin = model.kinematics(q)
+    coordinates = _coordinate_table(frame, model, q, v)
     dt_s = _period_s(frame)
-    task, target, done = _task(rt, options, model, robot, rec.kin)
-    guiding = guiding_parts(model, robot, humans, rec.kin) if task["kind"] == "guidance" else []
+    task, target, done = _task(rt, options, model, coordinates, kin)
+    guiding = guiding_parts(model, coordinates, humans, kin) if task["kind"] == "guidance" else []
     task["guiding_parts"] = guiding
-    rec_groups = pair_groups(rec.pairs)  # the table per pair, once for the evidence and the metrics
-    ev = _without_guiding(
-        recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n, rec_groups),
-        rec.pairs, guiding,
-    )  # fmt: skip
-    recorded = source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col,
-                              groups=rec_groups)  # fmt: skip
-    sources: dict[str, Any] = {"recorded": recorded}
-    sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding, rec.kin))
-    sources["recorded"].update(done)
-    pair_tables = {"recorded": rec.pairs}
-    all_robot = [robot]
     ee_link = end_effector_link(model)
-    ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
-    clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
-    notes: list[str] = [] if estimate.reason is None else [estimate.reason]
+    notes: list[str] = []
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
     # the sensitivity needs the recorded source only: its six shifts in two halves, during the
@@ -768,23 +771,24 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # replays half in a child and half here (two processes at a time on the 2-core machines); the
     # same headlines either way
     halves = [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
-    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, rec.kin, axes),
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, kin, axes),
                          enabled=replaying or i == 0)
                   for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
     forked: list[Forked[Any]] = list(shift_jobs)
+    Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
+    replays: list[Forked[list[tuple[str, float, Physics]]]] = []
     try:
-        if options.counterfactual and cf_reason is None:
-            ee = end_effector_link(model)
+        if replaying:
+            ee = ee_link
             ft = sensor_link(model, rt) or ee
             impedance = ImpedanceParams(**options.impedance)
+            replay_target = None if task["kind"] == "collision" else target
+            guidance = task["kind"] == "guidance"
+            # the recorded inputs once, here: every child inherits them
+            inputs = replay_inputs(rt, model, body_model, primitives, ee_link=ee, ft_link=ft, target=replay_target,
+                                   synchronize=guidance, sustained=guidance, kinematics=(q, kin))  # fmt: skip
 
-            def replays_of(controllers: Sequence[str]) -> list[Any]:
-                return replay(rt, model, primitives, body_model, controllers, law=law,  # type: ignore[arg-type]
-                              ee_link=ee, ft_link=ft, impedance=impedance,
-                              target=None if task["kind"] == "collision" else target,
-                              synchronize=task["kind"] == "guidance", sustained=task["kind"] == "guidance")  # fmt: skip
-
-            def physics(cf: Any) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]:
+            def physics(cf: Any) -> Physics:
                 """Metrics, pairs and robot tables and end-effector path of one replay."""
                 cf_frame = cf.frame
                 dt_cf = _period_s(cf_frame)
@@ -811,45 +815,51 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                 m["simulated_until_s"] = until_s
                 return m, pairs_cf, cf_robot, _ee_path(model, res.kin, ee_link, len(cf_robot))
 
-            # the first controller's replay and physics here, each other controller's in its own forked
-            # child meanwhile (each replay is independent of the others: the same tables as one after
-            # the other; one child per replay keeps both cores busy to the end, where one child for
-            # all of them left this process waiting ~1.5 s on the guidance fixture)
-            Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
+            def replayed(controller: str) -> list[tuple[str, float, Physics]]:
+                """One controller's replay and its physics (each replay is independent of the others:
+                the same tables as one after the other)."""
+                (cf,) = replay(rt, model, primitives, body_model, [controller], law=law,  # type: ignore[list-item]
+                               ee_link=ee, ft_link=ft, impedance=impedance, target=replay_target,
+                               synchronize=guidance, sustained=guidance, recorded=inputs)  # fmt: skip
+                return [(cf.controller, (int(cf.frame.index[-1]) - t0) * 1e-9, physics(cf))]
 
-            def until_s(cf: Any) -> float:
-                return (int(cf.frame.index[-1]) - t0) * 1e-9
-
-            def replayed(controllers: Sequence[str]) -> list[tuple[str, float, Physics]]:
-                return [(cf.controller, until_s(cf), physics(cf)) for cf in replays_of(controllers)]
-
-            controllers = list(options.controllers)
-            rest: list[Forked[list[tuple[str, float, Physics]]]] = [
-                Forked(partial(replayed, [c])) for c in controllers[1:]
-            ]
-            forked.extend(rest)
-            computed: list[tuple[str, float, Physics]] = []
-            if controllers:
-                (first,) = replays_of(controllers[:1])
-                clock.step("replays", f"{first.controller} to {until_s(first):.2f} s")
-                computed.append((first.controller, until_s(first), physics(first)))
-                clock.step(f"physics {first.controller}")
-            if rest:
-                if options.rerun and any(job.running for job in rest):
-                    import_meanwhile("rerun")  # the timeline's 0.8 s import, while this process waits
-                later = [x for job in rest for x in job.result()]
-                computed.extend(later)
-                names = "+".join(c for c, _, _ in later)
-                ends = ", ".join(f"{c} to {u:.2f} s" for c, u, _ in later)
-                where = sorted({job.where for job in rest})
-                clock.step(f"replays+physics {names}", f"{ends} (in {' and '.join(where)})")
+            # every controller's replay in its own forked child, while this process computes the
+            # recorded run (one child per replay keeps both cores busy to the end)
+            replays = [Forked(partial(replayed, c)) for c in options.controllers]
+            forked.extend(replays)
+        elif options.counterfactual:
+            notes.append(f"no counterfactual replays: {cf_reason}")
+        rec, ctrl_info, estimate = _recorded_source(run, options, humans, law, kin)
+        robot = _robot_table(rec, frame)
+        rec_groups = pair_groups(rec.pairs)  # the table per pair, once for the evidence and the metrics
+        ev = _without_guiding(
+            recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n, rec_groups),
+            rec.pairs, guiding,
+        )  # fmt: skip
+        recorded = source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col,
+                                  groups=rec_groups)  # fmt: skip
+        sources: dict[str, Any] = {"recorded": recorded}
+        sources["recorded"].update(_motion_metrics(model, robot, rec.pairs, task["kind"], guiding, rec.kin))
+        sources["recorded"].update(done)
+        pair_tables = {"recorded": rec.pairs}
+        all_robot = [robot]
+        ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
+        clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
+        if estimate.reason is not None:
+            notes.insert(0, estimate.reason)
+        if replays:
+            if options.rerun and any(job.running for job in replays):
+                import_meanwhile("rerun")  # the timeline's 0.8 s import, while this process waits
+            computed = [x for job in replays for x in job.result()]
+            names = "+".join(c for c, _, _ in computed)
+            ends = ", ".join(f"{c} to {u:.2f} s" for c, u, _ in computed)
+            where = sorted({job.where for job in replays})
+            clock.step(f"replays+physics {names}", f"{ends} (in {' and '.join(where)})")
             for controller, _, (m, pairs_cf, cf_robot, ee_xyz) in computed:
                 ee_path_m[controller] = ee_xyz
                 sources[controller] = m
                 pair_tables[controller] = pairs_cf
                 all_robot.append(cf_robot)
-        elif options.counterfactual:
-            notes.append(f"no counterfactual replays: {cf_reason}")
     except BaseException:
         for job in forked:
             job.cancel()

@@ -283,6 +283,38 @@ def test_minmax_decimation_closed_form() -> None:
     assert stride_indices(t, 50.0).tolist() == list(range(0, 100, 20))
 
 
+def _minmax_by_sorting(t: np.ndarray, v: np.ndarray, bucket_ns: int) -> np.ndarray:
+    """The decimation's definition by two stable sorts (NaN last): the first minimum and the first
+    maximum of each bucket, the first and last samples (the former implementation)."""
+    bucket = (t - t[0]) // bucket_ns
+    starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])
+    by_min, by_max = np.lexsort((v, bucket)), np.lexsort((-v, bucket))
+    return np.unique(np.concatenate([by_min[starts], by_max[starts], [0, len(t) - 1]]))
+
+
+def test_minmax_decimation_equals_the_sorting_definition() -> None:
+    """Random series with ties, NaN (some buckets all NaN, one series all NaN) and infinities:
+    the O(n) decimation keeps exactly the samples of the sorting definition."""
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        n = int(rng.integers(3, 2000))
+        t = np.cumsum(rng.integers(1, 5_000_000, n)).astype(np.int64)
+        v = rng.normal(size=n)
+        if trial % 3 == 0:
+            v = np.round(v, 1)  # ties: the earliest index wins
+        if trial % 5 == 0:
+            v[rng.random(n) < 0.3] = np.nan
+        if trial % 7 == 0:
+            v[:50] = np.nan  # whole buckets of NaN: their first sample
+        if trial % 11 == 0:
+            v[:] = np.nan
+        if trial % 13 == 0:
+            v[rng.random(n) < 0.1] = np.inf
+            v[rng.random(n) < 0.1] = -np.inf
+        bucket_ns = int(rng.integers(1, 50_000_000))
+        assert minmax_indices(t, v, bucket_ns).tolist() == _minmax_by_sorting(t, v, bucket_ns).tolist(), trial
+
+
 def test_ratio_and_colours_closed_form() -> None:
     r = energy_ratio(np.array([1.0, 0.0, 2.0, 0.79]), np.array([2.0, 0.0, 0.0, 1.0]))
     assert r.tolist() == [0.5, 0.0, np.inf, 0.79]

@@ -2,12 +2,17 @@
 
 Matplotlib costs seconds per run (its import, then ``savefig`` of four figures with Agg); the
 parent meanwhile has the tables, metrics, the audit and the Rerun timeline to write. A
-:class:`FigureWorker` is one spawned process (``spawn``: no fork of a process holding BLAS or
-Pinocchio threads) that imports matplotlib and the renderers as soon as it starts, so that
-started at the beginning of ``analyze`` it is ready when the counterfactuals end; it then draws
-from a :class:`~dsec_replay.render.figure_data.FigureData` (a few series, not the analysis) while
-the parent writes the rest. Without a worker (or when it cannot start) the figures are drawn in
-the calling process, the same files either way.
+:class:`FigureWorker` is one worker process that imports matplotlib and the renderers as soon as
+it starts, so that started at the beginning of ``analyze`` it is ready when the counterfactuals
+end; it then draws from a :class:`~dsec_replay.render.figure_data.FigureData` (a few series, not
+the analysis) while the parent writes the rest. Without a worker (or when it cannot start) the
+figures are drawn in the calling process, the same files either way.
+
+The worker is forked where the platform forks (Linux), else spawned. Forked, it inherits the
+modules the parent has already imported (numpy, pandas and the package: ~0.5 CPU s a spawned
+worker spends importing them again, measured on the guidance fixture, of its ~2.3 s); it is
+started before the analysis starts any thread of its own (the parquet writer, Rerun's import),
+as the analysis's own forked children are (:mod:`dsec_replay.overlap`), and draws with Agg only.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
+import sys
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
@@ -51,8 +57,12 @@ class FigureWorker:
 
     def __init__(self) -> None:
         self._pool: ProcessPoolExecutor | None = None
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice by the child
+            with contextlib.suppress(Exception):
+                stream.flush()
         try:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method),
                                              initializer=_warm)  # fmt: skip
             self._pool.submit(_ready)  # start the process (and its imports) now
         except (OSError, RuntimeError, ValueError):  # no processes here: draw in the caller

@@ -134,10 +134,21 @@ def minmax_indices(
         return np.arange(n, dtype=np.int64)
     v = np.asarray(values, dtype=float)
     bucket = (np.asarray(time_ns, dtype=np.int64) - int(time_ns[0])) // max(int(bucket_ns), 1)
-    starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])  # time-sorted: runs
-    by_min = np.lexsort((v, bucket))  # stable: the first of equal values comes first
-    by_max = np.lexsort((-v, bucket))
-    return np.unique(np.concatenate([by_min[starts], by_max[starts], [0, n - 1]])).astype(np.int64)
+    new_run = np.r_[True, bucket[1:] != bucket[:-1]]
+    starts = np.flatnonzero(new_run)  # time-sorted: each bucket is one run of samples
+    run = np.cumsum(new_run) - 1  # the run of each sample
+    # NaN sorts last (as in a sort): a bucket's extremes of its non-NaN values, its first sample if all
+    # are NaN; O(n) (two sorts of the whole series cost ~12x more: 0.42 of the guidance timeline's 1.8 s)
+    nan = np.isnan(v)
+    lo = np.minimum.reduceat(np.where(nan, np.inf, v), starts)
+    hi = np.maximum.reduceat(np.where(nan, -np.inf, v), starts)
+    all_nan = np.add.reduceat((~nan).astype(np.int64), starts) == 0
+    picks = [np.array([0, n - 1]), starts[all_nan]]
+    for extreme in (lo, hi):
+        hit = np.flatnonzero(v == extreme[run])
+        first = hit[np.r_[True, run[hit][1:] != run[hit][:-1]]] if hit.size else hit  # the first per bucket
+        picks.append(first)
+    return np.unique(np.concatenate(picks)).astype(np.int64)
 
 
 def stride_indices(time_ns: NDArray[np.int64], rate_hz: float) -> NDArray[np.int64]:

@@ -249,6 +249,7 @@ def recorded_inputs(
     extend_s: float = 1.0,
     synchronize: bool = False,
     sustained: bool = False,
+    kinematics: tuple[FloatArray, Kinematics] | None = None,
 ) -> RecordedInputs:
     """The controller-independent inputs of a recorded run (see the module docstring).
 
@@ -258,14 +259,20 @@ def recorded_inputs(
 
     ``synchronize``: the operator's inputs (intent force, base command, goal) follow the
     replay's progress along the recorded tool path, not the clock (:class:`ProgressClock`;
-    guidance replays with a target), and the run may last up to twice the recording."""
+    guidance replays with a target), and the run may last up to twice the recording.
+
+    ``kinematics``: ``(coords, model.kinematics(coords))`` when the caller has them (the recorded
+    run's recompute: on a long run the costliest step here); used when ``coords`` are these
+    inputs' coordinates (equal arrays), else the kinematics are computed here."""
     frame = rt.frame
     if len(frame) < 2:
         msg = "the run table has fewer than two rows"
         raise InputError(msg)
     t = (frame.index.to_numpy() - frame.index[0]) * 1e-9
     q, v = _coords(rt, model)
-    kin = model.kinematics(q)
+    given_q, given_kin = kinematics if kinematics is not None else (None, None)
+    same = given_q is not None and given_q.shape == q.shape and bool(np.array_equal(given_q, q))
+    kin = given_kin if same and given_kin is not None else model.kinematics(q)
     _, ee = model.link_placement(kin, ee_link)
     base_xy = np.zeros((len(t), 3))
     yaw = np.zeros(len(t))
@@ -509,6 +516,7 @@ def replay(
     synchronize: bool = False,
     sustained: bool = False,
     kernel: Kernel = "compiled",
+    recorded: RecordedInputs | None = None,
 ) -> list[Counterfactual]:
     """Re-simulate a recorded run under each controller from the same human inputs.
 
@@ -519,12 +527,16 @@ def replay(
     progress (:class:`ProgressClock`); ``sustained`` (guidance tasks): see
     :func:`inputs_from_run_table`. ``kernel``: the simulator's implementation
     (:class:`~dsec_replay.sim.engine.SimConfig`; the reference is for verification).
+    ``recorded``: the run's :func:`replay_inputs` for these arguments when the caller computed
+    them once for several replays (e.g. one per process), else computed here.
     """
     law = law or LawParams()
     out: list[Counterfactual] = []
     if not controllers:
         return out
-    recorded = _recorded(rt, model, body_model, primitives, ee_link, ft_link, target, synchronize, sustained)
+    if recorded is None:
+        recorded = replay_inputs(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link, target=target,
+                                 synchronize=synchronize, sustained=sustained)  # fmt: skip
     for controller in controllers:
         # the inputs carry the operator's clock (state): one set per controller, from the same tables
         inputs = _inputs(recorded, model, target, ee_link)
@@ -546,15 +558,19 @@ def simulator_settings(impedance: ImpedanceParams | None = None) -> dict[str, ob
     }  # fmt: skip
 
 
-def _recorded(
-    rt: RunTable, model: RobotModel, body_model: BodyModel, primitives: Sequence[Primitive], ee_link: str,
-    ft_link: str, target: Target | None, synchronize: bool, sustained: bool,
+def replay_inputs(
+    rt: RunTable, model: RobotModel, body_model: BodyModel, primitives: Sequence[Primitive], *,
+    ee_link: str = "ee_link", ft_link: str = "arm_ft_link", target: Target | None = None, synchronize: bool = False,
+    sustained: bool = False, kinematics: tuple[FloatArray, Kinematics] | None = None,
 ) -> RecordedInputs:  # fmt: skip
+    """The recorded inputs :func:`replay` gives every controller, for the same arguments
+    (``kinematics``: see :func:`recorded_inputs`)."""
     if target is not None and target.link is not None and target.link not in model.link_names:
         msg = f"the task's target link {target.link!r} is not a link of the model {model.name!r}"
         raise InputError(msg)
     return recorded_inputs(rt, model, body_model, primitives, ee_link=ee_link, ft_link=ft_link,
-                           synchronize=synchronize and target is not None, sustained=sustained)  # fmt: skip
+                           synchronize=synchronize and target is not None, sustained=sustained,
+                           kinematics=kinematics)  # fmt: skip
 
 
 def _inputs(recorded: RecordedInputs, model: RobotModel, target: Target | None, ee_link: str) -> SimInputs:
