@@ -370,14 +370,19 @@ def _send_source_series(
 
 
 def _peak_time_ns(robot: pd.DataFrame, start_ns: int, end_ns: int, fallback_ns: int) -> int:
-    """Time of the largest ``contact_force_n`` (N) within ``[start_ns, end_ns]``."""
+    """Time of the largest ``contact_force_n`` (N) within ``[start_ns, end_ns]`` (the window by
+    binary search on the time-sorted table: a whole-table filter per contact was quadratic)."""
     if "contact_force_n" not in robot:
         return fallback_ns
-    win = robot[(robot["time_ns"] >= start_ns) & (robot["time_ns"] <= end_ns)]
-    force = win["contact_force_n"].to_numpy(dtype=float)
-    if not len(win) or not np.isfinite(force).any():
+    t = robot["time_ns"].to_numpy(dtype=np.int64)
+    if robot["time_ns"].is_monotonic_increasing:
+        sel: slice | np.ndarray = slice(int(np.searchsorted(t, start_ns, "left")), int(np.searchsorted(t, end_ns, "right")))
+    else:
+        sel = np.flatnonzero((t >= start_ns) & (t <= end_ns))
+    force = robot["contact_force_n"].to_numpy(dtype=float)[sel]
+    if not len(force) or not np.isfinite(force).any():
         return fallback_ns
-    return int(win["time_ns"].iloc[int(np.nanargmax(force))])
+    return int(t[sel][int(np.nanargmax(force))])
 
 
 def _send_contacts(
