@@ -220,6 +220,7 @@ def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyMode
     """One record per contact of one source (one body part, its bounces merged), ordered by start (docs/metrics.md)."""
     events: list[dict[str, Any]] = []
     groups = _by_pair(pairs, groups)
+    columns: dict[str, dict[str, Any]] = {}  # per pair, once: a long run has hundreds of contacts per pair
     for plist in _part_groups(groups, evidence):
         t = groups[plist[0]]["time_ns"].to_numpy(dtype=np.int64)
         masks = {p: np.asarray(evidence.touching[p], dtype=bool) for p in plist}
@@ -232,27 +233,37 @@ def contact_events(pairs: pd.DataFrame, evidence: Evidence, body_model: BodyMode
                              key=lambda p: (int(np.argmax(masks[p][a : b + 1])), p))  # fmt: skip
             p = min(touched, key=lambda q: _KIND_RANK.get(evidence.kind.get(q, "predicted"), 3))
             first = a + int(np.argmax(masks[p][a : b + 1]))
-            events.append(_event(groups[p], evidence, body_model, t0_ns, (a, b, bounces, b1, first), touched,
+            if p not in columns:
+                columns[p] = _pair_columns(groups[p])
+            events.append(_event(columns[p], evidence, body_model, t0_ns, (a, b, bounces, b1, first), touched,
                                  force if p in forced else None))  # fmt: skip
     events.sort(key=lambda e: (e["start_ns"], e["pair"]))
     return events
 
 
-def _event(g: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: int, span: tuple[int, int, int, int, int],
-           touched: list[str], force: tuple[NDArray[np.float64], NDArray[np.float64]] | None) -> dict[str, Any]:  # fmt: skip
+def _pair_columns(g: pd.DataFrame) -> dict[str, Any]:
+    """What a contact's record reads of its row pair's table: the labels and the numeric columns."""
+    out: dict[str, Any] = {c: str(g[c].iloc[0]) for c in ("pair", "robot_link", "body_part", "body_region")}
+    for c in ("time_ns", "distance_m", "v_rel_mps", "f_imp_n", "m_eff_kg", "danger_index_j"):
+        out[c] = g[c].to_numpy(dtype=np.int64 if c == "time_ns" else None)
+    return out
+
+
+def _event(g: dict[str, Any], evidence: Evidence, body_model: BodyModel, t0_ns: int,
+           span: tuple[int, int, int, int, int], touched: list[str],
+           force: tuple[NDArray[np.float64], NDArray[np.float64]] | None) -> dict[str, Any]:  # fmt: skip
     """The record of one contact: ``span`` = (first, last, bounces, end of the first bounce, first
-    touch of the row pair ``g``); ``force`` = (largest pair force, sum over the pairs) on the body
-    part (N) at each sample, where a force is known."""
+    touch of the row pair, whose columns are ``g``: :func:`_pair_columns`); ``force`` = (largest
+    pair force, sum over the pairs) on the body part (N) at each sample, where a force is known."""
     a, b, bounces, b1, first = span
-    p = str(g["pair"].iloc[0])
-    t = g["time_ns"].to_numpy(dtype=np.int64)
-    d = g["distance_m"].to_numpy()
-    region = body_model.region(str(g["body_region"].iloc[0]))
+    p = g["pair"]
+    t = g["time_ns"]
+    d = g["distance_m"]
+    region = body_model.region(g["body_region"])
     f_t = region.transient_force_limit_n()
     kind = evidence.kind.get(p, "predicted")
-    approach = np.flatnonzero(d[: first + 1] > 0.0)
-    i = int(approach[-1]) if approach.size else first
-    row = g.iloc[i]
+    i = _last_apart(d, first)
+    row = {c: g[c][i] for c in ("v_rel_mps", "f_imp_n", "m_eff_kg", "danger_index_j")}  # the impact sample
     v_rel = max(float(row["v_rel_mps"]), 0.0)
     f_pred = float(row["f_imp_n"])
     if force is not None:
@@ -266,8 +277,8 @@ def _event(g: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: in
     return {
         "pair": p,
         "pairs": touched,
-        "robot_link": str(g["robot_link"].iloc[0]),
-        "body_part": str(g["body_part"].iloc[0]),
+        "robot_link": g["robot_link"],
+        "body_part": g["body_part"],
         "body_region": region.id,
         "start_s": (int(t[a]) - t0_ns) * 1e-9,
         "start_ns": int(t[a]),
@@ -297,6 +308,20 @@ def _event(g: pd.DataFrame, evidence: Evidence, body_model: BodyModel, t0_ns: in
     }
 
 
+def _last_apart(d: NDArray[np.float64], first: int, chunk: int = 256) -> int:
+    """The last index <= ``first`` with a positive distance (the impact sample), else ``first``;
+    searched backwards from ``first`` in chunks (a scan from the run's start per contact was
+    quadratic in the run's length)."""
+    hi = first + 1
+    while hi > 0:
+        lo = max(hi - chunk, 0)
+        apart = np.flatnonzero(d[lo:hi] > 0.0)
+        if apart.size:
+            return lo + int(apart[-1])
+        hi = lo
+    return first
+
+
 def worst_contact(events: list[dict[str, Any]]) -> dict[str, Any] | None:
     """The contact with the largest peak force relative to its region's F_T (first on ties)."""
     if not events:
@@ -306,8 +331,19 @@ def worst_contact(events: list[dict[str, Any]]) -> dict[str, Any] | None:
 
 
 def contact_mask(time_ns: NDArray[np.int64], events: list[dict[str, Any]], t0_ns: int) -> NDArray[np.bool_]:
-    """(N,) True where any contact of the list is on (start to end, inclusive)."""
-    out = np.zeros(len(time_ns), dtype=bool)
-    for e in events:
-        out |= (time_ns >= e["start_ns"]) & (time_ns <= t0_ns + round(e["end_s"] * 1e9))
-    return out
+    """(N,) True where any contact of the list is on (start to end, inclusive).
+
+    Sorted times (a source's unique times): each contact's window by binary search and one running
+    sum (a full-length comparison per contact was quadratic in the run's length); else compared."""
+    time_ns = np.asarray(time_ns)
+    starts = np.array([e["start_ns"] for e in events], dtype=np.int64)
+    ends = np.array([t0_ns + round(e["end_s"] * 1e9) for e in events], dtype=np.int64)
+    if len(time_ns) > 1 and not bool(np.all(time_ns[1:] >= time_ns[:-1])):
+        out = np.zeros(len(time_ns), dtype=bool)
+        for lo, hi in zip(starts.tolist(), ends.tolist(), strict=True):
+            out |= (time_ns >= lo) & (time_ns <= hi)
+        return out
+    cover = np.zeros(len(time_ns) + 1, dtype=np.int64)
+    np.add.at(cover, np.searchsorted(time_ns, starts, "left"), 1)
+    np.add.at(cover, np.searchsorted(time_ns, ends, "right"), -1)
+    return np.cumsum(cover[:-1]) > 0

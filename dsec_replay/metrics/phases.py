@@ -25,19 +25,27 @@ from dsec_replay.metrics.blocks import pair_groups
 BOUND_TOLERANCE = 0.01
 
 
-def _phase(rows: pd.DataFrame, dt_s: float, t0_ns: int, tolerance: float) -> dict[str, Any]:
-    if not len(rows):
+def _phase(t: NDArray[np.int64], slot: NDArray[np.int64], pair: pd.Series, e: NDArray[np.float64],
+           eb: NDArray[np.float64], n_times: int, dt_s: float, t0_ns: int, tolerance: float) -> dict[str, Any]:
+    """One phase of rows (their times, their times' slots among the source's sorted unique times,
+    pairs and energies)."""
+    if not len(t):
         return {"max_energy_ratio": None, "pair": None, "time_s": None, "time_over_bound_s": 0.0, "samples": 0}
-    ratio = rows["energy_j"].to_numpy() / rows["energy_bound_j"].to_numpy()
+    ratio = e / eb
     k = int(np.argmax(ratio))
-    over = rows.loc[ratio > 1.0 + tolerance, "time_ns"].nunique()
+    over = _distinct(slot[ratio > 1.0 + tolerance], n_times)
     return {
         "max_energy_ratio": float(ratio[k]),
-        "pair": str(rows["pair"].iloc[k]),
-        "time_s": (int(rows["time_ns"].iloc[k]) - t0_ns) * 1e-9,
+        "pair": str(pair.iloc[k]),
+        "time_s": (int(t[k]) - t0_ns) * 1e-9,
         "time_over_bound_s": float(over) * dt_s,
-        "samples": int(rows["time_ns"].nunique()),
+        "samples": _distinct(slot, n_times),
     }
+
+
+def _distinct(slot: NDArray[np.int64], n_times: int) -> int:
+    """How many distinct times the rows of these slots cover (a count per slot: no sort, no hash)."""
+    return int(np.count_nonzero(np.bincount(slot, minlength=n_times))) if len(slot) else 0
 
 
 def energy_by_phase(
@@ -48,6 +56,7 @@ def energy_by_phase(
     t0_ns: int,
     *,
     tolerance: float = BOUND_TOLERANCE,
+    times: NDArray[np.int64] | None = None,
 ) -> dict[str, Any]:
     """E_j / Ē_j before and in contact, for the pairs the law acts on.
 
@@ -58,20 +67,31 @@ def energy_by_phase(
         dt_s: the source's sample period (s).
         t0_ns: the recording's first instant (ns).
         tolerance: relative tolerance of "over the bound".
+        times: the sorted unique times of ``pairs`` when the caller has them.
     """
-    # only the columns the phases read (filtering every column of the table dominated: 2.5 s on guidance)
+    # only the rows and columns the phases read (filtering every column of the table dominated: 2.5 s on guidance)
     mask = pairs["monitored"].to_numpy(dtype=bool) & pairs["closable"].to_numpy(dtype=bool)
-    acts = pairs.loc[mask, ["time_ns", "pair", "energy_j", "energy_bound_j"]]
-    times = np.unique(pairs["time_ns"].to_numpy())
-    contact_times = times[in_contact] if len(times) == len(in_contact) else times[:0]
-    t = acts["time_ns"].to_numpy()
-    before = acts[t < first_contact_ns] if first_contact_ns is not None else acts
-    during = acts[np.isin(t, contact_times)] if contact_times.size else acts.iloc[0:0]
-    return {
-        "tolerance": tolerance,
-        "before_contact": _phase(before, dt_s, t0_ns, tolerance),
-        "in_contact": _phase(during, dt_s, t0_ns, tolerance),
-    }
+    rows = np.flatnonzero(mask)
+    times = np.unique(pairs["time_ns"].to_numpy()) if times is None else times
+    t = pairs["time_ns"].to_numpy()[rows]
+    slot = np.searchsorted(times, t)  # every row's time is one of ``times``
+    e = pairs["energy_j"].to_numpy()[rows]
+    eb = pairs["energy_bound_j"].to_numpy()[rows]
+    pair = pairs["pair"]
+    phases = {}
+    if first_contact_ns is not None:
+        phases["before_contact"] = np.flatnonzero(t < first_contact_ns)
+    else:
+        phases["before_contact"] = np.arange(len(t))
+    if len(times) == len(in_contact) and bool(in_contact.any()):
+        phases["in_contact"] = np.flatnonzero(in_contact[slot])
+    else:
+        phases["in_contact"] = np.zeros(0, dtype=np.int64)
+    out: dict[str, Any] = {"tolerance": tolerance}
+    for name, sel in phases.items():
+        out[name] = _phase(t[sel], slot[sel], pair.iloc[rows[sel]] if len(sel) else pair.iloc[:0], e[sel], eb[sel],
+                           len(times), dt_s, t0_ns, tolerance)  # fmt: skip
+    return out
 
 
 def braking_by_pair(pairs: pd.DataFrame, dt_s: float, touched: set[str],

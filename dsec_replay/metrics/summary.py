@@ -65,7 +65,7 @@ def source_metrics(
     times = np.unique(pairs["time_ns"].to_numpy())
     in_contact = contact_mask(times, events, t0_ns)
     first = min((e["start_ns"] for e in events), default=None)
-    phases = energy_by_phase(pairs, in_contact, first, dt_s, t0_ns, tolerance=tolerance)
+    phases = energy_by_phase(pairs, in_contact, first, dt_s, t0_ns, tolerance=tolerance, times=times)
     braking = braking_by_pair(pairs, dt_s, {e["pair"] for e in events}, groups)
     peak = max(events, key=lambda e: e["peak_force_n"]) if events else None
     bec_on = robot[bec_column].to_numpy() > 0.0 if bec_column in robot else np.zeros(len(robot), dtype=bool)
