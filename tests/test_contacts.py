@@ -8,7 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dsec_replay.metrics.contacts import MERGE_GAP_S, Evidence, contact_events, simulated_evidence
+from dsec_replay.metrics.contacts import (
+    MERGE_GAP_S,
+    Evidence,
+    contact_events,
+    contact_mask,
+    simulated_evidence,
+)
+from dsec_replay.metrics.phases import energy_by_phase
 from dsec_replay.physics.iso15066 import load_body_model
 
 T0 = 1_700_000_000_000_000_000
@@ -96,3 +103,65 @@ def test_merge_gap_is_many_contact_half_periods_of_the_hand() -> None:
     half_period_s = math.pi * math.sqrt(mu / hand.k_n_per_m)
     assert 0.007 < half_period_s < 0.009
     assert MERGE_GAP_S / half_period_s > 10.0
+
+
+def test_contact_mask_equals_the_window_comparisons() -> None:
+    """The running-sum mask on sorted times equals comparing every time with every window
+    (overlapping, touching, outside the run, empty list), and so does the unsorted fallback."""
+    rng = np.random.default_rng(3)
+    t0 = 1_000_000_000
+    for trial in range(200):
+        times = np.unique(t0 + rng.integers(0, 5_000_000_000, int(rng.integers(1, 400))))
+        events = []
+        for _ in range(int(rng.integers(0, 12))):
+            start = int(t0 + rng.integers(-1_000_000_000, 6_000_000_000))
+            events.append({"start_ns": start, "end_s": (start - t0) * 1e-9 + float(rng.uniform(0.0, 0.5))})
+        if trial % 4 == 0 and len(times) > 1:  # a window exactly on samples
+            events.append({"start_ns": int(times[0]), "end_s": (int(times[-1]) - t0) * 1e-9})
+        brute = np.zeros(len(times), dtype=bool)
+        for e in events:
+            brute |= (times >= e["start_ns"]) & (times <= t0 + round(e["end_s"] * 1e9))
+        assert contact_mask(times, events, t0).tolist() == brute.tolist(), trial
+        shuffled = rng.permutation(len(times))
+        assert contact_mask(times[shuffled], events, t0).tolist() == brute[shuffled].tolist(), trial
+
+
+def _phases_by_pandas(pairs: pd.DataFrame, in_contact: np.ndarray, first: int | None, dt_s: float, t0: int,
+                      tol: float) -> dict[str, object]:  # fmt: skip
+    """The phase split by pandas filters and nunique (the former implementation: the reference)."""
+
+    def phase(rows: pd.DataFrame) -> dict[str, object]:
+        if not len(rows):
+            return {"max_energy_ratio": None, "pair": None, "time_s": None, "time_over_bound_s": 0.0, "samples": 0}
+        ratio = rows["energy_j"].to_numpy() / rows["energy_bound_j"].to_numpy()
+        k = int(np.argmax(ratio))
+        return {"max_energy_ratio": float(ratio[k]), "pair": str(rows["pair"].iloc[k]),
+                "time_s": (int(rows["time_ns"].iloc[k]) - t0) * 1e-9,
+                "time_over_bound_s": float(rows.loc[ratio > 1.0 + tol, "time_ns"].nunique()) * dt_s,
+                "samples": int(rows["time_ns"].nunique())}  # fmt: skip
+
+    acts = pairs[pairs["monitored"] & pairs["closable"]]
+    times = np.unique(pairs["time_ns"].to_numpy())
+    contact_times = times[in_contact]
+    t = acts["time_ns"].to_numpy()
+    before = acts[t < first] if first is not None else acts
+    during = acts[np.isin(t, contact_times)] if contact_times.size else acts.iloc[0:0]
+    return {"tolerance": tol, "before_contact": phase(before), "in_contact": phase(during)}
+
+
+def test_energy_by_phase_equals_the_pandas_filters() -> None:
+    rng = np.random.default_rng(5)
+    t0 = 2_000_000_000
+    for trial in range(60):
+        n, n_pairs = int(rng.integers(1, 80)), int(rng.integers(1, 5))
+        grid = t0 + np.arange(n, dtype=np.int64) * 2_000_000
+        pairs = pd.DataFrame({
+            "time_ns": np.tile(grid, n_pairs), "pair": np.repeat([f"p{i}~hand" for i in range(n_pairs)], n),
+            "energy_j": rng.uniform(0.0, 2.0, n * n_pairs), "energy_bound_j": rng.uniform(0.5, 1.5, n * n_pairs),
+            "monitored": rng.random(n * n_pairs) < 0.8, "closable": rng.random(n * n_pairs) < 0.9,
+        })  # fmt: skip
+        pairs["pair"] = pairs["pair"].astype("category")
+        in_contact = rng.random(n) < 0.3
+        first = int(grid[int(rng.integers(0, n))]) if trial % 3 else None
+        got = energy_by_phase(pairs, in_contact, first, 0.002, t0, tolerance=0.01)
+        assert got == _phases_by_pandas(pairs, in_contact, first, 0.002, t0, 0.01), trial
