@@ -358,6 +358,26 @@ def test_pair_groups_are_the_groupby_groups(run: dict[str, Any]) -> None:
     assert pair_groups(pairs.iloc[:0]) == {}
 
 
+def test_aligned_blocks_and_the_per_time_reductions(run: dict[str, Any]) -> None:
+    """A recompute's table is pair blocks over one time vector: the per-instant maximum of a column
+    from the (pairs, times) reshape equals pandas' groupby by time; any other layout is refused."""
+    from dsec_replay.metrics.blocks import aligned_blocks
+
+    pairs = _recompute(run).pairs
+    aligned = aligned_blocks(pairs)
+    assert aligned is not None
+    times, n_pairs = aligned
+    assert n_pairs == pairs["pair"].nunique() and times.tolist() == sorted(set(pairs["time_ns"].tolist()))
+    energy = pairs["energy_j"].to_numpy().copy()
+    energy[::7] = np.nan  # NaN skipped, as the groupby's max
+    by_time = pd.Series(energy).groupby(pairs["time_ns"].to_numpy()).max().sort_index()
+    reshaped = np.fmax.reduce(energy.reshape(n_pairs, len(times)), axis=0)
+    np.testing.assert_array_equal(reshaped, by_time.to_numpy())
+    assert aligned_blocks(pairs.sample(frac=1.0, random_state=0)) is None  # not in blocks
+    assert aligned_blocks(pairs.iloc[1:]) is None  # unequal blocks
+    assert aligned_blocks(pairs.iloc[:0]) is None
+
+
 def test_import_meanwhile_and_running() -> None:
     import sys
 

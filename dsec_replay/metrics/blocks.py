@@ -22,3 +22,23 @@ def pair_groups(pairs: pd.DataFrame) -> dict[str, pd.DataFrame]:
         return {str(k): g for k, g in pairs.groupby("pair", sort=False)}
     bounds = [0, *(np.flatnonzero(np.diff(codes)) + 1).tolist(), len(codes)]
     return {str(names[i]): pairs.iloc[bounds[i] : bounds[i + 1]] for i in range(len(names))}
+
+
+def aligned_blocks(pairs: pd.DataFrame) -> tuple[np.ndarray, int] | None:
+    """``(times, n_pairs)`` when the table is ``n_pairs`` pair blocks over one strictly increasing
+    time vector ``times`` (a recompute's table: row ``k * len(times) + i`` is pair k at
+    ``times[i]``), so that per-time reductions are reductions over a ``(n_pairs, len(times))``
+    reshape; None for any other layout (callers then group by time)."""
+    if not len(pairs):
+        return None
+    codes, names = pd.factorize(pairs["pair"], sort=False)
+    n_pairs = len(names)
+    if len(codes) % n_pairs or not np.all(codes[1:] >= codes[:-1]):
+        return None
+    t = pairs["time_ns"].to_numpy().reshape(n_pairs, -1)
+    if np.any(codes.reshape(n_pairs, -1) != np.arange(n_pairs)[:, None]):  # equal-sized blocks
+        return None
+    times = t[0]
+    if (len(times) > 1 and not bool(np.all(times[1:] > times[:-1]))) or not bool(np.all(t == times)):
+        return None
+    return times, n_pairs

@@ -42,6 +42,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError, UsageError
+from dsec_replay.metrics.blocks import aligned_blocks
 from dsec_replay.metrics.names import DAMPING_UNIT, source_label
 from dsec_replay.model.distance import shape_world_placement
 from dsec_replay.model.primitives import Box, Capsule, MeshHull, Primitive, Sphere
@@ -275,8 +276,16 @@ def _send_robot(
 def _send_human_and_arrows(rr: Any, rec: Any, source: str, pairs: pd.DataFrame) -> None:
     if not len(pairs):
         return
-    times = np.sort(pairs["time_ns"].unique())
-    pairs = pairs[pairs["time_ns"].isin(times[stride_indices(times, POSE_RATE_HZ)])]
+    cols = [c for c in ("time_ns", "pair", "primitive", "body_part", "distance_m", "energy_j", "energy_bound_j",
+                        "hx", "hy", "hz", "px", "py", "pz", "rx", "ry", "rz") if c in pairs]  # fmt: skip
+    aligned = aligned_blocks(pairs)
+    if aligned is not None:  # the pose-rate instants' rows by position, in the table's order
+        times, n_pairs = aligned
+        keep = stride_indices(times, POSE_RATE_HZ)
+        pairs = pairs[cols].iloc[(np.arange(n_pairs)[:, None] * len(times) + keep[None, :]).ravel()]
+    else:
+        times = np.sort(pairs["time_ns"].unique())
+        pairs = pairs.loc[pairs["time_ns"].isin(times[stride_indices(times, POSE_RATE_HZ)]), cols]
     sub = pairs.sort_values(["time_ns", "body_part", "distance_m"], kind="stable")
     # human points: per (time, body part) the human point of the closest pair
     closest = sub.drop_duplicates(["time_ns", "body_part"], keep="first")
@@ -340,15 +349,17 @@ def _send_source_series(
             _send_series(rr, rec, f"/robot/{src}/{col}", t, robot[col].to_numpy(dtype=float),
                          f"{label} {what} ({unit})", rgba)  # fmt: skip
     if len(pairs):
-        ratio = energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy())
-        peak = (
-            pd.Series(np.minimum(ratio, _RATIO_PLOT_CAP))
-            .groupby(pairs["time_ns"].to_numpy())
-            .max()
-            .sort_index()
-        )
-        _send_series(rr, rec, f"/robot/{src}/energy_ratio_max", peak.index.to_numpy(dtype=np.int64),
-                     peak.to_numpy(dtype=float), f"{label} max E_j/Ē_j", rgba)  # fmt: skip
+        capped = np.minimum(energy_ratio(pairs["energy_j"].to_numpy(), pairs["energy_bound_j"].to_numpy()),
+                            _RATIO_PLOT_CAP)  # fmt: skip
+        aligned = aligned_blocks(pairs)
+        if aligned is not None:  # per instant the largest over the pairs (NaN skipped, as the groupby)
+            times, n_pairs = aligned
+            peak_t, peak_v = times, np.fmax.reduce(capped.reshape(n_pairs, len(times)), axis=0)
+        else:
+            peak = pd.Series(capped).groupby(pairs["time_ns"].to_numpy()).max().sort_index()
+            peak_t, peak_v = peak.index.to_numpy(dtype=np.int64), peak.to_numpy(dtype=float)
+        _send_series(rr, rec, f"/robot/{src}/energy_ratio_max", np.asarray(peak_t, dtype=np.int64),
+                     np.asarray(peak_v, dtype=float), f"{label} max E_j/Ē_j", rgba)  # fmt: skip
     names = [p.pair for p in top]
     cols = ["pair", "time_ns", *[c for c in PAIR_SERIES if c in pairs]]
     wanted = pairs.loc[pairs["pair"].isin(names), cols] if len(pairs) else pairs
