@@ -25,10 +25,10 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.critical_points import HumanTrack, PairGeometry, pair_geometry
-from dsec_replay.errors import InputError
+from dsec_replay.errors import InputError, PhysicsError
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
-from dsec_replay.physics import damping, energy, impact
+from dsec_replay.physics import damping, energy, impact, laws_kernel
 from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.physics.params import LawParams
 
@@ -83,6 +83,22 @@ _LAW_COLUMNS = ("v_proj_mps", "v_tan_mps", "v_rel_mps", "m_eff_kg", "m_eff_cappe
                 "danger_threshold_j", "hazardous")  # fmt: skip
 
 
+def _pair_constants(geo: PairGeometry, body: BodyModel, params: LawParams) -> tuple[FloatArray, list[bool]]:
+    """Each pair's law constants, (6, P) rows :data:`laws_kernel.CONSTANTS` (its region's bound
+    E_max, E_min, lambda, stiffness k_c, human mass m_h, transient force limit F_t), and whether
+    each pair is monitored."""
+    regions = [body.region(part.region) for part in geo.parts]
+    bounds = [params.bound_for(region) for region in regions]
+    constants = np.array(
+        [[getattr(b, f) for b in bounds] for f in ("e_max_j", "e_min_j", "decay_per_m")]
+        + [[r.k_n_per_m for r in regions], [r.m_h_kg for r in regions], [r.transient_force_limit_n() for r in regions]],
+        dtype=float,
+    ).reshape(len(laws_kernel.CONSTANTS), len(geo.names))
+    monitored = [bool(params.monitors(prim.name, prim.link, part.name)) for prim, part in
+                 zip(geo.primitives, geo.parts, strict=True)]  # fmt: skip
+    return constants, monitored
+
+
 def _pair_laws(
     geo: PairGeometry,
     t_s: FloatArray,
@@ -94,20 +110,11 @@ def _pair_laws(
 ) -> tuple[dict[str, np.ndarray], list[bool]]:
     """Every pair's per-sample columns as (P, N) arrays, all pairs at once (each pair's region
     parameters broadcast as a (P, 1) column); the law's damping before the closest-of-link rule.
-    Returns the columns and whether each pair is monitored."""
+    Returns the columns and whether each pair is monitored. The numpy reference of
+    :func:`_compiled_laws` (which the recompute uses)."""
     n_pairs = len(geo.names)
-    regions = [body.region(part.region) for part in geo.parts]
-    bounds = [params.bound_for(region) for region in regions]
-
-    def column(values: Sequence[float]) -> FloatArray:
-        return np.asarray(values, dtype=float).reshape(n_pairs, 1)
-
-    e_max, e_min, decay = (column([getattr(b, f) for b in bounds]) for f in ("e_max_j", "e_min_j", "decay_per_m"))
-    k_c = column([r.k_n_per_m for r in regions])
-    m_h = column([r.m_h_kg for r in regions])
-    f_t = column([r.transient_force_limit_n() for r in regions])
-    monitored = [bool(params.monitors(prim.name, prim.link, part.name)) for prim, part in
-                 zip(geo.primitives, geo.parts, strict=True)]  # fmt: skip
+    constants, monitored = _pair_constants(geo, body, params)
+    e_max, e_min, decay, k_c, m_h, f_t = (row.reshape(n_pairs, 1) for row in constants)
     acts = geo.closable & np.asarray(monitored, dtype=bool).reshape(n_pairs, 1)
 
     def rate(x: np.ndarray) -> np.ndarray:
@@ -178,7 +185,7 @@ def _laws_by_blocks(
     geo: PairGeometry, t_s: FloatArray, body: BodyModel, params: LawParams, dt_s: float, total_mass_kg: float,
     p_damp_w: Mapping[str, FloatArray] | None,
 ) -> tuple[dict[str, np.ndarray], list[bool]]:  # fmt: skip
-    """:func:`_pair_laws` over blocks of pairs whose temporaries stay in the cache (each pair's
+    """:func:`_pair_laws` (the reference) over blocks of pairs whose temporaries stay in the cache (each pair's
     columns depend on that pair only: the same numbers as all pairs at once). Measured on a
     120 s recording (45 pairs x 60 k samples): all at once ran at memory speed, ~100 passes over
     fresh 22 MB arrays."""
@@ -197,6 +204,54 @@ def _laws_by_blocks(
             laws[col][rows] = values
         monitored += mon
     return laws, monitored
+
+
+def _compiled_laws(
+    geo: PairGeometry, t_s: FloatArray, body: BodyModel, params: LawParams, dt_s: float, total_mass_kg: float,
+    p_damp_w: Mapping[str, FloatArray] | None,
+) -> tuple[dict[str, np.ndarray], list[bool]]:  # fmt: skip
+    """The columns of :func:`_pair_laws` (its reference) from the compiled
+    :func:`laws_kernel.pair_laws`: one pass per pair over the samples, no temporaries; each
+    column a contiguous (P, N) row of two output arrays. Raises the numpy path's errors."""
+    n_pairs, n = geo.distance_m.shape
+    constants, monitored = _pair_constants(geo, body, params)
+    if not total_mass_kg > 0.0:
+        msg = f"robot mass cap must be > 0 kg, got {total_mass_kg}"
+        raise PhysicsError(msg)
+    if not dt_s > 0.0 or not np.isfinite(dt_s):
+        msg = f"control period must be > 0 s, got {dt_s}"
+        raise PhysicsError(msg)
+    if params.trigger not in ("kkt", "paper"):
+        msg = f"unknown damping trigger {params.trigger!r} (use kkt or paper)"
+        raise PhysicsError(msg)
+    d_max = params.dsec_d_max_nspm
+    if (d_max is not None and not d_max > 0.0) or not params.v_eps_mps > 0.0:
+        msg = f"d_max and v_eps must be > 0, got {d_max}, {params.v_eps_mps}"
+        raise PhysicsError(msg)
+    for row, what in ((3, "contact stiffness k_c (N/m)"), (4, "human effective mass m_h (kg)")):
+        if np.any(~(constants[row] > 0.0)):
+            msg = f"{what} must be > 0"
+            raise PhysicsError(msg)
+    p_damp = np.zeros((0, n))
+    if p_damp_w:
+        p_damp = np.zeros((n_pairs, n))
+        for i, name in enumerate(geo.names):
+            if name in p_damp_w:
+                p_damp[i] = p_damp_w[name]
+    out = np.empty((len(laws_kernel.FLOAT_COLUMNS), n_pairs, n))
+    flags = np.empty((len(laws_kernel.FLAG_COLUMNS), n_pairs, n), dtype=bool)
+    bad = laws_kernel.pair_laws(
+        np.ascontiguousarray(t_s, dtype=float), geo.direction, geo.v_point_mps, geo.human_point_m, geo.distance_m,
+        geo.inverse_mass_per_kg, geo.closable, np.asarray(monitored, dtype=np.bool_), constants, p_damp, float(dt_s),
+        params.trigger == "paper", 0.0 if d_max is None else float(d_max), float(params.v_eps_mps),
+        1.0 / total_mass_kg, out, flags,
+    )  # fmt: skip
+    if bad:
+        msg = "robot inverse effective mass must be finite and >= 0 1/kg"
+        raise PhysicsError(msg)
+    laws: dict[str, np.ndarray] = dict(zip(laws_kernel.FLOAT_COLUMNS, out, strict=True))
+    laws.update(zip(laws_kernel.FLAG_COLUMNS, flags, strict=True))
+    return {col: laws[col] for col in _LAW_COLUMNS}, monitored
 
 
 #: The categories of the ``source`` and ``controller_state`` columns every table shares (so that the
@@ -405,7 +460,7 @@ def recompute(
     geo = pair_geometry(model, kin, primitives, humans, velocities)
     n_pairs = len(geo.names)
     if n_pairs:
-        laws, monitored = _laws_by_blocks(geo, t_s, body, params, dt_s, model.total_mass_kg, p_damp_w)
+        laws, monitored = _compiled_laws(geo, t_s, body, params, dt_s, model.total_mass_kg, p_damp_w)
         # of a link's primitives only the closest one per body part applies damping
         d = laws["d_dsec_nspm"] = np.where(_closest_of_link(geo), laws["d_dsec_nspm"], 0.0)
         laws["binding"] = d > 0.0
