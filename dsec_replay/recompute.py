@@ -265,11 +265,24 @@ def _labels(per_row: Sequence[str], rows: NDArray[np.integer], categories: Seque
     first, then the others in order of appearance), one small integer code per row. The pairs
     table's seven label columns were Arrow strings, ~35 B per row and column: 181 MB of a 30 s
     recording's 690 MB peak; as categories they take one byte per row."""
+    cats, codes = _label_codes(per_row, categories)
+    return pd.Categorical.from_codes(codes[rows] if len(codes) else np.zeros(len(rows), dtype=codes.dtype),
+                                     categories=cats)  # fmt: skip
+
+
+def _label_codes(per_row: Sequence[str], categories: Sequence[str]) -> tuple[list[str], NDArray[np.integer]]:
+    """The categories of :func:`_labels` and the code of each of ``per_row``."""
     cats = list(dict.fromkeys([*categories, *per_row]))
     code_of = {c: i for i, c in enumerate(cats)}
     dtype = np.int16 if len(cats) < np.iinfo(np.int16).max else np.int32
-    codes = np.asarray([code_of[v] for v in per_row], dtype=dtype)
-    return pd.Categorical.from_codes(codes[rows] if len(codes) else np.zeros(len(rows), dtype=dtype), categories=cats)
+    return cats, np.asarray([code_of[v] for v in per_row], dtype=dtype)
+
+
+def _block_labels(per_pair: Sequence[str], n: int, categories: Sequence[str] = ()) -> pd.Categorical:
+    """:func:`_labels` of ``per_pair`` for rows in pair blocks of ``n`` rows (``rows`` =
+    ``np.repeat(np.arange(P), n)``): the codes repeated, not gathered (a tenth of the time)."""
+    cats, codes = _label_codes(per_pair, categories)
+    return pd.Categorical.from_codes(np.repeat(codes, n), categories=cats)
 
 
 def _closest_of_link(geo: PairGeometry) -> NDArray[np.bool_]:
@@ -301,15 +314,14 @@ def _pairs_table(
     """The pairs table in pair blocks: every (P, N) / (3, P, N) array's rows as one column (views
     where the layout allows), the per-pair constants as Arrow strings, no consolidation copy."""
     n_pairs, n = geo.distance_m.shape
-    blocks = np.repeat(np.arange(n_pairs, dtype=np.int32), n)
     data: dict[str, object] = {
         "time_ns": np.tile(time_ns, n_pairs),
-        "source": _labels([source], np.zeros(n_pairs * n, dtype=np.int32), SOURCE_CATEGORIES),
-        "pair": _labels(geo.names, blocks),
-        "robot_link": _labels([p.link for p in geo.primitives], blocks),
-        "primitive": _labels([p.name for p in geo.primitives], blocks),
-        "body_part": _labels([p.name for p in geo.parts], blocks),
-        "body_region": _labels([p.region for p in geo.parts], blocks),
+        "source": _block_labels([source], n_pairs * n, SOURCE_CATEGORIES),
+        "pair": _block_labels(geo.names, n),
+        "robot_link": _block_labels([p.link for p in geo.primitives], n),
+        "primitive": _block_labels([p.name for p in geo.primitives], n),
+        "body_part": _block_labels([p.name for p in geo.parts], n),
+        "body_region": _block_labels([p.region for p in geo.parts], n),
     }
     for k, axis in enumerate("xyz"):
         data[f"p{axis}"] = geo.robot_point_m[k].reshape(-1)
@@ -324,8 +336,11 @@ def _pairs_table(
     data["binding"] = laws["binding"].reshape(-1)
     data["monitored"] = np.repeat(np.asarray(monitored, dtype=bool), n)
     data["closable"] = geo.closable.reshape(-1)
-    kinds = np.zeros(n_pairs * n, dtype=np.int32) if replaced is None else replaced.reshape(-1).astype(np.int32)
-    data["controller_state"] = _labels(["recomputed", state_kind], kinds, STATE_KINDS)
+    if replaced is None:
+        data["controller_state"] = _block_labels(["recomputed"], n_pairs * n, [*STATE_KINDS, state_kind])
+    else:
+        kinds = replaced.reshape(-1).astype(np.int32)
+        data["controller_state"] = _labels(["recomputed", state_kind], kinds, STATE_KINDS)
     data["direction_fallback"] = geo.degenerate.reshape(-1)
     return pd.DataFrame({c: data[c] for c in PAIR_COLUMNS}, index=pd.RangeIndex(n_pairs * n), copy=False)
 
@@ -497,14 +512,11 @@ def recompute(
         ),
         v_eps=params.v_eps_mps,
     )
-    robot = pd.DataFrame({"time_ns": time_ns, "source": source})
-    for i, name in enumerate(model.coordinate_names):
-        robot[f"q_{name}"] = coords[:, i]
-    for i, name in enumerate(model.coordinate_names):
-        robot[f"v_{name}"] = velocities[:, i]
-    robot["kinetic_energy_j"] = ke
-    robot["bec_bound_j"] = bec_bound
-    robot["p_ext_total_w"] = p_ext
-    robot[bec_damping_column(params.bec_weighting)] = bec.damping
-    robot["bec_feasible"] = bec.feasible
+    # one constructor call: inserting the 25 columns one by one cost 5 ms of the guidance fixture
+    data: dict[str, object] = {"time_ns": time_ns, "source": source}
+    data.update({f"q_{name}": coords[:, i] for i, name in enumerate(model.coordinate_names)})
+    data.update({f"v_{name}": velocities[:, i] for i, name in enumerate(model.coordinate_names)})
+    data.update({"kinetic_energy_j": ke, "bec_bound_j": bec_bound, "p_ext_total_w": p_ext,
+                 bec_damping_column(params.bec_weighting): bec.damping, "bec_feasible": bec.feasible})  # fmt: skip
+    robot = pd.DataFrame(data)
     return Recomputed(pairs=pair_df, robot=robot, kin=kin)
