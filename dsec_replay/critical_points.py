@@ -60,17 +60,23 @@ def pair_name(primitive: Primitive, part: BodyPart) -> str:
 
 def primitive_heights(prim: Primitive, shape_r: FloatArray, shape_t: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Lowest and highest world z (m) of a placed primitive, (N,) each."""
+    return _heights(prim, shape_r[:, 2, :], shape_t[:, 2])
+
+
+def _heights(prim: Primitive, r_z: FloatArray, t_z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`primitive_heights` from what it reads of the placement: the shape rotation's z row
+    (N, 3) and the shape origin's z (N,)."""
     shape = prim.shape
     if isinstance(shape, MeshHull):
-        z = np.einsum("nk,vk->nv", shape_r[:, 2, :], shape.vertices_m) + shape_t[:, 2:3]
+        z = np.einsum("nk,vk->nv", r_z, shape.vertices_m) + t_z[:, None]
         return z.min(axis=1), z.max(axis=1)
     if isinstance(shape, Box):
-        half = np.abs(shape_r[:, 2, :]) @ np.asarray(shape.half_extents_m, dtype=float)
+        half = np.abs(r_z) @ np.asarray(shape.half_extents_m, dtype=float)
     elif isinstance(shape, Capsule):
-        half = np.abs(shape_r[:, 2, 2]) * 0.5 * shape.length_m + shape.radius_m
+        half = np.abs(r_z[:, 2]) * 0.5 * shape.length_m + shape.radius_m
     else:
-        half = np.full(shape_t.shape[0], float(shape.radius_m))  # type: ignore[union-attr]
-    return shape_t[:, 2] - half, shape_t[:, 2] + half
+        half = np.full(t_z.shape[0], float(shape.radius_m))  # type: ignore[union-attr]
+    return t_z - half, t_z + half
 
 
 def closable_mask(
@@ -83,7 +89,13 @@ def closable_mask(
     n = shape_t.shape[0]
     if np.any(support & ~model.base_dof_mask()):
         return np.ones(n, dtype=bool)
-    lo, hi = primitive_heights(prim, shape_r, shape_t)
+    return _height_overlap(prim, shape_r[:, 2, :], shape_t[:, 2], track)
+
+
+def _height_overlap(prim: Primitive, r_z: FloatArray, t_z: FloatArray, track: HumanTrack) -> NDArray[np.bool_]:
+    """:func:`closable_mask` of a primitive the arm does not move, from the z row of its placement
+    (see :func:`_heights`)."""
+    lo, hi = _heights(prim, r_z, t_z)
     za = track.a_m[:, 2]
     zb = za if track.b_m is None else track.b_m[:, 2]
     r = track.part.radius_m
@@ -223,12 +235,29 @@ class _Placements:
     def __init__(self, model: RobotModel, kin: Kinematics, prims: list[Primitive]) -> None:
         self._model, self._kin, self._prims = model, kin, prims
         self._done: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self._z: dict[int, tuple[FloatArray, FloatArray]] = {}
 
     def __call__(self, pi: int) -> tuple[FloatArray, FloatArray]:
         if pi not in self._done:
             prim = self._prims[pi]
             self._done[pi] = shape_world_placement(*self._model.link_placement(self._kin, prim.link), prim)
         return self._done[pi]
+
+    def z_row(self, pi: int) -> tuple[FloatArray, FloatArray]:
+        """The z row (N, 3) of primitive ``pi``'s world shape rotation and its origin's z (N,):
+        what :func:`closable_mask` reads, from the joint's z row alone (the full (N, 3, 3)
+        placement's two stacked matrix products were 0.7 ms per primitive on 5 k samples)."""
+        if pi in self._done:
+            shape_r, shape_t = self._done[pi]
+            return shape_r[:, 2, :], shape_t[:, 2]
+        if pi not in self._z:
+            prim = self._prims[pi]
+            jids, f_rot, f_off = self._model.link_frames([prim.link])
+            r_jz = self._kin.joint_rotation[:, jids[0], 2, :]  # (N, 3)
+            link_rz = r_jz @ f_rot[0]
+            link_tz = self._kin.joint_translation_m[:, jids[0], 2] + r_jz @ f_off[0]
+            self._z[pi] = (link_rz @ prim.rotation, link_tz + link_rz @ prim.translation_m)
+        return self._z[pi]
 
 
 def _points(model: RobotModel, kin: Kinematics, prims: list[Primitive], tracks: list[HumanTrack],
@@ -322,7 +351,7 @@ def pair_geometry(
         if np.any(model.support_mask(prim.link) & arm):
             closable[i] = True  # what closable_mask gives a primitive the arm moves, without its placement
         else:
-            closable[i] = closable_mask(model, prim, *placement(pi), track)
+            closable[i] = _height_overlap(prim, *placement.z_row(pi), track)
     v_point = np.empty((3, n_pairs, n))
     inv_mass = np.empty((n_pairs, n))
     if n_pairs:

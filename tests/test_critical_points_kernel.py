@@ -107,6 +107,27 @@ def test_inside_boxes_and_coincident_cores_equal_the_numpy_path() -> None:
     np.testing.assert_allclose(geo.direction[:, 1, 10:20].T, np.tile(geo.direction[:, 1, 9], (10, 1)))
 
 
+def test_base_only_primitives_closable_equal_the_numpy_path() -> None:
+    """Primitives only the planar base moves (closable while the heights overlap, from the z row
+    of their placement): tilted boxes, capsules and spheres against parts swept through their
+    height range, the numpy path's full placement the reference."""
+    rng = np.random.default_rng(8)
+    n = 400
+    q = _random_coords(rng, n)
+    kin = MODEL.kinematics(q)
+    base_links = [lk for lk in MODEL.link_names if not np.any(MODEL.support_mask(lk) & ~MODEL.base_dof_mask())]
+    prims = [
+        Primitive(f"b{k}", base_links[k % len(base_links)], shape, (0.05, -0.03, 0.2 + 0.1 * k), (0.4, -0.7, 0.3 * k))
+        for k, shape in enumerate([Box((0.3, 0.1, 0.05)), Capsule(0.05, 0.4), Sphere(0.1), Box((0.05, 0.2, 0.1))])
+    ]
+    z = np.linspace(-0.3, 1.2, n)
+    a = np.column_stack([rng.uniform(-1.0, 1.0, (n, 2)), z])
+    humans = {"hand": HumanTrack(BodyPart("hand", "hand", 0.03), a),
+              "chest": HumanTrack(BodyPart("chest", "chest", 0.1), a[::-1].copy())}  # fmt: skip
+    geo = _assert_equal_to_reference(MODEL, kin, prims, humans, rng.normal(0.0, 0.5, (n, MODEL.nv)))
+    assert geo.closable.any() and not geo.closable.all(axis=1).any()  # every pair both ways
+
+
 def test_numpy_only_pairs_and_meshes_keep_their_path() -> None:
     n = 50
     rng, v, kin, prims, a = _run(3, n)
