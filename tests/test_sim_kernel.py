@@ -89,6 +89,16 @@ def test_compiled_kinematics_equal_pinocchio(name: str, model: RobotModel) -> No
         np.testing.assert_allclose(q_pin, model.to_pinocchio_q(coords), atol=1e-15)
 
 
+def test_mirror_upper_is_the_numpy_mirror() -> None:
+    """kinematics_kernel.mirror_upper: the numbers of triu(m) + triu(m, 1)^T, signed zeros included."""
+    m = np.random.default_rng(1).normal(size=(20, 9, 9))
+    m[3, 1, 4] = m[5, 2, 2] = -0.0
+    ref = np.triu(m) + np.swapaxes(np.triu(m, 1), -1, -2)
+    K.mirror_upper(m)
+    np.testing.assert_array_equal(m, ref)
+    np.testing.assert_array_equal(np.signbit(m), np.signbit(ref))
+
+
 def test_third_party_models_are_covered() -> None:
     """The public robot descriptions load with a compiled kinematic tree (none falls back)."""
     present = [p for p in THIRD_PARTY_URDFS if p.exists()]

@@ -199,3 +199,18 @@ def placements_batch(
             coords[n], parent, jtype, axis, place_r, place_t, idx_v, q_plain, v_plain, q_cos, q_sin, v_trig, rot[n],
             pos[n], jac[n], q_pin[n],
         )  # fmt: skip
+
+
+@njit(cache=True)
+def mirror_upper(mass: np.ndarray) -> None:
+    """(N, n, n) matrices of which the upper triangle is filled (Pinocchio's ``crba``) made
+    symmetric in place: the numbers of ``np.triu(m) + np.swapaxes(np.triu(m, 1), -1, -2)`` (each
+    entry plus 0.0, as that sum gives it) without the three (N, n, n) temporaries."""
+    n = mass.shape[1]
+    for k in range(mass.shape[0]):
+        m = mass[k]
+        for r in range(n):
+            for c in range(r, n):
+                value = m[r, c] + 0.0
+                m[r, c] = value
+                m[c, r] = value

@@ -376,7 +376,7 @@ class RobotModel:
         if tree is not None:
             # placements and Jacobians compiled (model/kinematics_kernel.py: reading data.oMi back
             # cost 10x Pinocchio's computation); the mass matrix from Pinocchio's crba
-            from dsec_replay.model.kinematics_kernel import placements_batch
+            from dsec_replay.model.kinematics_kernel import mirror_upper, placements_batch
 
             qs = np.empty((n, self.nq))
             placements_batch(
@@ -385,17 +385,18 @@ class RobotModel:
             )  # fmt: skip
             for i in range(n):
                 mass[i] = pin.crba(model, data, qs[i])
-        else:
-            qs = self.to_pinocchio_q(coords)
-            for i in range(n):
-                pin.computeJointJacobians(model, data, qs[i])
-                pin.crba(model, data, qs[i])
-                jac[i] = np.reshape(data.J, (6, self.nv))
-                mass[i] = np.reshape(data.M, (self.nv, self.nv))
-                for jid in range(nj):
-                    placement = data.oMi[jid]
-                    rot[i, jid] = placement.rotation
-                    pos[i, jid] = placement.translation
+            mirror_upper(mass)  # crba fills the upper triangle: M exactly symmetric (as below)
+            return Kinematics(rot, pos, jac, mass)
+        qs = self.to_pinocchio_q(coords)
+        for i in range(n):
+            pin.computeJointJacobians(model, data, qs[i])
+            pin.crba(model, data, qs[i])
+            jac[i] = np.reshape(data.J, (6, self.nv))
+            mass[i] = np.reshape(data.M, (self.nv, self.nv))
+            for jid in range(nj):
+                placement = data.oMi[jid]
+                rot[i, jid] = placement.rotation
+                pos[i, jid] = placement.translation
         # crba fills the upper triangle; mirror it so M is exactly symmetric.
         upper = np.triu(mass)
         mass = upper + np.swapaxes(np.triu(mass, 1), -1, -2)
