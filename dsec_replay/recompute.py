@@ -511,6 +511,8 @@ def recompute(
             else params.bec_d_max
         ),
         v_eps=params.v_eps_mps,
+        # qdot^T M qdot is 2 KE exactly (the same product, scaled by powers of two)
+        speed_sq=2.0 * ke if params.bec_weighting == "mass" else None,
     )
     # one constructor call: inserting the 25 columns one by one cost 5 ms of the guidance fixture
     data: dict[str, object] = {"time_ns": time_ns, "source": source}

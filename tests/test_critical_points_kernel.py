@@ -170,6 +170,7 @@ def test_a_mass_matrix_that_is_not_positive_definite_goes_to_numpy() -> None:
     for i, pair in enumerate(ref):
         inv = RobotModel.inverse_directional_mass(odd, pair.jacobian, pair.points.direction)
         np.testing.assert_allclose(geo.inverse_mass_per_kg[i], inv, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(geo.v_point_mps[:, i].T, np.einsum("nkv,nv->nk", pair.jacobian, v), atol=1e-12)
     assert np.isfinite(geo.inverse_mass_per_kg).all()
 
 

@@ -115,3 +115,21 @@ def test_the_numpy_paths_errors() -> None:
         for laws in (_pair_laws, _compiled_laws):
             with pytest.raises(PhysicsError, match=match), np.errstate(divide="ignore"):
                 laws(g, t_s, BODY, p, dt_s, MODEL.total_mass_kg, None)
+
+
+def test_bec_speed_given_as_twice_the_kinetic_energy_is_exact() -> None:
+    """The recompute passes BEC's mass-weighted qdot^T M qdot as 2 KE: the same numbers."""
+    from dsec_replay.physics import damping, energy
+
+    rng = np.random.default_rng(6)
+    n = 500
+    kin = MODEL.kinematics(rng.uniform(-1.5, 1.5, (n, MODEL.nv)))
+    v = rng.normal(0.0, 0.4, (n, MODEL.nv))
+    v[100:120] = 0.0
+    ke = energy.kinetic_energy_j(kin.mass_matrix, v)
+    np.testing.assert_array_equal(2.0 * ke, damping.bec_speed_sq(v, kin.mass_matrix, "mass"))
+    args = (rng.normal(0.0, 5.0, n), ke, np.full(n, 2.0), np.zeros(n), v, 0.002)
+    plain = damping.bec_damping(*args, mass_matrix=kin.mass_matrix, weighting="mass")
+    given = damping.bec_damping(*args, mass_matrix=kin.mass_matrix, weighting="mass", speed_sq=2.0 * ke)
+    for field in ("damping", "active", "feasible", "required"):
+        np.testing.assert_array_equal(getattr(given, field), getattr(plain, field))

@@ -223,14 +223,16 @@ def bec_damping(
     trigger: Trigger = "kkt",
     d_max: ArrayLike = BEC_D_MAX,
     v_eps: float = V_EPS_MPS,
+    speed_sq: ArrayLike | None = None,
 ) -> DampingResult:
     """BEC's global scalar damping (reconstruction of Sandoval et al. 2022, see docs/physics.md).
 
     The total kinetic energy 1/2 qdot^T M qdot (J) is held under ``bound_j`` (a fixed E_BEC by
     default; a distance-dependent bound for the ablation) by tau = -d W qdot on all joints,
-    chosen with the same one-step energy-rate condition as DSEC-Aware.
+    chosen with the same one-step energy-rate condition as DSEC-Aware. ``speed_sq``: the
+    caller's :func:`bec_speed_sq` when it has it (mass weighting: twice the kinetic energy).
     """
-    s = bec_speed_sq(velocities, mass_matrix, weighting)
+    s = bec_speed_sq(velocities, mass_matrix, weighting) if speed_sq is None else _arr(speed_sq)
     return energy_rate_damping(
         p_ext_w, kinetic_energy_j, bound_j, bound_rate_jps, s, dt_s, trigger=trigger, d_max=d_max, v_eps=v_eps
     )
