@@ -81,11 +81,13 @@ def test_compiled_kinematics_equal_pinocchio(name: str, model: RobotModel) -> No
         np.testing.assert_allclose(rot, ref_rot, atol=1e-12)
         np.testing.assert_allclose(pos, ref_pos, atol=1e-12)
         np.testing.assert_allclose(jac, np.reshape(data.J, (6, model.nv)), atol=1e-12)
-        kin = model.kinematics(coords)  # the batch path: the same placements, Pinocchio's mass matrix
+        kin = model.kinematics(coords)  # the batch path: the same placements, the compiled mass matrix
         np.testing.assert_allclose(kin.joint_rotation[0], ref_rot, atol=1e-12)
         np.testing.assert_allclose(kin.jacobian_world[0], np.reshape(data.J, (6, model.nv)), atol=1e-12)
-        m_ref = pin.crba(model._model, data, model.to_pinocchio_q(coords))
-        np.testing.assert_allclose(np.triu(kin.mass_matrix[0]), np.triu(m_ref), atol=1e-12)
+        m_ref = np.triu(pin.crba(model._model, data, model.to_pinocchio_q(coords)))  # the upper triangle
+        m_ref = m_ref + np.triu(m_ref, 1).T
+        np.testing.assert_array_equal(kin.mass_matrix[0], kin.mass_matrix[0].T)
+        np.testing.assert_allclose(kin.mass_matrix[0], m_ref, rtol=1e-12, atol=1e-14 * np.abs(m_ref).max())
         np.testing.assert_allclose(q_pin, model.to_pinocchio_q(coords), atol=1e-15)
 
 
@@ -97,6 +99,25 @@ def test_mirror_upper_is_the_numpy_mirror() -> None:
     K.mirror_upper(m)
     np.testing.assert_array_equal(m, ref)
     np.testing.assert_array_equal(np.signbit(m), np.signbit(ref))
+
+
+@pytest.mark.parametrize(("name", "model"), _models(), ids=[n for n, _ in _models()])
+def test_compiled_mass_matrices_equal_pinocchio(name: str, model: RobotModel) -> None:
+    """The batch mass matrices (kinematics_kernel.mass_matrices) equal Pinocchio's crba with the
+    armature, sample by sample, over many random configurations (and a changed armature)."""
+    rng = np.random.default_rng(3)
+    coords = rng.uniform(-3.0, 3.0, (300, model.nv))
+    before = {n: model.armature.get(n, 0.0) for n in model.coordinate_names}
+    try:
+        model.set_armature({model.coordinate_names[-1]: 0.07})  # read at each call (shared models: restored)
+        kin = model.kinematics(coords)
+        data = model._model.createData()
+        for k in range(len(coords)):
+            m_ref = np.triu(pin.crba(model._model, data, model.to_pinocchio_q(coords[k])))
+            m_ref = m_ref + np.triu(m_ref, 1).T
+            np.testing.assert_allclose(kin.mass_matrix[k], m_ref, rtol=1e-12, atol=1e-14 * np.abs(m_ref).max())
+    finally:
+        model.set_armature(before)
 
 
 def test_third_party_models_are_covered() -> None:

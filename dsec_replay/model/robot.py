@@ -374,18 +374,17 @@ class RobotModel:
         model, data = self._model, self._data
         tree = self._tree()
         if tree is not None:
-            # placements and Jacobians compiled (model/kinematics_kernel.py: reading data.oMi back
-            # cost 10x Pinocchio's computation); the mass matrix from Pinocchio's crba
-            from dsec_replay.model.kinematics_kernel import mirror_upper, placements_batch
+            # placements, Jacobians and the mass matrix compiled (model/kinematics_kernel.py:
+            # reading data.oMi back cost 10x Pinocchio's computation; a crba call per sample was
+            # 2 us, the compiled one 0.4 us), tested against Pinocchio (tests/test_sim_kernel.py)
+            from dsec_replay.model.kinematics_kernel import mass_matrices, placements_batch
 
             qs = np.empty((n, self.nq))
             placements_batch(
                 np.ascontiguousarray(coords), tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v,
                 tree.q_plain, tree.v_plain, tree.q_cos, tree.q_sin, tree.v_trig, rot, pos, jac, qs,
             )  # fmt: skip
-            for i in range(n):
-                mass[i] = pin.crba(model, data, qs[i])
-            mirror_upper(mass)  # crba fills the upper triangle: M exactly symmetric (as below)
+            mass_matrices(rot, pos, jac, tree.parent, tree.idx_v, *self._body_inertias(), mass)
             return Kinematics(rot, pos, jac, mass)
         qs = self.to_pinocchio_q(coords)
         for i in range(n):
@@ -397,9 +396,9 @@ class RobotModel:
                 placement = data.oMi[jid]
                 rot[i, jid] = placement.rotation
                 pos[i, jid] = placement.translation
-        # crba fills the upper triangle; mirror it so M is exactly symmetric.
-        upper = np.triu(mass)
-        mass = upper + np.swapaxes(np.triu(mass, 1), -1, -2)
+        from dsec_replay.model.kinematics_kernel import mirror_upper
+
+        mirror_upper(mass)  # crba fills the upper triangle: M exactly symmetric
         return Kinematics(rot, pos, jac, mass)
 
     def joint_placements(self, coords: FloatArray) -> tuple[FloatArray, FloatArray] | None:
@@ -584,6 +583,20 @@ class RobotModel:
             grav[i] = pin.computeGeneralizedGravity(model, data, qs[i])
         mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), -1, -2)
         return Kinematics(rot, pos, jac, mass), bias, grav
+
+    def _body_inertias(self) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, FloatArray]:
+        """What :func:`~dsec_replay.model.kinematics_kernel.mass_matrices` takes of the model, read
+        now (``set_armature`` changes the armature): DOFs per joint, each joint's body mass (kg),
+        centre of mass (m) and inertia about it (kg m^2) in its joint frame, the armature (nv,)."""
+        model = self._model
+        joints = range(model.njoints)
+        return (
+            np.array([model.joints[j].nv for j in joints], dtype=np.int64),
+            np.array([model.inertias[j].mass for j in joints], dtype=float),
+            np.array([np.asarray(model.inertias[j].lever) for j in joints], dtype=float).reshape(-1, 3),
+            np.array([np.asarray(model.inertias[j].inertia) for j in joints], dtype=float).reshape(-1, 3, 3),
+            np.asarray(model.armature, dtype=float).copy(),
+        )
 
     def _tree(self) -> KinematicTree | None:
         """:meth:`kinematic_tree`, computed once."""
