@@ -25,6 +25,7 @@ reader decodes on Rust threads, which CPU time counts too) and on wall time. Usa
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import tempfile
 import time
@@ -120,13 +121,15 @@ def main() -> None:
     ap.add_argument("--camera-kb", type=float, default=60.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--keep", type=Path, default=None, help="folder to write (and keep) the recordings in")
+    ap.add_argument("--readers", default=None, help="comma-separated readers to run (default: all; anyreader always)")
+    ap.add_argument("--formats", default="bag,mcap", help="comma-separated formats: bag, mcap")
     args = ap.parse_args()
     from gen_recording import generate  # type: ignore[import-not-found]
 
     with tempfile.TemporaryDirectory(dir="/tmp") as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        for name in ("run.bag", "run.mcap"):
+        for name in [f"run.{f}" for f in args.formats.split(",")]:
             path = folder / name
             if not path.exists():
                 generate(path, args.seconds, args.camera_kb)
@@ -140,6 +143,12 @@ def main() -> None:
             }
             if name.endswith(".mcap"):
                 readers["rerun"] = partial(run_rerun, path, topics)
+            if importlib.util.find_spec("rosbags.dataframe") is None:
+                print("rosbags-dataframe is not installed (the bench extra): its reader is skipped")
+                del readers["dataframe"]
+            if args.readers:
+                chosen = {"anyreader", *args.readers.split(",")}
+                readers = {k: v for k, v in readers.items() if k in chosen}
             best = dict.fromkeys(readers, float("inf"))
             wall = dict.fromkeys(readers, float("inf"))
             for _ in range(args.repeat):
