@@ -48,16 +48,20 @@ class _Capped:
     def __init__(self, fh: Any, size: int) -> None:
         self._fh = fh
         self._size = size
+        self._pos = int(fh.tell())  # tracked here: the library reads field by field
 
     def read(self, n: int | None = -1) -> bytes:
-        left = max(0, self._size - self._fh.tell())
-        return bytes(self._fh.read(left if n is None or n < 0 else min(n, left)))
+        left = max(0, self._size - self._pos)
+        data = bytes(self._fh.read(left if n is None or n < 0 else min(n, left)))
+        self._pos += len(data)
+        return data
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        return int(self._fh.seek(offset, whence))
+        self._pos = int(self._fh.seek(offset, whence))
+        return self._pos
 
     def tell(self) -> int:
-        return int(self._fh.tell())
+        return self._pos
 
     def seekable(self) -> bool:
         return True
@@ -83,6 +87,7 @@ class McapSource(Source):
         self.limit = max_chunk_bytes
         self.health = health if health is not None else Health()
         self.metadata: dict[str, dict[str, str]] = {}
+        self._summary: Any = None  # the mcap library's Summary, when the file has a usable one
         self._fh = open(path, "rb")  # read-only: never written
         size = path.stat().st_size
         try:
@@ -150,6 +155,7 @@ class McapSource(Source):
         if not self._summary_crc_ok(size):
             self.health.warnings.append(f"{self.path.name}: summary CRC mismatch (damaged index)")
             return None, []
+        self._summary = summary
         tables = McapTables(profile=str(header.profile))
         tables.schemas = dict(summary.schemas)
         tables.channels = dict(summary.channels)
@@ -162,6 +168,7 @@ class McapSource(Source):
                 set(ci.message_index_offsets) or None,
                 chunk=True,
                 index_offsets={int(k): int(v) for k, v in ci.message_index_offsets.items()},
+                index_length=int(ci.message_index_length),
             )
             for ci in summary.chunk_indexes
             if ci.chunk_start_offset + ci.chunk_length <= size
@@ -187,8 +194,7 @@ class McapSource(Source):
             self.health.lost.extend(res.lost)
         if summary.metadata_indexes:
             try:
-                self._fh.seek(0)
-                for md in make_reader(_Capped(self._fh, size)).iter_metadata():  # type: ignore[arg-type]
+                for md in reader.iter_metadata():  # the summary read above (cached by the reader)
                     tables.metadata[str(md.name)] = dict(md.metadata)
             except Exception:
                 self.health.warnings.append(f"{self.path.name}: metadata records not readable")
@@ -219,15 +225,10 @@ class McapSource(Source):
         the file has no usable summary / message indexes or they disagree with the channel counts
         (the caller then reads the chunks)."""
         import numpy as np
-        from mcap.reader import make_reader
 
         if self.health.recovered:
             return None
-        try:
-            self._fh.seek(0)
-            summary = make_reader(self._fh).get_summary()
-        except Exception:
-            return None
+        summary = self._summary  # read (CRC checked) when the file was opened
         if summary is None or summary.statistics is None:
             return None
         out: dict[int, list[int]] = {cid: [] for cid in cids}

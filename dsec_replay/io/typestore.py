@@ -13,6 +13,8 @@ reason): the caller marks that topic undecodable and goes on with the others.
 
 from __future__ import annotations
 
+import copy
+import functools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,9 +67,18 @@ def norm_type(msgtype: str) -> str:
 def parse_definition(msgtype: str, fmt: str, text: str) -> dict[str, Any]:
     """Typesdict (rosbags) of a definition text and the definitions it embeds.
 
+    rosbags' parser takes a few ms per definition (a ROS 2 MCAP holds a dozen): a recording
+    opened again (``report`` over runs of one robot, the benchmarks) reuses the parse of an
+    identical text; each call returns its own copy.
+
     Raises:
         UndecodableError: unknown format or a text rosbags cannot parse.
     """
+    return copy.deepcopy(_parse_definition(msgtype, fmt, text))
+
+
+@functools.lru_cache(maxsize=512)
+def _parse_definition(msgtype: str, fmt: str, text: str) -> dict[str, Any]:
     try:
         if fmt in ("ros1msg", "ros2msg", "msg"):
             return dict(get_types_from_msg(text, msgtype))
