@@ -50,14 +50,16 @@ GENERIC_BATCH = 4096
 
 @dataclass
 class RawBatch:
-    """Messages of one chunk (or a run of messages), in record order.
+    """Messages of one chunk (or a run of messages), in record order (``by_cid`` None) or grouped
+    by channel, in record order inside each channel.
 
     Attributes:
         data: the buffer that holds the payloads (uint8).
         times: (n,) log times, ns.
         cids: (n,) channel / connection ids.
-        starts: (n,) payload offsets in ``data``, bytes.
+        starts: (n,) payload offsets in ``data``, bytes (increasing in record order).
         lengths: (n,) payload lengths, bytes.
+        by_cid: channel id -> ``(first, stop)`` rows of its messages, when grouped by channel.
     """
 
     data: NDArray[np.uint8]
@@ -65,6 +67,7 @@ class RawBatch:
     cids: IntArray
     starts: IntArray
     lengths: IntArray
+    by_cid: dict[int, tuple[int, int]] | None = None
 
 
 def from_records(msgs: Iterable[tuple[int, int, bytes | memoryview]]) -> RawBatch:
@@ -258,23 +261,110 @@ def _mcap_locate(content: bytes | memoryview, entries: dict[int, tuple[IntArray,
     return _assemble(arr, [times], [chan], [offs + 31], [length - 22], [offs])
 
 
+_INDEX_ENTRY = np.dtype([("t", "<u8"), ("off", "<u8")])
+
+
+def _mcap_index_block(buf: bytes, base: int, offsets: dict[int, int], cids: set[int]) -> list[tuple[int, NDArray[Any]]]:
+    """The wanted channels' message index entries (``(log_time, offset)`` views of ``buf``,
+    which holds the file bytes from offset ``base``): the chunk's index records, read with the
+    chunk in one read.
+
+    Raises:
+        _Mismatch: a record is not the message index of its channel or lies outside ``buf``.
+    """
+    out: list[tuple[int, NDArray[Any]]] = []
+    size = len(buf)
+    for cid, off in sorted(offsets.items()):
+        if cid not in cids:
+            continue
+        pos = off - base
+        if pos < 0 or pos + 15 > size or buf[pos] != 0x07:
+            raise _Mismatch("no message index record")
+        chan, n = _INDEX_HEAD.unpack_from(buf, pos + 9)
+        if chan != cid or n % 16 or pos + 15 + n > size:
+            raise _Mismatch("message index record cut short")
+        out.append((cid, np.frombuffer(buf, dtype=_INDEX_ENTRY, count=n // 16, offset=pos + 15)))
+    return out
+
+
+_INDEX_HEAD = struct.Struct("<HI")
+
+
+def _mcap_locate_grouped(content: bytes, entries: list[tuple[int, NDArray[Any]]]) -> RawBatch:
+    """:func:`_mcap_locate` grouped by channel (no sort into record order, no split by channel
+    afterwards): all channels' record heads checked in one strided take.
+
+    Raises:
+        _Mismatch: an entry does not point at a message record of its channel and log time.
+    """
+    arr = np.frombuffer(content, dtype=np.uint8)
+    size = arr.size
+    want = [(cid, e) for cid, e in entries if e.size]
+    if not want:
+        z = np.zeros(0, dtype=np.int64)
+        return RawBatch(arr, z, z, z, z, {})
+    ents = np.concatenate([e for _c, e in want]) if len(want) > 1 else want[0][1]
+    counts = np.asarray([e.size for _c, e in want], dtype=np.int64)
+    ends = np.cumsum(counts)
+    times = ents["t"].astype(np.int64)
+    offs = ents["off"].astype(np.int64)
+    chan = np.repeat(np.asarray([c for c, _e in want], dtype=np.int64), counts)
+    if int(offs.min()) < 0 or int(offs.max()) + 31 > size:
+        raise _Mismatch("offset past the chunk")
+    if offs.size > 1:
+        step = np.diff(offs) <= 0
+        step[ends[:-1] - 1] = False  # a new channel may start anywhere
+        if step.any():  # entries not in record order: sort each channel's by offset
+            order = np.lexsort((offs, np.repeat(np.arange(len(want)), counts)))
+            times, offs, chan = times[order], offs[order], chan[order]
+    windows = np.ndarray((size - 30, 31), np.uint8, arr, 0, (1, 1))
+    head = windows[offs].view(_MCAP_HEAD)[:, 0]
+    length = head["len"].astype(np.int64)
+    if not ((head["op"] == 0x05).all() and (head["chan"] == chan).all()
+            and (head["log"].astype(np.int64) == times).all() and (length >= 22).all()):  # fmt: skip
+        raise _Mismatch("message record disagrees with the index")
+    if int((offs + length).max()) + 9 > size:
+        raise _Mismatch("message record past the chunk")
+    bounds = [0, *ends.tolist()]
+    by_cid = {c: (bounds[i], bounds[i + 1]) for i, (c, _e) in enumerate(want)}
+    return RawBatch(arr, times, chan, offs + 31, length - 22, by_cid)
+
+
 def mcap_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
     """Batches of a :class:`~dsec_replay.io.mcap_reader.McapSource`, segment by segment."""
     fh = src._fh
     for seg in src._segments:
         if seg.channels is not None and cids.isdisjoint(seg.channels):
             continue
+        indexed = seg.index_offsets is not None and not seg.partial and not src.health.recovered
+        mine = {c: o for c, o in (seg.index_offsets or {}).items() if c in cids}
+        end = seg.offset + seg.length
+        # the message index records follow the chunk: one read for both when they lie there
+        joint = indexed and seg.index_length > 0 and all(end <= o < end + seg.index_length for o in mine.values())
         try:
             fh.seek(seg.offset)
-            raw = fh.read(seg.length)
+            raw = fh.read(seg.length + seg.index_length if joint else seg.length)
+            if joint:
+                try:
+                    block = _mcap_index_block(raw, seg.offset, mine, cids)
+                    if len(raw) < seg.length + seg.index_length:
+                        raise _Mismatch("message index records cut short")
+                except _Mismatch:
+                    joint = False
             if not seg.chunk:
                 msgs, _ = mcap_records(raw, None, cids, None, None, salvage=seg.partial)
                 yield from_records(msgs)
                 continue
             if len(raw) < 9 or raw[0] != OP_CHUNK:
                 raise ChunkError(f"no chunk record at byte {seg.offset}")
-            content = mcap_chunk_content(memoryview(raw)[9:], src.limit, salvage=seg.partial)
-            if seg.index_offsets is not None and not seg.partial and not src.health.recovered:
+            content = mcap_chunk_content(memoryview(raw)[9 : seg.length], src.limit, salvage=seg.partial)
+            if joint:
+                try:
+                    yield _mcap_locate_grouped(bytes(content), block)
+                    continue
+                except _Mismatch:
+                    pass
+            elif indexed:
                 try:
                     entries = _mcap_index(fh, seg.index_offsets, cids)
                     yield _mcap_locate(bytes(content), entries)

@@ -80,15 +80,29 @@ class _Pending:
     unsorted: bool = False
 
 
-def _gather(batch: RawBatch, rows: NDArray[np.intp]) -> tuple[NDArray[np.uint8], IntArray]:
+def _rows(batch: RawBatch, cids: list[int]) -> slice | NDArray[np.intp]:
+    """The rows of the batch that hold channels ``cids``, in record order."""
+    if batch.by_cid is None:
+        if len(cids) == 1:
+            return np.flatnonzero(batch.cids == cids[0])
+        return np.flatnonzero(np.isin(batch.cids, np.asarray(cids)))
+    spans = [batch.by_cid[c] for c in cids if c in batch.by_cid]
+    if len(spans) == 1:
+        return slice(*spans[0])  # one channel: its rows are consecutive, no index needed
+    rows = np.concatenate([np.arange(a, b) for a, b in spans])
+    return rows[np.argsort(batch.starts[rows], kind="stable")]  # record order across channels
+
+
+def _gather(batch: RawBatch, rows: slice | NDArray[np.intp]) -> tuple[NDArray[np.uint8], IntArray]:
     """The payloads of ``rows`` copied out of the batch buffer into one array, and their lengths
     (bytes slices joined: faster than a numpy gather, measured)."""
     st = batch.starts[rows]
     ln = batch.lengths[rows]
     if ln.size > 1 and int(ln[0]) > 0 and bool((ln == ln[0]).all()):
-        # One length (fixed-layout topics): one strided take of whole rows.
+        # One length (fixed-layout topics): one strided take of whole rows (the ndarray
+        # constructor: a third of as_strided's overhead, measured).
         n = int(ln[0])
-        windows = np.lib.stride_tricks.as_strided(batch.data, shape=(batch.data.size - n + 1, n), strides=(1, 1))
+        windows = np.ndarray((batch.data.size - n + 1, n), np.uint8, batch.data, 0, (1, 1))
         return windows[st].reshape(-1), ln
     mv = memoryview(batch.data.data)
     joined = b"".join([mv[s : s + n] for s, n in zip(st.tolist(), ln.tolist(), strict=True)])
@@ -140,20 +154,17 @@ def read_bulk(
         for batch in source_batches(src, set(pend)):
             if batch.times.size == 0:
                 continue
-            present = np.unique(batch.cids).tolist()
+            present = list(batch.by_cid) if batch.by_cid is not None else np.unique(batch.cids).tolist()
             for p in {id(pend[c]): pend[c] for c in present if c in pend}.values():
                 if p.unsorted:
                     continue
-                if len(p.cids) == 1:
-                    rows = np.flatnonzero(batch.cids == p.cids[0])
-                else:
-                    rows = np.flatnonzero(np.isin(batch.cids, np.asarray(p.cids)))
+                rows = _rows(batch, p.cids)
                 data, ln = _gather(batch, rows)
                 p.payloads.append(data)
                 p.chans.append(batch.cids[rows])
                 p.lengths.append(ln)
                 p.times.append(batch.times[rows])
-                p.count += rows.size
+                p.count += ln.size
                 p.nbytes += data.size
                 if p.count >= FLUSH_MESSAGES or p.nbytes >= FLUSH_BYTES:
                     _flush(recording, p, sink)

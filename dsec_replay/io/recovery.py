@@ -636,6 +636,8 @@ class McapSegment:
         partial: cut short by the end of the file (complete records inside are kept).
         index_offsets: channel id -> file offset of its message index record after the chunk
             (from the summary's chunk index; None when unknown).
+        index_length: bytes of the chunk's message index records, which follow the chunk
+            (summary's chunk index; 0 when unknown).
     """
 
     offset: int
@@ -646,6 +648,7 @@ class McapSegment:
     chunk: bool = True
     partial: bool = False
     index_offsets: dict[int, int] | None = None
+    index_length: int = 0
 
 
 @dataclass
