@@ -261,18 +261,15 @@ def _mcap_locate(content: bytes | memoryview, entries: dict[int, tuple[IntArray,
     return _assemble(arr, [times], [chan], [offs + 31], [length - 22], [offs])
 
 
-_INDEX_ENTRY = np.dtype([("t", "<u8"), ("off", "<u8")])
-
-
-def _mcap_index_block(buf: bytes, base: int, offsets: dict[int, int], cids: set[int]) -> list[tuple[int, NDArray[Any]]]:
-    """The wanted channels' message index entries (``(log_time, offset)`` views of ``buf``,
-    which holds the file bytes from offset ``base``): the chunk's index records, read with the
-    chunk in one read.
+def _mcap_index_block(buf: bytes, base: int, offsets: dict[int, int], cids: set[int]) -> list[tuple[int, IntArray]]:
+    """The wanted channels' message index entries: (k, 2) int64 ``(log_time, offset)`` views of
+    ``buf`` (the file bytes from offset ``base``: the chunk's index records, read with the chunk
+    in one read; the uint64 fields read as int64, the bits of ``astype(np.int64)``).
 
     Raises:
         _Mismatch: a record is not the message index of its channel or lies outside ``buf``.
     """
-    out: list[tuple[int, NDArray[Any]]] = []
+    out: list[tuple[int, IntArray]] = []
     size = len(buf)
     for cid, off in sorted(offsets.items()):
         if cid not in cids:
@@ -283,16 +280,17 @@ def _mcap_index_block(buf: bytes, base: int, offsets: dict[int, int], cids: set[
         chan, n = _INDEX_HEAD.unpack_from(buf, pos + 9)
         if chan != cid or n % 16 or pos + 15 + n > size:
             raise _Mismatch("message index record cut short")
-        out.append((cid, np.frombuffer(buf, dtype=_INDEX_ENTRY, count=n // 16, offset=pos + 15)))
+        out.append((cid, np.frombuffer(buf, dtype="<i8", count=n // 8, offset=pos + 15).reshape(-1, 2)))
     return out
 
 
 _INDEX_HEAD = struct.Struct("<HI")
 
 
-def _mcap_locate_grouped(content: bytes, entries: list[tuple[int, NDArray[Any]]]) -> RawBatch:
+def _mcap_locate_grouped(content: bytes, entries: list[tuple[int, IntArray]]) -> RawBatch:
     """:func:`_mcap_locate` grouped by channel (no sort into record order, no split by channel
-    afterwards): all channels' record heads checked in one strided take.
+    afterwards): all channels' record heads checked in one strided take. Plain int64 arrays
+    and few numpy calls per chunk (a structured-dtype concatenation alone took 40 us, measured).
 
     Raises:
         _Mismatch: an entry does not point at a message record of its channel and log time.
@@ -304,27 +302,29 @@ def _mcap_locate_grouped(content: bytes, entries: list[tuple[int, NDArray[Any]]]
         z = np.zeros(0, dtype=np.int64)
         return RawBatch(arr, z, z, z, z, {})
     ents = np.concatenate([e for _c, e in want]) if len(want) > 1 else want[0][1]
-    counts = np.asarray([e.size for _c, e in want], dtype=np.int64)
+    counts = [e.shape[0] for _c, e in want]
     ends = np.cumsum(counts)
-    times = ents["t"].astype(np.int64)
-    offs = ents["off"].astype(np.int64)
+    times, offs = ents[:, 0], ents[:, 1]
     chan = np.repeat(np.asarray([c for c, _e in want], dtype=np.int64), counts)
     if int(offs.min()) < 0 or int(offs.max()) + 31 > size:
         raise _Mismatch("offset past the chunk")
     if offs.size > 1:
-        step = np.diff(offs) <= 0
+        step = offs[1:] <= offs[:-1]
         step[ends[:-1] - 1] = False  # a new channel may start anywhere
         if step.any():  # entries not in record order: sort each channel's by offset
             order = np.lexsort((offs, np.repeat(np.arange(len(want)), counts)))
             times, offs, chan = times[order], offs[order], chan[order]
-    windows = np.ndarray((size - 30, 31), np.uint8, arr, 0, (1, 1))
-    head = windows[offs].view(_MCAP_HEAD)[:, 0]
-    length = head["len"].astype(np.int64)
-    if not ((head["op"] == 0x05).all() and (head["chan"] == chan).all()
-            and (head["log"].astype(np.int64) == times).all() and (length >= 22).all()):  # fmt: skip
-        raise _Mismatch("message record disagrees with the index")
-    if int((offs + length).max()) + 9 > size:
-        raise _Mismatch("message record past the chunk")
+    n = offs.size
+    head = np.ndarray((size - 30, 31), np.uint8, arr, 0, (1, 1))[offs]  # (n, 31) record heads
+    # the fields as strided views (the ndarray constructor: no structured-dtype field lookups)
+    length = np.ndarray((n,), "<i8", head, 1, (31,))
+    ok = head[:, 0] == 0x05
+    ok &= np.ndarray((n,), "<u2", head, 9, (31,)) == chan
+    ok &= np.ndarray((n,), "<i8", head, 15, (31,)) == times
+    ok &= length >= 22
+    ok &= length <= size - 9 - offs  # the record inside the chunk (no int64 overflow)
+    if not ok.all():
+        raise _Mismatch("message record disagrees with the index or lies past the chunk")
     bounds = [0, *ends.tolist()]
     by_cid = {c: (bounds[i], bounds[i + 1]) for i, (c, _e) in enumerate(want)}
     return RawBatch(arr, times, chan, offs + 31, length - 22, by_cid)

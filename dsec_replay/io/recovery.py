@@ -99,7 +99,7 @@ def decompress(compression: str, data: bytes | memoryview, declared: int | None,
             import lz4.frame
 
             ldec = lz4.frame.LZ4FrameDecompressor()
-            pending = [bytes(data)]
+            pending = [data]  # any buffer: no copy of the compressed bytes
 
             def lz4_read(n: int) -> bytes:
                 if ldec.eof:
@@ -112,7 +112,7 @@ def decompress(compression: str, data: bytes | memoryview, declared: int | None,
         elif comp == "zstd":
             import zstandard
 
-            raw = bytes(data)
+            raw = data  # any buffer: no copy of the compressed bytes (a memoryview of the chunk)
             out = b""
             size = zstandard.frame_content_size(raw)  # -1: not in the frame header
             if 0 <= size <= bound and (declared is None or size == declared):
