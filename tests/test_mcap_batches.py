@@ -192,3 +192,33 @@ def test_damaged_index_record_falls_back_to_the_records(tmp_path: Path, monkeypa
     assert _compare(path) == 3 * 600 + 12
     assert calls["records"] == 2 and calls["grouped"] > 0
     _streams_equal(path)
+
+
+def test_index_elsewhere_reads_the_index_records_apart(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A chunk whose index records are not known to follow it (no length, or a length past the
+    end of the file) has its index records read one by one (the path before the joint read),
+    with the same values."""
+    from dsec_replay.io.mcap_reader import McapSource
+
+    path = _write(tmp_path / "run.mcap")
+    real_init = McapSource.__init__
+    lengths = iter([0, 1 << 40] * 1000)
+
+    def init(self: McapSource, *a: Any, **k: Any) -> None:
+        real_init(self, *a, **k)
+        for seg in self._segments:
+            seg.index_length = next(lengths)
+
+    monkeypatch.setattr(McapSource, "__init__", init)
+    calls = _spy(monkeypatch)
+    located: list[int] = []
+    real_locate = batches._mcap_locate
+
+    def locate(*a: Any) -> Any:
+        located.append(1)
+        return real_locate(*a)
+
+    monkeypatch.setattr(batches, "_mcap_locate", locate)
+    assert _compare(path) == 3 * 600 + 12
+    assert calls["grouped"] == 0 and calls["records"] == 0 and located
+    _streams_equal(path)

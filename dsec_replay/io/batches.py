@@ -333,6 +333,7 @@ def _mcap_locate_grouped(content: bytes, entries: list[tuple[int, IntArray]]) ->
 def mcap_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
     """Batches of a :class:`~dsec_replay.io.mcap_reader.McapSource`, segment by segment."""
     fh = src._fh
+    fsize = os.fstat(fh.fileno()).st_size
     for seg in src._segments:
         if seg.channels is not None and cids.isdisjoint(seg.channels):
             continue
@@ -340,7 +341,9 @@ def mcap_batches(src: Any, cids: set[int]) -> Iterator[RawBatch]:
         mine = {c: o for c, o in (seg.index_offsets or {}).items() if c in cids}
         end = seg.offset + seg.length
         # the message index records follow the chunk: one read for both when they lie there
-        joint = indexed and seg.index_length > 0 and all(end <= o < end + seg.index_length for o in mine.values())
+        # (and inside the file: a damaged length is never allocated)
+        joint = (indexed and 0 < seg.index_length <= fsize - end
+                 and all(end <= o < end + seg.index_length for o in mine.values()))  # fmt: skip
         try:
             fh.seek(seg.offset)
             raw = fh.read(seg.length + seg.index_length if joint else seg.length)
