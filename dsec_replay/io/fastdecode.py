@@ -448,8 +448,9 @@ def decode_batch(
     lengths = np.asarray(lengths, dtype=np.int64)
     groups: list[Group] = []
     rest: list[NDArray[np.intp]] = []
-    for length in np.unique(lengths).tolist():
-        rows = np.flatnonzero(lengths == length)
+    one = lengths.size > 0 and int(lengths.min()) == int(lengths.max())  # the usual case: no sort
+    for length in [int(lengths[0])] if one else np.unique(lengths).tolist():
+        rows = np.arange(lengths.size) if one else np.flatnonzero(lengths == length)
         starts = offsets[rows]
         if length == 0:
             rest.append(rows)
