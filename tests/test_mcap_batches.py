@@ -222,3 +222,21 @@ def test_index_elsewhere_reads_the_index_records_apart(tmp_path: Path, monkeypat
     assert _compare(path) == 3 * 600 + 12
     assert calls["grouped"] == 0 and calls["records"] == 0 and located
     _streams_equal(path)
+
+
+def test_batch_index_arrays_do_not_pin_the_read_bytes(tmp_path: Path) -> None:
+    """Times, channels, offsets and lengths are small arrays of their own: the pending pieces of
+    a topic keep them until a flush, and they must not keep each chunk's read bytes alive."""
+    path = _write(tmp_path / "run.mcap")
+    with open_recording(path) as rec:
+        cids = {c for _s, c in rec.channels_of("/wrist_ft")}  # one channel: no concatenation
+        n = 0
+        for batch in batches.source_batches(rec._sources[0], cids):
+            assert batch.by_cid is not None
+            for arr in (batch.times, batch.cids, batch.starts, batch.lengths):
+                root: Any = arr
+                while isinstance(root, np.ndarray) and root.base is not None:
+                    root = root.base
+                assert isinstance(root, np.ndarray) and root.nbytes <= 64 * arr.size + 64
+            n += batch.times.size
+        assert n == 600

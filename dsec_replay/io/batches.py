@@ -301,7 +301,8 @@ def _mcap_locate_grouped(content: bytes, entries: list[tuple[int, IntArray]]) ->
     if not want:
         z = np.zeros(0, dtype=np.int64)
         return RawBatch(arr, z, z, z, z, {})
-    ents = np.concatenate([e for _c, e in want]) if len(want) > 1 else want[0][1]
+    # a copy (n x 16 bytes): the views of the read bytes must not pin the compressed chunk
+    ents = np.concatenate([e for _c, e in want]) if len(want) > 1 else want[0][1].copy()
     counts = [e.shape[0] for _c, e in want]
     ends = np.cumsum(counts)
     times, offs = ents[:, 0], ents[:, 1]
