@@ -13,6 +13,8 @@ reason): the caller marks that topic undecodable and goes on with the others.
 
 from __future__ import annotations
 
+import copy
+import functools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,9 +67,18 @@ def norm_type(msgtype: str) -> str:
 def parse_definition(msgtype: str, fmt: str, text: str) -> dict[str, Any]:
     """Typesdict (rosbags) of a definition text and the definitions it embeds.
 
+    rosbags' parser takes a few ms per definition (a ROS 2 MCAP holds a dozen): a recording
+    opened again (``report`` over runs of one robot, the benchmarks) reuses the parse of an
+    identical text; each call returns its own copy.
+
     Raises:
         UndecodableError: unknown format or a text rosbags cannot parse.
     """
+    return copy.deepcopy(_parse_definition(msgtype, fmt, text))
+
+
+@functools.lru_cache(maxsize=512)
+def _parse_definition(msgtype: str, fmt: str, text: str) -> dict[str, Any]:
     try:
         if fmt in ("ros1msg", "ros2msg", "msg"):
             return dict(get_types_from_msg(text, msgtype))
@@ -210,7 +221,13 @@ class TypeResolver:
                 return fallback
             # A schema that is present but empty: a message without fields (std_msgs/Empty).
         types = parse_definition(msgtype, d.fmt, d.text)
-        _check_standard_fields(types, self._fallback_store(d.encoding))
+        fallback = self._fallback_store(d.encoding)
+        _check_standard_fields(types, fallback)
+        if msgtype in types and all(fallback.fielddefs.get(k) == v for k, v in types.items()):
+            # Every type of the definition is the standard store's, field for field and constant
+            # for constant: that store decodes it identically, without generating and
+            # registering classes again (about 3 ms a definition, measured on a ROS 2 MCAP).
+            return fallback
         store = self._embedded.get(d.encoding)
         if store is None:
             store = get_typestore(Stores.EMPTY)
