@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from dsec_replay.errors import InputError, UsageError
+from dsec_replay.metrics.blocks import unique_times
 from dsec_replay.physics.iso15066 import BodyModel, BodyRegion, check_contact, load_body_model
 
 if TYPE_CHECKING:
@@ -516,7 +517,7 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     overrides = _region_overrides(options.body_region, body_model, parts)
     wrench = _wrench_magnitude_n(analysis.robot[analysis.robot["source"] == "recorded"])
     sensed = set(analysis.metrics.get("model", {}).get("sensed_links", []))  # the run's sensor link and its rigid children
-    times_ns = np.unique(pairs["time_ns"].to_numpy())
+    times_ns = unique_times(pairs)
     period_s = _period_s(analysis.run_table.frame)
     t_s = (times_ns - times_ns[0]) * 1e-9 if len(times_ns) else np.zeros(0)
     events: list[dict[str, Any]] = []

@@ -361,7 +361,7 @@ def test_pair_groups_are_the_groupby_groups(run: dict[str, Any]) -> None:
 def test_aligned_blocks_and_the_per_time_reductions(run: dict[str, Any]) -> None:
     """A recompute's table is pair blocks over one time vector: the per-instant maximum of a column
     from the (pairs, times) reshape equals pandas' groupby by time; any other layout is refused."""
-    from dsec_replay.metrics.blocks import aligned_blocks
+    from dsec_replay.metrics.blocks import aligned_blocks, unique_times
 
     pairs = _recompute(run).pairs
     aligned = aligned_blocks(pairs)
@@ -373,7 +373,10 @@ def test_aligned_blocks_and_the_per_time_reductions(run: dict[str, Any]) -> None
     by_time = pd.Series(energy).groupby(pairs["time_ns"].to_numpy()).max().sort_index()
     reshaped = np.fmax.reduce(energy.reshape(n_pairs, len(times)), axis=0)
     np.testing.assert_array_equal(reshaped, by_time.to_numpy())
-    assert aligned_blocks(pairs.sample(frac=1.0, random_state=0)) is None  # not in blocks
+    shuffled = pairs.sample(frac=1.0, random_state=0)
+    assert aligned_blocks(shuffled) is None  # not in blocks
+    for table in (pairs, shuffled, pairs.iloc[5:]):  # the blocks' times, else by a sort: np.unique's values
+        assert unique_times(table).tolist() == np.unique(table["time_ns"].to_numpy()).tolist()
     assert aligned_blocks(pairs.iloc[1:]) is None  # unequal blocks
     assert aligned_blocks(pairs.iloc[:0]) is None
 

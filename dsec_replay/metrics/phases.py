@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from dsec_replay.metrics.blocks import pair_groups
+from dsec_replay.metrics.blocks import pair_groups, unique_times
 
 #: E_j / Ē_j up to 1 + this counts as on the bound, not over it.
 BOUND_TOLERANCE = 0.01
@@ -72,7 +72,7 @@ def energy_by_phase(
     # only the rows and columns the phases read (filtering every column of the table dominated: 2.5 s on guidance)
     mask = pairs["monitored"].to_numpy(dtype=bool) & pairs["closable"].to_numpy(dtype=bool)
     rows = np.flatnonzero(mask)
-    times = np.unique(pairs["time_ns"].to_numpy()) if times is None else times
+    times = unique_times(pairs) if times is None else times
     t = pairs["time_ns"].to_numpy()[rows]
     slot = np.searchsorted(times, t)  # every row's time is one of ``times``
     e = pairs["energy_j"].to_numpy()[rows]

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from dsec_replay.metrics.blocks import pair_groups
+from dsec_replay.metrics.blocks import pair_groups, unique_times
 from dsec_replay.metrics.contacts import Evidence, contact_events, contact_mask, worst_contact
 from dsec_replay.metrics.hazard import hazard
 from dsec_replay.metrics.phases import (
@@ -62,7 +62,7 @@ def source_metrics(
     groups = pair_groups(pairs) if groups is None else groups
     events = contact_events(pairs, evidence, body_model, t0_ns, groups)
     worst = worst_contact(events)
-    times = np.unique(pairs["time_ns"].to_numpy())
+    times = unique_times(pairs)
     in_contact = contact_mask(times, events, t0_ns)
     first = min((e["start_ns"] for e in events), default=None)
     phases = energy_by_phase(pairs, in_contact, first, dt_s, t0_ns, tolerance=tolerance, times=times)
