@@ -349,3 +349,12 @@ def test_no_import_circle() -> None:
     subprocess.run(
         [sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1]
     )
+
+
+def test_ranked_pairs_the_same_from_blocks_and_any_row_order(analysis: Any) -> None:
+    """The pair-block path (per pair its first row and maximum by segment) ranks as the scatter
+    path a table in any row order takes."""
+    for source in SOURCES:
+        pairs = analysis.source_pairs(source)
+        shuffled = pairs.sample(frac=1.0, random_state=1)
+        assert ranked_pairs(analysis, source, pairs) == ranked_pairs(analysis, source, shuffled), source

@@ -125,11 +125,15 @@ def ranked_pairs(
     # per pair its largest ratio (NaN skipped, as a groupby max) and its first row, from the
     # pair column's codes (no per-row Python strings: 1 M rows on a guidance run)
     codes, names = pd.factorize(pairs["pair"], sort=False)
-    highest = np.full(len(names), np.nan)
-    np.fmax.at(highest, codes, ratio)
+    if np.all(codes[1:] >= codes[:-1]):  # pair blocks: each pair's first row and maximum by segment
+        at = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
+        highest = np.fmax.reduceat(ratio, at)
+    else:
+        highest = np.full(len(names), np.nan)
+        np.fmax.at(highest, codes, ratio)
+        _, at = np.unique(codes, return_index=True)
     peak = dict(zip((str(n) for n in names), highest.tolist(), strict=True))
     order = sorted(peak, key=lambda p: (p not in peak_force, -peak_force.get(p, 0.0), -float(peak[p]), p))
-    _, at = np.unique(codes, return_index=True)
     first = pairs[["pair", "primitive", "body_part", "body_region"]].iloc[np.sort(at)]
     first = first.set_index(first["pair"].astype(str))
     return [
