@@ -97,3 +97,20 @@ def test_sampled_paths_and_shared_inputs_replay_as_before() -> None:
 
     fresh = inputs_from_run_table(rt, model, body, prims, synchronize=True, sustained=True)  # type: ignore[arg-type]
     pd.testing.assert_frame_equal(run(dataclasses.replace(fresh, duration_s=2.0)), run(per_step), check_exact=True)
+
+
+def test_held_samples_repeat_the_previous_one() -> None:
+    """The goal and the intent force hold their value while a body part is at the tool: the
+    vectorized index equals the loop ``x[i] = x[i - 1] where held[i]`` (the first sample its own)."""
+    from dsec_replay.sim.counterfactual import _held_index
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(0, 60))
+        held = rng.random(n) < 0.5
+        x = rng.normal(size=(n, 3))
+        loop = x.copy()
+        for i in range(1, n):
+            if held[i]:
+                loop[i] = loop[i - 1]
+        assert np.array_equal(x[_held_index(held)], loop)

@@ -190,6 +190,17 @@ def _min_gap(model: RobotModel, kin: Kinematics, primitives: Sequence[Primitive]
     return pair_distances(model, kin, primitives, {name: part}).min(axis=0)
 
 
+def _held_index(held: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Per sample the index whose value it carries when held samples repeat the previous one
+    (``x[i] = x[i - 1]`` where ``held[i]``, for i >= 1; the first sample is its own): the last
+    sample at or before i that is not held, else 0."""
+    idx = np.arange(len(held))
+    own = ~np.asarray(held, dtype=bool)
+    if len(own):
+        own[0] = True
+    return np.maximum.accumulate(np.where(own, idx, 0))
+
+
 def is_guiding(track_m: FloatArray, ee_m: FloatArray) -> bool:
     """Whether a body part is the guiding hand: within GUIDING_DISTANCE_M of the tool (m, world,
     (N, 3) each) for more than half of the run."""
@@ -323,10 +334,7 @@ def recorded_inputs(
     # the goal: recorded EE path in the base frame, held while a body part is at the tool
     # (smoothed over GOAL_SMOOTHING_S: the recorded path also carries the recorded controller's
     # own deflections, which the goal of the replayed controller must not inherit)
-    goal = ee_base.copy()
-    for i in range(1, len(goal)):
-        if near_any[i]:
-            goal[i] = goal[i - 1]
+    goal = ee_base[_held_index(near_any)]
     pre = ~near_any
     spread = float(np.max(np.ptp(ee_base[pre], axis=0))) if pre.sum() > 1 else 0.0
     recorded_goal = _recorded_goal_base(frame, t, base_xy, yaw)
@@ -351,16 +359,17 @@ def recorded_inputs(
         _, f_local = _interp(t, frame[wrench_cols].to_numpy(dtype=float))
         rot, _ = model.link_placement(kin, ft_link)
         f_world = np.einsum("nij,nj->ni", rot, f_local)
-        for i in range(len(t)):
-            intent[i] = intent[i - 1] if (near_any[i] and i > 0) else f_world[i]
+        intent = f_world[_held_index(near_any)]
 
     dt_med = max(float(np.median(np.diff(t))), 1e-6)
     v_rec = np.gradient(_smooth(ee, max(1, round(0.1 / dt_med))), t, axis=0)
     return RecordedInputs(
         t=t, t_list=t_list, goal=goal, cmd=cmd, intent=intent,
         f_max=float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0,
-        intent_rows=intent.tolist(), cmd_rows=cmd.tolist(), v_rec_rows=np.asarray(v_rec, dtype=float).tolist(),
-        ee_rows=ee.tolist(), clock=ProgressClock(t, ee) if synchronize else None,
+        # the operator's rows as Python floats only where a synchronized operator reads them per step
+        intent_rows=intent.tolist() if synchronize else [], cmd_rows=cmd.tolist() if synchronize else [],
+        v_rec_rows=np.asarray(v_rec, dtype=float).tolist() if synchronize else [],
+        ee_rows=ee.tolist() if synchronize else [], clock=ProgressClock(t, ee) if synchronize else None,
         yaw_idx=model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None,
         bodies=bodies,
         duration_s=float(t[-1]) + (max(extend_s, float(t[-1])) if synchronize else extend_s),
