@@ -626,6 +626,9 @@ def _shift_headlines(
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting), groups=groups)  # fmt: skip
         shifts[label] = _headline(m)
+        # only the headline is kept: the shift's tables go before the next shift's are built (held
+        # until the name is rebound, two pairs tables were alive at once: +90 MB on a 30 s run)
+        del rec, est, groups, ev, m
     return shifts
 
 
@@ -765,15 +768,14 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     notes: list[str] = []
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
-    # the sensitivity needs the recorded source only: its six shifts in two halves, during the
-    # replays each in a forked child (two smaller jobs end together with the rest: one child with all
-    # six was the last process running on a 120 s recording, 8 s after short replays); without
-    # replays half in a child and half here (two processes at a time on the 2-core machines); the
-    # same headlines either way
+    # the sensitivity needs the recorded source only: its six shifts in two halves, each in a forked
+    # child, during the replays and the recorded run's physics (two smaller jobs end together with
+    # the rest: one child with all six was the last process running on a 120 s recording, 8 s after
+    # short replays); not half of them here without replays: a shift's tables on top of the
+    # recorded run's were this process's peak (docs/reading.md#memory); the same headlines either way
     halves = [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
-    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, kin, axes),
-                         enabled=replaying or i == 0)
-                  for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, kin, axes))
+                  for axes in halves] if options.sensitivity else []  # fmt: skip
     forked: list[Forked[Any]] = list(shift_jobs)
     Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
     replays: list[Forked[list[tuple[str, float, Physics]]]] = []
@@ -845,6 +847,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         all_robot = [robot]
         ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
         clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
+        # while the children compute (each file read once; a 2 GB bag: seconds)
+        digests = [input_sha256(p) for p in paths]
         if estimate.reason is not None:
             notes.insert(0, estimate.reason)
         if replays:
@@ -871,7 +875,6 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         where = sorted({job.where for job in shift_jobs})
         clock.step("sensitivity", f"{len(shifted)} shifts, in {' and '.join(where)}{' during the replays' if replaying else ''}")
     regions = sorted({h.part.region for h in humans.values()})
-    digests = [input_sha256(p) for p in paths]  # each file read once (a 2 GB bag: seconds)
     metrics = {
         "schema_version": SCHEMA_VERSION,
         "input": {

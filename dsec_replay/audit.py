@@ -226,18 +226,20 @@ def _counterfactual(metrics: dict[str, Any], part: str, force_limit_n: float) ->
 
 
 def _rows_between(rows: pd.DataFrame, order: tuple[np.ndarray, np.ndarray], lo_ns: int, hi_ns: int) -> pd.DataFrame:
-    """The rows with lo_ns <= time_ns <= hi_ns, in their order; ``order``: the stable time order of
-    ``rows``' positions and their times sorted (:func:`_time_order`, once per body part)."""
+    """The rows of one body part with lo_ns <= time_ns <= hi_ns, in their order; ``rows``: the
+    pairs table, ``order``: the part's positions in it in stable time order and their times sorted
+    (:func:`_time_order`, once per body part)."""
     positions, ts = order
     picked = np.sort(positions[int(np.searchsorted(ts, lo_ns, "left")) : int(np.searchsorted(ts, hi_ns, "right"))])
     return rows.iloc[picked]
 
 
-def _time_order(rows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """``rows``' positions in stable time order, and their times in that order."""
-    t = rows["time_ns"].to_numpy()
+def _time_order(times_ns: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``positions`` (ascending, of rows whose times are ``times_ns[positions]``) in stable time
+    order, and their times in that order."""
+    t = times_ns[positions]
     order = np.argsort(t, kind="stable")
-    return order, t[order]
+    return positions[order], t[order]
 
 
 def _event(
@@ -520,14 +522,21 @@ def audit_analysis(analysis: Analysis, options: AuditOptions | None = None,
     period_s = _period_s(analysis.run_table.frame)
     t_s = (times_ns - times_ns[0]) * 1e-9 if len(times_ns) else np.zeros(0)
     events: list[dict[str, Any]] = []
+    # each part's rows by their positions in ``pairs``, not as a copy of its rows: the events take
+    # their windows' rows from the whole table (a part's rows were ~half the recorded table, two
+    # alive at once in this loop)
+    row_times = pairs["time_ns"].to_numpy()
+    distance = pairs["distance_m"].to_numpy()
+    part_codes, part_names = pd.factorize(pairs["body_part"], sort=False)
     for part in parts:
-        rows = pairs[pairs["body_part"] == part]
-        order = _time_order(rows)
-        region = overrides.get(part) or body_model.region(str(rows["body_region"].iloc[0]))
-        closest = rows.groupby("time_ns")["distance_m"].min().reindex(times_ns)
+        positions = np.flatnonzero(part_codes == list(map(str, part_names)).index(part))
+        order = _time_order(row_times, positions)
+        region = overrides.get(part) or body_model.region(str(pairs["body_region"].iloc[positions[0]]))
+        closest = (pd.DataFrame({"time_ns": row_times[positions], "distance_m": distance[positions]})
+                   .groupby("time_ns")["distance_m"].min().reindex(times_ns))  # fmt: skip
         mask = (closest.to_numpy() < CONTACT_GAP_M) & np.isfinite(closest.to_numpy())
         for span in _spells(mask, t_s):
-            events.append(_event(analysis, part, region, rows, span, times_ns, wrench, sensed, order, period_s))
+            events.append(_event(analysis, part, region, pairs, span, times_ns, wrench, sensed, order, period_s))
     events.sort(key=lambda e: (e["start_s"], e["body_part"]))
     for i, ev in enumerate(events, start=1):
         ev["id"] = i

@@ -392,13 +392,14 @@ def apply_controller_state(
     codes, names = pd.factorize(out["pair"], sort=False)
     n_pairs = len(names)
     n = len(out) // max(n_pairs, 1)
-    if n_pairs == 0 or not np.array_equal(codes, np.repeat(np.arange(n_pairs), n)):
+    if n_pairs == 0 or n_pairs * n != len(codes) or not np.all(codes.reshape(n_pairs, n) == np.arange(n_pairs)[:, None]):
         if n_pairs and len(out):
             msg = "apply_controller_state needs a pairs table of one source in pair blocks (as recompute makes it)"
             raise InputError(msg)
         return out
     touched = {c for cols in state.values() for c in cols} | {"binding", "p_damp_w", "d_dsec_nspm", "v_proj_mps"}
-    columns = {c: out[c].to_numpy(copy=True).reshape(n_pairs, n) for c in touched if c in out}
+    # v_proj_mps is only read (P_damp from a recorded damping): not copied
+    columns = {c: out[c].to_numpy(copy=c != "v_proj_mps").reshape(n_pairs, n) for c in touched if c in out}
     for col in list(columns):
         if col in STATE_COLUMNS and columns[col].dtype not in (bool, float):
             columns[col] = columns[col].astype(float)

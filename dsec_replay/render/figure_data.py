@@ -115,13 +115,13 @@ def figure_data(analysis: Analysis | FigureData) -> FigureData:
     robot = analysis.robot[[c for c in ROBOT_COLUMNS if c in analysis.robot]]
     first = analysis.source_pairs("recorded")
     rows: dict[tuple[str, str], pd.DataFrame] = {}
-    names: dict[str, np.ndarray] = {}  # per source, its pair column (once)
     for source, pair in sorted(_wanted_pairs(analysis)):
         pairs = analysis.source_pairs(source)
         cols = [c for c in PAIR_COLUMNS if c in pairs]
-        if source not in names:
-            names[source] = pairs["pair"].to_numpy() if "pair" in pairs else np.zeros(0, dtype=object)
-        rows[(source, pair)] = pairs.loc[names[source] == pair, cols].reset_index(drop=True)
+        # compared on the categorical's codes: the column as a NumPy array was one Python string
+        # per row (~55 MB for a 30 s recording's 450 k rows)
+        mask = (pairs["pair"] == pair).to_numpy(dtype=bool) if "pair" in pairs else np.zeros(len(pairs), dtype=bool)
+        rows[(source, pair)] = pairs.loc[mask, cols].reset_index(drop=True)
     humans = []
     for name, part in analysis.run_table.human_parts().items():
         pts = part.point_m[part.valid & np.all(np.isfinite(part.point_m), axis=1)]
