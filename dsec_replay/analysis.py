@@ -42,6 +42,7 @@ from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.memory import release_compiler_pages, trim_heap
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.completion import (
     DEFAULT_TARGET_RADIUS_M,
@@ -742,6 +743,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     """
     clock = clock or StepClock()
     run = load_run(path, options, read=read)
+    trim_heap()  # the reading's freed chunks and payloads (dsec_replay/memory.py)
     clock.step("load", f"{len(run.run_table.frame)} samples")
     paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
@@ -759,6 +761,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # computes the recorded run's physics (both cores busy from here on)
     q, v = _coordinates(frame, model)
     kin = model.kinematics(q)
+    release_compiler_pages()  # numba's kernels are loaded: LLVM's ~95 MB of pages go (dsec_replay/memory.py)
     coordinates = _coordinate_table(frame, model, q, v)
     dt_s = _period_s(frame)
     task, target, done = _task(rt, options, model, coordinates, kin)
@@ -846,6 +849,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         pair_tables = {"recorded": rec.pairs}
         all_robot = [robot]
         ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
+        trim_heap()  # the recompute's temporaries
         clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
         # while the children compute (each file read once; a 2 GB bag: seconds)
         digests = [input_sha256(p) for p in paths]

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dsec_replay.audit import AuditOptions, audit_analysis, canonical, dumps
+from dsec_replay.memory import trim_heap
 from dsec_replay.metrics.verdict import headline
 from dsec_replay.outputs import staged_folder
 from dsec_replay.overlap import Forked
@@ -153,6 +154,7 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
             if pending is not None:
                 background.append(pending)
             doc = canonical(audit_analysis(analysis, AuditOptions(command=command)))
+            trim_heap()  # the audit's selections, before the tables are encoded (dsec_replay/memory.py)
             head = headline(analysis.metrics, doc)
             metrics = {**analysis.metrics, "verdict": {k: head[k] for k in ("verdict", "sentence", "counts", "worst")}}
             clock.step("audit", head["verdict"])
