@@ -523,7 +523,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
     out: dict[str, Any] = {}
     codes, names = pd.factorize(pairs["pair"], sort=False)
     code_of = {str(v): k for k, v in enumerate(names)}
-    rows_of = {p: codes == code_of.get(p, -2) for p in state}
+    rows_of = {p: np.flatnonzero(codes == code_of.get(p, -2)) for p in state}  # positions: not a mask of every row per pair
     for fld, col in RESIDUAL_FIELDS.items():
         rec_vals: list[np.ndarray] = []
         our_vals: list[np.ndarray] = []
@@ -532,7 +532,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
             if fld not in fields:
                 continue
             rows = rows_of[pair]
-            if rows.sum() != len(fields[fld]):
+            if len(rows) != len(fields[fld]):
                 continue
             ok = np.isfinite(fields[fld])
             rec_vals.append(fields[fld][ok])
@@ -565,6 +565,7 @@ def _recorded_source(
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
                     source="recorded", p_damp_w=p_damp or None, kin=kin)  # fmt: skip
+    trim_heap()  # the geometry's and the laws' temporaries, before the controller state's columns
     estimate = estimate_contact_forces(model, frame, q, v, rec.pairs)
     info: dict[str, Any] = {"recorded": bool(state), "residual": {}}
     if state:
@@ -742,6 +743,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     (optional) reads the run table (:data:`ReadTable`).
     """
     clock = clock or StepClock()
+    release_compiler_pages()  # what numba's import left resident of LLVM: unused until its first kernel
     run = load_run(path, options, read=read)
     trim_heap()  # the reading's freed chunks and payloads (dsec_replay/memory.py)
     clock.step("load", f"{len(run.run_table.frame)} samples")
