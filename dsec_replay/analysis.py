@@ -541,6 +541,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
             continue
         r = np.concatenate(rec_vals)
         o = np.concatenate(our_vals)
+        del rec_vals, our_vals  # (each field's arrays go before the next field's: the peak of the recorded physics)
         diff = o - r
         corr = None
         if r.size > 2 and np.std(r) > 0 and np.std(o) > 0:
@@ -549,6 +550,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
             "samples": int(r.size), "rms": float(np.sqrt(np.mean(diff**2))), "max_abs": float(np.max(np.abs(diff))),
             "median_recorded": float(np.median(r)), "median_recomputed": float(np.median(o)), "correlation": corr,
         }  # fmt: skip
+        del r, o, diff
     return out
 
 
