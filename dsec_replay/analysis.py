@@ -42,6 +42,7 @@ from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.memory import release_compiler_pages, trim_heap
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.completion import (
     DEFAULT_TARGET_RADIUS_M,
@@ -522,7 +523,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
     out: dict[str, Any] = {}
     codes, names = pd.factorize(pairs["pair"], sort=False)
     code_of = {str(v): k for k, v in enumerate(names)}
-    rows_of = {p: codes == code_of.get(p, -2) for p in state}
+    rows_of = {p: np.flatnonzero(codes == code_of.get(p, -2)) for p in state}  # positions: not a mask of every row per pair
     for fld, col in RESIDUAL_FIELDS.items():
         rec_vals: list[np.ndarray] = []
         our_vals: list[np.ndarray] = []
@@ -531,7 +532,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
             if fld not in fields:
                 continue
             rows = rows_of[pair]
-            if rows.sum() != len(fields[fld]):
+            if len(rows) != len(fields[fld]):
                 continue
             ok = np.isfinite(fields[fld])
             rec_vals.append(fields[fld][ok])
@@ -540,6 +541,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
             continue
         r = np.concatenate(rec_vals)
         o = np.concatenate(our_vals)
+        del rec_vals, our_vals  # (each field's arrays go before the next field's: the peak of the recorded physics)
         diff = o - r
         corr = None
         if r.size > 2 and np.std(r) > 0 and np.std(o) > 0:
@@ -548,6 +550,7 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
             "samples": int(r.size), "rms": float(np.sqrt(np.mean(diff**2))), "max_abs": float(np.max(np.abs(diff))),
             "median_recorded": float(np.median(r)), "median_recomputed": float(np.median(o)), "correlation": corr,
         }  # fmt: skip
+        del r, o, diff
     return out
 
 
@@ -564,6 +567,7 @@ def _recorded_source(
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
                     source="recorded", p_damp_w=p_damp or None, kin=kin)  # fmt: skip
+    trim_heap()  # the geometry's and the laws' temporaries, before the controller state's columns
     estimate = estimate_contact_forces(model, frame, q, v, rec.pairs)
     info: dict[str, Any] = {"recorded": bool(state), "residual": {}}
     if state:
@@ -626,6 +630,9 @@ def _shift_headlines(
         m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
                            bec_column=bec_damping_column(law.bec_weighting), groups=groups)  # fmt: skip
         shifts[label] = _headline(m)
+        # only the headline is kept: the shift's tables go before the next shift's are built (held
+        # until the name is rebound, two pairs tables were alive at once: +90 MB on a 30 s run)
+        del rec, est, groups, ev, m
     return shifts
 
 
@@ -738,7 +745,9 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     (optional) reads the run table (:data:`ReadTable`).
     """
     clock = clock or StepClock()
+    release_compiler_pages()  # what numba's import left resident of LLVM: unused until its first kernel
     run = load_run(path, options, read=read)
+    trim_heap()  # the reading's freed chunks and payloads (dsec_replay/memory.py)
     clock.step("load", f"{len(run.run_table.frame)} samples")
     paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
@@ -756,6 +765,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # computes the recorded run's physics (both cores busy from here on)
     q, v = _coordinates(frame, model)
     kin = model.kinematics(q)
+    release_compiler_pages()  # numba's kernels are loaded: LLVM's ~95 MB of pages go (dsec_replay/memory.py)
     coordinates = _coordinate_table(frame, model, q, v)
     dt_s = _period_s(frame)
     task, target, done = _task(rt, options, model, coordinates, kin)
@@ -765,15 +775,14 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     notes: list[str] = []
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
-    # the sensitivity needs the recorded source only: its six shifts in two halves, during the
-    # replays each in a forked child (two smaller jobs end together with the rest: one child with all
-    # six was the last process running on a 120 s recording, 8 s after short replays); without
-    # replays half in a child and half here (two processes at a time on the 2-core machines); the
-    # same headlines either way
+    # the sensitivity needs the recorded source only: its six shifts in two halves, each in a forked
+    # child, during the replays and the recorded run's physics (two smaller jobs end together with
+    # the rest: one child with all six was the last process running on a 120 s recording, 8 s after
+    # short replays); not half of them here without replays: a shift's tables on top of the
+    # recorded run's were this process's peak (docs/reading.md#memory); the same headlines either way
     halves = [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
-    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, kin, axes),
-                         enabled=replaying or i == 0)
-                  for i, axes in enumerate(halves)] if options.sensitivity else []  # fmt: skip
+    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, kin, axes))
+                  for axes in halves] if options.sensitivity else []  # fmt: skip
     forked: list[Forked[Any]] = list(shift_jobs)
     Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
     replays: list[Forked[list[tuple[str, float, Physics]]]] = []
@@ -844,7 +853,10 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         pair_tables = {"recorded": rec.pairs}
         all_robot = [robot]
         ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
+        trim_heap()  # the recompute's temporaries
         clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
+        # while the children compute (each file read once; a 2 GB bag: seconds)
+        digests = [input_sha256(p) for p in paths]
         if estimate.reason is not None:
             notes.insert(0, estimate.reason)
         if replays:
@@ -871,7 +883,6 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         where = sorted({job.where for job in shift_jobs})
         clock.step("sensitivity", f"{len(shifted)} shifts, in {' and '.join(where)}{' during the replays' if replaying else ''}")
     regions = sorted({h.part.region for h in humans.values()})
-    digests = [input_sha256(p) for p in paths]  # each file read once (a 2 GB bag: seconds)
     metrics = {
         "schema_version": SCHEMA_VERSION,
         "input": {

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.critical_points import HumanTrack, PairGeometry, pair_geometry
 from dsec_replay.errors import InputError, PhysicsError
+from dsec_replay.memory import release_compiler_pages
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
 from dsec_replay.physics import damping, energy, impact, laws_kernel
@@ -392,13 +393,14 @@ def apply_controller_state(
     codes, names = pd.factorize(out["pair"], sort=False)
     n_pairs = len(names)
     n = len(out) // max(n_pairs, 1)
-    if n_pairs == 0 or not np.array_equal(codes, np.repeat(np.arange(n_pairs), n)):
+    if n_pairs == 0 or n_pairs * n != len(codes) or not np.all(codes.reshape(n_pairs, n) == np.arange(n_pairs)[:, None]):
         if n_pairs and len(out):
             msg = "apply_controller_state needs a pairs table of one source in pair blocks (as recompute makes it)"
             raise InputError(msg)
         return out
     touched = {c for cols in state.values() for c in cols} | {"binding", "p_damp_w", "d_dsec_nspm", "v_proj_mps"}
-    columns = {c: out[c].to_numpy(copy=True).reshape(n_pairs, n) for c in touched if c in out}
+    # v_proj_mps is only read (P_damp from a recorded damping): not copied
+    columns = {c: out[c].to_numpy(copy=c != "v_proj_mps").reshape(n_pairs, n) for c in touched if c in out}
     for col in list(columns):
         if col in STATE_COLUMNS and columns[col].dtype not in (bool, float):
             columns[col] = columns[col].astype(float)
@@ -469,13 +471,16 @@ def recompute(
     t_s = (time_ns - time_ns[0]) * 1e-9
     if kin is None:
         kin = model.kinematics(coords)
+        release_compiler_pages()  # its compiled kernels are loaded: LLVM's pages go (dsec_replay/memory.py)
     elif kin.mass_matrix.shape != (n, model.nv, model.nv):
         msg = f"kinematics of {kin.mass_matrix.shape[0]} samples given for {n} samples"
         raise InputError(msg)
     geo = pair_geometry(model, kin, primitives, humans, velocities)
+    release_compiler_pages()  # and the closest points' kernels
     n_pairs = len(geo.names)
     if n_pairs:
         laws, monitored = _compiled_laws(geo, t_s, body, params, dt_s, model.total_mass_kg, p_damp_w)
+        release_compiler_pages()  # and the laws' kernel
         # of a link's primitives only the closest one per body part applies damping
         d = laws["d_dsec_nspm"] = np.where(_closest_of_link(geo), laws["d_dsec_nspm"], 0.0)
         laws["binding"] = d > 0.0
