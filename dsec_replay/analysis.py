@@ -42,7 +42,7 @@ from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import RunTable, build_run_table
-from dsec_replay.memory import release_compiler_pages, trim_heap
+from dsec_replay.memory import trim_heap
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.completion import (
     DEFAULT_TARGET_RADIUS_M,
@@ -745,7 +745,6 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     (optional) reads the run table (:data:`ReadTable`).
     """
     clock = clock or StepClock()
-    release_compiler_pages()  # what numba's import left resident of LLVM: unused until its first kernel
     run = load_run(path, options, read=read)
     trim_heap()  # the reading's freed chunks and payloads (dsec_replay/memory.py)
     clock.step("load", f"{len(run.run_table.frame)} samples")
@@ -765,7 +764,6 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # computes the recorded run's physics (both cores busy from here on)
     q, v = _coordinates(frame, model)
     kin = model.kinematics(q)
-    release_compiler_pages()  # numba's kernels are loaded: LLVM's ~95 MB of pages go (dsec_replay/memory.py)
     coordinates = _coordinate_table(frame, model, q, v)
     dt_s = _period_s(frame)
     task, target, done = _task(rt, options, model, coordinates, kin)

@@ -26,7 +26,6 @@ from numpy.typing import NDArray
 
 from dsec_replay.critical_points import HumanTrack, PairGeometry, pair_geometry
 from dsec_replay.errors import InputError, PhysicsError
-from dsec_replay.memory import release_compiler_pages
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
 from dsec_replay.physics import damping, energy, impact, laws_kernel
@@ -471,16 +470,13 @@ def recompute(
     t_s = (time_ns - time_ns[0]) * 1e-9
     if kin is None:
         kin = model.kinematics(coords)
-        release_compiler_pages()  # its compiled kernels are loaded: LLVM's pages go (dsec_replay/memory.py)
     elif kin.mass_matrix.shape != (n, model.nv, model.nv):
         msg = f"kinematics of {kin.mass_matrix.shape[0]} samples given for {n} samples"
         raise InputError(msg)
     geo = pair_geometry(model, kin, primitives, humans, velocities)
-    release_compiler_pages()  # and the closest points' kernels
     n_pairs = len(geo.names)
     if n_pairs:
         laws, monitored = _compiled_laws(geo, t_s, body, params, dt_s, model.total_mass_kg, p_damp_w)
-        release_compiler_pages()  # and the laws' kernel
         # of a link's primitives only the closest one per body part applies damping
         d = laws["d_dsec_nspm"] = np.where(_closest_of_link(geo), laws["d_dsec_nspm"], 0.0)
         laws["binding"] = d > 0.0

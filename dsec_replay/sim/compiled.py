@@ -14,7 +14,6 @@ import numpy as np
 import pandas as pd
 
 from dsec_replay.errors import PhysicsError
-from dsec_replay.memory import release_compiler_pages
 from dsec_replay.model.robot import KinematicTree
 from dsec_replay.sim import kernel
 from dsec_replay.sim import kernel_kinematics as kinematics
@@ -199,8 +198,6 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         vmax = step_kernel(*packed, m_upper, bias, grav, t, f_h, goal, cmd, lam_min, log[n_logged] if logging else log[0], logging)
         if logging:
             n_logged += 1
-        if step == 0:
-            release_compiler_pages()  # the step's compiled kernels are loaded: LLVM's pages go (dsec_replay/memory.py)
         # ---- contact events and stopping
         n_hits = int(memory[3])
         for pi in hits[:n_hits].tolist() if n_hits else ():
