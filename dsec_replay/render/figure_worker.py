@@ -57,7 +57,8 @@ class FigureWorker:
 
     def __init__(self) -> None:
         self._pool: ProcessPoolExecutor | None = None
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        # fork on Linux only (macOS offers it, but its system frameworks are not fork-safe)
+        method = "fork" if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods() else "spawn"
         for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice by the child
             with contextlib.suppress(Exception):
                 stream.flush()
