@@ -56,8 +56,11 @@ def test_dask_batch_is_byte_identical_to_the_local_one(cluster, tmp_path: Path) 
     assert (tmp_path / "cli" / "table.md").is_file()
 
 
-def test_dask_without_scheduler_or_unreachable_is_a_usage_error(tmp_path: Path) -> None:
+def test_dask_without_scheduler_or_unreachable_is_a_usage_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("distributed", reason="dask.distributed is not installed")
+    import dsec_replay.batch.runner as runner_module
+
+    monkeypatch.setattr(runner_module, "CONNECT_TIMEOUT_S", 2.0)  # a refused port: no need to wait 20 s
     rec = ROOT / "fixtures" / FILES[0]
     for extra in ([], ["--scheduler", "tcp://127.0.0.1:1"]):
         res = runner.invoke(app, ["report", str(rec), "--out", str(tmp_path / "o"), "--no-counterfactual",

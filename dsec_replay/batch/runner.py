@@ -83,6 +83,8 @@ ProgressFn = Callable[[ProgressEvent], None]
 #: Environment variables that cap the thread pools of BLAS / OpenMP / numba in a pool worker
 #: (set before the worker imports the analysis; :func:`limit_threads`).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+#: How long (s) ``--executor dask`` tries to reach ``--scheduler`` before the usage error.
+CONNECT_TIMEOUT_S = 20.0
 
 
 def limit_threads(threads: int) -> None:
@@ -172,7 +174,7 @@ def executor_for(kind: str, workers: int, scheduler: str | None) -> Iterator[Exe
         msg = "--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786, from `dask scheduler`)"
         raise UsageError(msg)
     try:
-        client = Client(scheduler, timeout="20s", set_as_default=False)
+        client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s", set_as_default=False)
     except (OSError, TimeoutError) as err:
         msg = f"--scheduler {scheduler}: cannot connect ({err}); is `dask scheduler` running there?"
         raise UsageError(msg) from err
