@@ -195,14 +195,6 @@ class PairGeometry:
     v_point_mps: FloatArray
     inverse_mass_per_kg: FloatArray
 
-    def rows(self, pairs: slice) -> PairGeometry:
-        """The pairs ``pairs`` (a slice) of this geometry, as views."""
-        return PairGeometry(
-            self.names[pairs], self.primitives[pairs], self.parts[pairs], self.robot_point_m[:, pairs],
-            self.human_point_m[:, pairs], self.direction[:, pairs], self.distance_m[pairs], self.degenerate[pairs],
-            self.closable[pairs], self.v_point_mps[:, pairs], self.inverse_mass_per_kg[pairs],
-        )  # fmt: skip
-
     def points(self, i: int) -> ClosestPoints:
         """Pair ``i``'s closest points as :class:`ClosestPoints` ((N, 3) views)."""
         return ClosestPoints(self.robot_point_m[:, i].T, self.human_point_m[:, i].T, self.distance_m[i],

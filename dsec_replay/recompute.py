@@ -177,35 +177,6 @@ def _pair_laws(
     return laws, monitored
 
 
-#: Elements (pairs x samples) per block of :func:`_laws_by_blocks`: ~1 MB per temporary array.
-_LAW_BLOCK_ELEMENTS = 1 << 17
-
-
-def _laws_by_blocks(
-    geo: PairGeometry, t_s: FloatArray, body: BodyModel, params: LawParams, dt_s: float, total_mass_kg: float,
-    p_damp_w: Mapping[str, FloatArray] | None,
-) -> tuple[dict[str, np.ndarray], list[bool]]:  # fmt: skip
-    """:func:`_pair_laws` (the reference) over blocks of pairs whose temporaries stay in the cache (each pair's
-    columns depend on that pair only: the same numbers as all pairs at once). Measured on a
-    120 s recording (45 pairs x 60 k samples): all at once ran at memory speed, ~100 passes over
-    fresh 22 MB arrays."""
-    n_pairs, n = geo.distance_m.shape
-    block = max(1, _LAW_BLOCK_ELEMENTS // max(n, 1))
-    if n_pairs <= block:
-        return _pair_laws(geo, t_s, body, params, dt_s, total_mass_kg, p_damp_w)
-    laws: dict[str, np.ndarray] = {}
-    monitored: list[bool] = []
-    for start in range(0, n_pairs, block):
-        rows = slice(start, min(start + block, n_pairs))
-        part, mon = _pair_laws(geo.rows(rows), t_s, body, params, dt_s, total_mass_kg, p_damp_w)
-        for col, values in part.items():
-            if col not in laws:
-                laws[col] = np.empty((n_pairs, n), dtype=values.dtype)
-            laws[col][rows] = values
-        monitored += mon
-    return laws, monitored
-
-
 def _compiled_laws(
     geo: PairGeometry, t_s: FloatArray, body: BodyModel, params: LawParams, dt_s: float, total_mass_kg: float,
     p_damp_w: Mapping[str, FloatArray] | None,

@@ -397,22 +397,15 @@ def test_import_meanwhile_and_running() -> None:
     assert not missing.is_alive() and "no_such_module_for_dsec_replay" not in sys.modules
 
 
-def test_laws_by_blocks_equal_all_pairs_at_once(run: dict[str, Any], monkeypatch: pytest.MonkeyPatch) -> None:
-    import dsec_replay.recompute as R
+def test_time_derivative_along_either_axis(run: dict[str, Any]) -> None:
     from dsec_replay.critical_points import pair_geometry
     from dsec_replay.physics.energy import time_derivative
 
-    lr, law = run["loaded"], run["law"]
+    lr = run["loaded"]
     kin = lr.model.kinematics(run["q"])
     geo = pair_geometry(lr.model, kin, lr.primitives, run["humans"], run["v"])
     t = run["t"]
     t_s = (t - t[0]) * 1e-9
-    whole, mon = R._pair_laws(geo, t_s, lr.body_model, law, 0.002, lr.model.total_mass_kg, None)
-    monkeypatch.setattr(R, "_LAW_BLOCK_ELEMENTS", 3 * len(t))  # blocks of 3 pairs, a shorter last one
-    blocks, mon_b = R._laws_by_blocks(geo, t_s, lr.body_model, law, 0.002, lr.model.total_mass_kg, None)
-    assert mon_b == mon and set(blocks) == set(whole)
-    for col, values in whole.items():
-        np.testing.assert_array_equal(blocks[col], values, err_msg=col)
     # the derivative along the last axis is the one along the first of the transpose
     x = geo.distance_m
     np.testing.assert_array_equal(time_derivative(x, t_s, axis=-1), time_derivative(x.T, t_s).T)

@@ -281,9 +281,10 @@ def recorded_inputs(
         raise InputError(msg)
     t = (frame.index.to_numpy() - frame.index[0]) * 1e-9
     q, v = _coords(rt, model)
-    given_q, given_kin = kinematics if kinematics is not None else (None, None)
-    same = given_q is not None and given_q.shape == q.shape and bool(np.array_equal(given_q, q))
-    kin = given_kin if same and given_kin is not None else model.kinematics(q)
+    if kinematics is not None and kinematics[0].shape == q.shape and np.array_equal(kinematics[0], q):
+        kin = kinematics[1]
+    else:
+        kin = model.kinematics(q)
     _, ee = model.link_placement(kin, ee_link)
     base_xy = np.zeros((len(t), 3))
     yaw = np.zeros(len(t))
