@@ -12,28 +12,39 @@ import signal
 import sys
 from types import FrameType
 
+from dsec_replay import interrupts
+
 
 def _terminate(signum: int, frame: FrameType | None) -> None:
     from dsec_replay.errors import Terminated
 
-    raise Terminated
+    interrupts.interrupt(Terminated())
+
+
+def _interrupted(signum: int, frame: FrameType | None) -> None:
+    interrupts.interrupt(KeyboardInterrupt())
 
 
 def main() -> None:
     """Run the application; map errors, usage errors and signals to one stderr line + exit code."""
     signal.signal(signal.SIGTERM, _terminate)
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
+    signal.signal(signal.SIGINT, _interrupted)  # also when started in the background
+    interrupts.install()
     try:
         from dsec_replay import guard
 
         budget = guard.budget_for(sys.argv[1:])
         guard.install(budget)
-        from dsec_replay_cli.app import run
+        try:
+            from dsec_replay_cli.app import run
 
-        code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
+            code = run()  # Typer turns a KeyboardInterrupt inside a command into exit code 130
+        finally:
+            guard.disarm()
     except KeyboardInterrupt:
         code = 130
     except BaseException as exc:
+        from dsec_replay import guard
         from dsec_replay.errors import Terminated
 
         if isinstance(exc, Terminated):
@@ -41,6 +52,11 @@ def main() -> None:
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             sys.stderr.write("dsec-replay: terminated (SIGTERM): previous outputs left intact, staging removed\n")
             _exit_now(143)
+        if isinstance(exc, guard.GuardExceeded):
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            sys.stderr.write(f"dsec-replay: error: {exc}\n")
+            _exit_now(exc.exit_code)
         raise
     if code in (130, 143):  # no second signal may interrupt the exit
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -54,7 +70,13 @@ def main() -> None:
 def _exit_now(code: int) -> None:
     """Exit with ``code`` after an interrupt. Every ``finally`` (staging, locks) has run by now;
     ``os._exit`` keeps CPython from re-raising the signal at shutdown (it does when the interrupt
-    passed through C-level evaluation on its way, and the process would die of SIGINT, not 130)."""
+    passed through C-level evaluation on its way, and the process would die of SIGINT, not 130),
+    and from waiting at exit on a thread the interrupt left waiting. A child still running (the
+    unwinding stops the command's own) is killed first: none outlives the command."""
+    import multiprocessing
+
+    for child in multiprocessing.active_children():
+        child.kill()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

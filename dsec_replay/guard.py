@@ -4,8 +4,16 @@ A damaged or hostile input must not make a command hang or eat the machine. The 
 generous (measured: the quick start needs 12 s and 0.43 GB RSS; a 10 s guidance run with every
 replay about 5 min on a loaded 2-core machine) and scale with what the command reads:
 
-* wall clock: ``BASE_SECONDS + SECONDS_PER_MB x input MB`` (SIGALRM raises
-  :class:`GuardExceeded`, which unwinds like any error: staging removed, exit 3);
+* wall clock: ``BASE_SECONDS + SECONDS_PER_MB x input MB``. At the budget SIGALRM raises
+  :class:`GuardExceeded`, which unwinds like an interrupt: children stopped, staging removed, one
+  line, exit 3. It is raised where the code can unwind, never inside a fork's hooks
+  (:mod:`dsec_replay.interrupts`), and it is a ``BaseException`` like ``KeyboardInterrupt``, so no
+  ``except Exception`` of the pipeline takes it for a failure of its own (a reader counted it as
+  undecodable messages before). After the budget the alarm ticks every ``TICK_SECONDS``: an
+  interrupt Python dropped (raised in a destructor or a native callback, "Exception ignored") is
+  raised again, and a command still running ``STOP_SECONDS`` past its budget (its unwinding
+  stuck) is stopped at once: children killed, its staging folders and lock files removed, one
+  line, exit 3.
 ``DSEC_REPLAY_MAX_SECONDS`` overrides it (``0``: no guard). Installed by the process entry point
 only (never inside a library caller). There is no memory limit: with one (``RLIMIT_DATA``/``AS``)
 native libraries such as OpenBLAS abort the process on a failed allocation (exit 1, no cleanup)
@@ -15,21 +23,32 @@ instead (bounded decompression, capped reads of declared lengths, bounded trial 
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
-from dsec_replay.errors import InputError
+from dsec_replay import interrupts
+from dsec_replay.errors import EXIT_INPUT
 
 BASE_SECONDS = 1800.0
 SECONDS_PER_MB = 120.0
+TICK_SECONDS = 1.0  #: after the budget, the alarm's period until the command has ended
+STOP_SECONDS = 30.0  #: past the budget by this much, a command still running is stopped at once
 
 
-class GuardExceeded(InputError):
-    """The command ran past the wall-clock budget derived from its inputs (exit 3)."""
+class GuardExceeded(BaseException):
+    """The command ran past the wall-clock budget derived from its inputs (exit 3; see the
+    module docstring for why it is not an ``Exception``)."""
+
+    exit_code = EXIT_INPUT
+
+    def __init__(self, message: str) -> None:
+        super().__init__(" ".join(str(message).split()))
 
 
 @dataclass(frozen=True)
@@ -74,13 +93,42 @@ def budget_for(args: Sequence[str]) -> Budget:
 
 
 def install(budget: Budget) -> None:
-    """Arm the wall-clock alarm."""
-    if budget.seconds is not None:
+    """Arm the wall-clock alarm (see the module docstring); :func:`disarm` stops it."""
+    if budget.seconds is None:
+        return
+    seconds = budget.seconds
+    msg = (f"the command ran past its wall-clock budget of {seconds:.0f} s (derived from "
+           f"{budget.input_mb:.1f} MB of input; DSEC_REPLAY_MAX_SECONDS overrides, 0 disables)")  # fmt: skip
+    deadline = time.monotonic() + seconds
+    fired = False
 
-        def expired(signum: int, frame: FrameType | None) -> None:
-            msg = (f"the command ran past its wall-clock budget of {budget.seconds:.0f} s (derived from "
-                   f"{budget.input_mb:.1f} MB of input; DSEC_REPLAY_MAX_SECONDS overrides, 0 disables)")  # fmt: skip
-            raise GuardExceeded(msg)
+    def expired(signum: int, frame: FrameType | None) -> None:
+        nonlocal fired
+        if not fired:
+            fired = True
+            interrupts.interrupt(GuardExceeded(msg))
+        elif time.monotonic() - deadline >= STOP_SECONDS:
+            stop_now(f"{msg}; it did not stop within {STOP_SECONDS:g} s of it, stopped now")
+        else:
+            interrupts.redeliver()
 
-        signal.signal(signal.SIGALRM, expired)
-        signal.setitimer(signal.ITIMER_REAL, budget.seconds)
+    interrupts.install()
+    signal.signal(signal.SIGALRM, expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds, TICK_SECONDS)
+
+
+def disarm() -> None:
+    """Stop the alarm (the command has ended: its error, if any, is being reported)."""
+    signal.setitimer(signal.ITIMER_REAL, 0)
+
+
+def stop_now(message: str) -> None:
+    """End the process at once: children killed, staging folders and lock files removed, one
+    line on stderr, exit 3 (the guard's last resort: the command did not unwind)."""
+    from dsec_replay.outputs import remove_live
+
+    for child in multiprocessing.active_children():
+        child.kill()
+    remove_live()
+    os.write(2, f"dsec-replay: error: {message}\n".encode())
+    os._exit(EXIT_INPUT)

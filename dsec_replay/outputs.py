@@ -6,8 +6,9 @@
   is refused; a lock file next to ``--out`` (exclusive create, holding the writer's pid) refuses a
   second concurrent writer (exit 2) and is taken over when its writer is gone.
 * :func:`staged_folder` fills a staging folder next to ``--out`` (same file system) and renames
-  it into place at the end with SIGINT/SIGTERM blocked during the swap, so an interrupt at any
-  moment leaves the previous result intact and removes the staging folder.
+  it into place at the end with interrupts held back during the swap (SIGINT, SIGTERM, the
+  guard's SIGALRM: :mod:`dsec_replay.interrupts`), so an interrupt at any moment leaves the
+  previous result intact and removes the staging folder.
 * :func:`atomic_write`: one file through a temporary name renamed into place.
 """
 
@@ -23,7 +24,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from dsec_replay import __version__
+from dsec_replay import __version__, interrupts
 from dsec_replay.errors import OutputExistsError, UsageError
 
 #: The file that marks a folder as written by dsec-replay (JSON: tool, version, kind).
@@ -42,6 +43,21 @@ def atomic_write(path: Path, data: str | bytes, *, mode: int = 0o644) -> None:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+#: staging folders and lock files this process holds now (removed by :func:`remove_live` when the
+#: wall-clock guard stops a command that did not unwind: :func:`dsec_replay.guard.stop_now`)
+_live: set[Path] = set()
+
+
+def remove_live() -> None:
+    """Remove this process's staging folders and lock files (last resort; see :data:`_live`)."""
+    for path in list(_live):
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    _live.clear()
 
 
 def _real(path: Path) -> Path:
@@ -97,6 +113,18 @@ def output_lock(out: Path) -> Iterator[None]:
     target = _real(out)
     target.parent.mkdir(parents=True, exist_ok=True)
     lock = target.with_name(f".{target.name}.lock")
+    try:
+        with interrupts.deferred():  # taken and registered whole, so that the finally removes it
+            _take_lock(lock, out)
+        yield
+    finally:
+        with interrupts.deferred():
+            if lock in _live:
+                lock.unlink(missing_ok=True)
+                _live.discard(lock)
+
+
+def _take_lock(lock: Path, out: Path) -> None:
     for _ in range(2):
         try:
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -110,16 +138,12 @@ def output_lock(out: Path) -> Iterator[None]:
                 raise UsageError(msg) from None
             lock.unlink(missing_ok=True)  # its writer is gone: a stale lock
             continue
+        _live.add(lock)
         with os.fdopen(fd, "w") as fh:
             fh.write(f"{os.getpid()}\n")
-        break
-    else:  # pragma: no cover - lost the race twice
-        msg = f"could not lock {out}; retry"
-        raise UsageError(msg)
-    try:
-        yield
-    finally:
-        lock.unlink(missing_ok=True)
+        return
+    msg = f"could not lock {out}; retry"  # pragma: no cover - lost the race twice
+    raise UsageError(msg)
 
 
 @contextmanager
@@ -141,7 +165,7 @@ def write_marker(folder: Path, kind: str) -> None:
     (folder / MARKER).write_text(json.dumps({"tool": "dsec-replay", "version": __version__, "kind": kind}) + "\n")
 
 
-_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGALRM}
 
 
 @contextmanager
@@ -155,28 +179,36 @@ def staged_folder(out: Path, *, force: bool = False, kind: str = "analysis") -> 
         msg = f"{out} exists; use --force to replace it"
         raise OutputExistsError(msg)
     out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    with interrupts.deferred():
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        _live.add(stage)
     stage.chmod(0o755)  # mkdtemp makes it private; a report folder is an ordinary folder
     try:
         yield stage
         write_marker(stage, kind)
         old = out.with_name(f".{out.name}.old")
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)  # the swap is not interruptible
-        try:
-            if out.exists():
-                if not force:  # appeared while we worked (another writer without the lock)
-                    msg = f"{out} appeared while this run worked; use --force to replace it"
-                    raise OutputExistsError(msg)
-                if old.exists():
-                    shutil.rmtree(old)
-                os.replace(out, old)
-                os.replace(stage, out)
-            else:
-                os.replace(stage, out)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-        if old.exists():
-            shutil.rmtree(old, ignore_errors=True)
+        # the swap and the clean-up are not interruptible: the mask for this thread, the deferral for
+        # the handlers Python runs here when another thread received the signal (an interrupt that
+        # arrives meanwhile is raised once the previous result is gone: dsec_replay/interrupts.py)
+        with interrupts.deferred():
+            previous = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+            try:
+                if out.exists():
+                    if not force:  # appeared while we worked (another writer without the lock)
+                        msg = f"{out} appeared while this run worked; use --force to replace it"
+                        raise OutputExistsError(msg)
+                    if old.exists():
+                        shutil.rmtree(old)
+                    os.replace(out, old)
+                    os.replace(stage, out)
+                else:
+                    os.replace(stage, out)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+            if old.exists():
+                shutil.rmtree(old, ignore_errors=True)
     finally:
-        if stage.exists():
-            shutil.rmtree(stage, ignore_errors=True)
+        with interrupts.deferred():  # a staging folder is removed whole
+            if stage.exists():
+                shutil.rmtree(stage, ignore_errors=True)
+            _live.discard(stage)

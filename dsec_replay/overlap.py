@@ -23,6 +23,8 @@ from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any, Generic, TypeVar
 
+from dsec_replay import interrupts
+
 T = TypeVar("T")
 
 
@@ -50,14 +52,19 @@ class Forked(Generic[T]):
         if not enabled or "fork" not in multiprocessing.get_all_start_methods():
             return
         try:
-            ctx = multiprocessing.get_context("fork")
-            recv, send = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_child, args=(fn, send), daemon=True)
-            proc.start()
-        except (AssertionError, OSError, ValueError):  # daemonic parent, no processes: compute later, here
-            return
-        send.close()
-        self._proc, self._conn = proc, recv
+            with interrupts.deferred():  # no interrupt inside the fork's hooks, nor before cancel() sees the child
+                try:
+                    ctx = multiprocessing.get_context("fork")
+                    recv, send = ctx.Pipe(duplex=False)
+                    proc = ctx.Process(target=_child, args=(fn, send), daemon=True)
+                    proc.start()
+                except (AssertionError, OSError, ValueError):  # daemonic parent, no processes: compute later, here
+                    return
+                send.close()
+                self._proc, self._conn = proc, recv
+        except BaseException:  # an interrupt kept for the end of the fork: stop the child, then unwind
+            self.cancel()
+            raise
 
     @property
     def running(self) -> bool:

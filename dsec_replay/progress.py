@@ -10,6 +10,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from dsec_replay import interrupts
+
 Progress = Callable[[str], None]
 
 
@@ -23,7 +25,9 @@ class StepClock:
         self.steps: list[tuple[str, float]] = []
 
     def step(self, name: str, detail: str = "") -> None:
-        """End the current step as ``name`` and report it."""
+        """End the current step as ``name`` and report it (a safe point: an interrupt Python
+        dropped during the step is raised here, :func:`dsec_replay.interrupts.checkpoint`)."""
+        interrupts.checkpoint()
         now = time.perf_counter()
         elapsed = now - self._last
         self._last = now

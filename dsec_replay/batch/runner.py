@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dsec_replay import interrupts
 from dsec_replay.batch.cache import (
     Job,
     cache_key,
@@ -275,9 +276,10 @@ def run_batch(
         workers = min(jobs, len(todo))
         threads = 1 if executor == "dask" else None  # a local pool worker is capped by its initializer
         with executor_for(executor, workers, scheduler) as pool:
-            futures: dict[Future[tuple[dict[str, Any], float, str, dict[str, Any]]], int] = {
-                pool.submit(analyze_one, *args(i, threads)): i for i in todo
-            }
+            with interrupts.deferred():  # the local pool forks its workers in the first submit
+                futures: dict[Future[tuple[dict[str, Any], float, str, dict[str, Any]]], int] = {
+                    pool.submit(analyze_one, *args(i, threads)): i for i in todo
+                }
             pending = set(futures)
             while pending:
                 finished, pending = wait(pending, timeout=heartbeat_s, return_when=FIRST_COMPLETED)

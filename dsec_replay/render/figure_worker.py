@@ -24,6 +24,7 @@ import sys
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
+from dsec_replay import interrupts
 from dsec_replay.render.figure_data import FigureData
 
 
@@ -63,11 +64,15 @@ class FigureWorker:
             with contextlib.suppress(Exception):
                 stream.flush()
         try:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method),
-                                             initializer=_warm)  # fmt: skip
-            self._pool.submit(_ready)  # start the process (and its imports) now
+            with interrupts.deferred():  # the fork (in submit) runs at-fork hooks no interrupt may split
+                self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method),
+                                                 initializer=_warm)  # fmt: skip
+                self._pool.submit(_ready)  # start the process (and its imports) now
         except (OSError, RuntimeError, ValueError):  # no processes here: draw in the caller
             self._pool = None
+        except BaseException:  # an interrupt kept for the end of the fork: stop the worker, then unwind
+            self.close()
+            raise
 
     def draw(self, data: FigureData, out: Path) -> Future[list[tuple[str, str, str]]]:
         """Draw the figures of ``data`` into ``out`` (in the worker if it runs, else now)."""
