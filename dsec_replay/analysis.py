@@ -66,7 +66,13 @@ from dsec_replay.overlap import Forked, import_meanwhile
 from dsec_replay.physics.iso15066 import BodyModel, load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
-from dsec_replay.recompute import Recomputed, apply_controller_state, bec_damping_column, recompute
+from dsec_replay.recompute import (
+    Recomputed,
+    apply_controller_state,
+    bec_damping_column,
+    label_codes,
+    recompute,
+)
 from dsec_replay.sim.counterfactual import is_guiding, replay, replay_inputs, simulator_settings
 from dsec_replay.sim.engine import ImpedanceParams
 from dsec_replay.sim.evaluate import summarize
@@ -507,12 +513,13 @@ def _sensed_links(model: RobotModel, rt: RunTable | None = None) -> set[str]:
 
 
 def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
-    """pair -> field -> (N,) the recorded controller's own state on the run table's grid."""
+    """pair -> field -> (N,) the recorded controller's own state on the run table's grid
+    (copies: the table's array columns are released next, :meth:`RunTable.release_controller_arrays`)."""
     getter = getattr(rt, "controller_state", None)
     if getter is None:
         return {}
     out: dict[str, dict[str, np.ndarray]] = {}
-    for fld in set(RECORDED_STATE_FIELDS) | set(RESIDUAL_FIELDS):
+    for fld in sorted(set(RECORDED_STATE_FIELDS) | set(RESIDUAL_FIELDS)):
         for pair, values in getter(fld).items():
             out.setdefault(pair, {})[fld] = np.asarray(values, dtype=float)
     return out
@@ -521,37 +528,69 @@ def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
 def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
     """Recomputed vs recorded controller state, per field over all pairs (where recorded)."""
     out: dict[str, Any] = {}
-    codes, names = pd.factorize(pairs["pair"], sort=False)
+    codes, names = label_codes(pairs["pair"])
     code_of = {str(v): k for k, v in enumerate(names)}
-    rows_of = {p: np.flatnonzero(codes == code_of.get(p, -2)) for p in state}  # positions: not a mask of every row per pair
+    rows_of = {p: _rows_of(codes, code_of.get(p, -2)) for p in state}
+    del codes
     for fld, col in RESIDUAL_FIELDS.items():
-        rec_vals: list[np.ndarray] = []
-        our_vals: list[np.ndarray] = []
         values = pairs[col].to_numpy(dtype=float)
+        picks: list[tuple[np.ndarray, np.ndarray]] = []  # (recorded, recomputed) of each pair, where recorded
         for pair, fields in state.items():
             if fld not in fields:
                 continue
             rows = rows_of[pair]
-            if len(rows) != len(fields[fld]):
+            rec = fields[fld]
+            if len(values[rows]) != len(rec):
                 continue
-            ok = np.isfinite(fields[fld])
-            rec_vals.append(fields[fld][ok])
-            our_vals.append(values[rows][ok])
-        if not rec_vals:
+            ok = np.isfinite(rec)
+            picks.append((rec[ok], values[rows][ok]))
+        if not picks:
             continue
-        r = np.concatenate(rec_vals)
-        o = np.concatenate(our_vals)
-        del rec_vals, our_vals  # (each field's arrays go before the next field's: the peak of the recorded physics)
-        diff = o - r
-        corr = None
-        if r.size > 2 and np.std(r) > 0 and np.std(o) > 0:
-            corr = float(np.corrcoef(r, o)[0, 1])
-        out[col] = {
-            "samples": int(r.size), "rms": float(np.sqrt(np.mean(diff**2))), "max_abs": float(np.max(np.abs(diff))),
-            "median_recorded": float(np.median(r)), "median_recomputed": float(np.median(o)), "correlation": corr,
-        }  # fmt: skip
-        del r, o, diff
+        # recorded and recomputed as the two rows of one array: the correlation's own layout
+        both = np.empty((2, sum(len(a) for a, _ in picks)))
+        at = 0
+        for a, b in picks:
+            both[0, at:at + len(a)], both[1, at:at + len(a)] = a, b
+            at += len(a)
+        del picks
+        out[col] = _residual_stats(both)
+        del both
     return out
+
+
+def _rows_of(codes: np.ndarray, code: int) -> slice | np.ndarray:
+    """The rows of ``code``: a slice where they are one block (as recompute writes them), else positions."""
+    rows = np.flatnonzero(codes == code)
+    if rows.size and rows[-1] - rows[0] + 1 == rows.size:
+        return slice(int(rows[0]), int(rows[-1]) + 1)
+    return rows
+
+
+def _residual_stats(both: np.ndarray) -> dict[str, Any]:
+    """The residual of recomputed (row 1) against recorded (row 0): the numbers
+    ``np.sqrt(np.mean(d**2))``, ``np.max(np.abs(d))``, ``np.median`` and ``np.corrcoef`` give, with
+    one row-sized temporary at a time instead of their several (the peak of the recorded physics).
+    ``both`` is centred in place."""
+    r, o = both[0], both[1]
+    diff = o - r
+    max_abs = float(max(diff.max(), -diff.min()))
+    diff *= diff
+    rms = float(np.sqrt(np.mean(diff)))
+    del diff
+    n = r.size
+    stats: dict[str, Any] = {"samples": int(n), "rms": rms, "max_abs": max_abs,
+                             "median_recorded": float(np.median(r)), "median_recomputed": float(np.median(o)),
+                             "correlation": None}  # fmt: skip
+    if n > 2 and np.std(r) > 0 and np.std(o) > 0:  # np.corrcoef(r, o)[0, 1], its steps on ``both`` in place
+        both -= np.average(both, axis=1)[:, None]
+        c = np.dot(both, both.T.conj())
+        c *= np.true_divide(1, n - 1)
+        stddev = np.sqrt(np.diag(c).real)
+        c /= stddev[:, None]
+        c /= stddev[None, :]
+        np.clip(c.real, -1, 1, out=c.real)
+        stats["correlation"] = float(c[0, 1])
+    return stats
 
 
 def _recorded_source(
@@ -564,6 +603,8 @@ def _recorded_source(
     frame = rt.frame
     q, v = _coordinates(frame, model)
     state = _recorded_state(rt)
+    if hasattr(rt, "release_controller_arrays"):
+        rt.release_controller_arrays()  # nothing after this reads them: 40 MB of a 30 s run's peak
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
                     source="recorded", p_damp_w=p_damp or None, kin=kin)  # fmt: skip
@@ -779,8 +820,14 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # short replays); not half of them here without replays: a shift's tables on top of the
     # recorded run's were this process's peak (docs/reading.md#memory); the same headlines either way
     halves = [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
-    shift_jobs = [Forked(partial(_shift_headlines, run, humans, law, guiding, kin, axes))
-                  for axes in halves] if options.sensitivity else []  # fmt: skip
+    # the kinematics reach the children through a box this process empties once they run (28 MB of
+    # a 30 s run, held to its peak otherwise); a fallback here computes them again (the same numbers)
+    kin_box: list[Kinematics | None] = [kin]
+
+    def shift_headlines(axes: Sequence[tuple[str, tuple[int, int, int]]]) -> dict[str, Any]:
+        return _shift_headlines(run, humans, law, guiding, kin_box[0], axes)
+
+    shift_jobs = [Forked(partial(shift_headlines, axes)) for axes in halves] if options.sensitivity else []
     forked: list[Forked[Any]] = list(shift_jobs)
     Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
     replays: list[Forked[list[tuple[str, float, Physics]]]] = []
@@ -851,6 +898,10 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         pair_tables = {"recorded": rec.pairs}
         all_robot = [robot]
         ee_path_m = {"recorded": _ee_path(model, rec.kin, ee_link, len(robot))}
+        # nothing here reads the recorded kinematics any more (the sensitivity's children have theirs)
+        kin_box[0] = None
+        rec = Recomputed(rec.pairs, rec.robot)
+        del kin
         trim_heap()  # the recompute's temporaries
         clock.step("recompute", f"{rec.pairs['pair'].nunique()} pairs")
         # while the children compute (each file read once; a 2 GB bag: seconds)
@@ -877,7 +928,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     sensitivity = None
     if shift_jobs:
         shifted = {label: h for job in shift_jobs for label, h in job.result().items()}
-        sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, rec.kin, shifts=shifted)
+        sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, shifts=shifted)
         where = sorted({job.where for job in shift_jobs})
         clock.step("sensitivity", f"{len(shifted)} shifts, in {' and '.join(where)}{' during the replays' if replaying else ''}")
     regions = sorted({h.part.region for h in humans.values()})

@@ -241,6 +241,22 @@ def _labels(per_row: Sequence[str], rows: NDArray[np.integer], categories: Seque
                                      categories=cats)  # fmt: skip
 
 
+def label_codes(column: pd.Series) -> tuple[NDArray[np.integer], pd.Index]:
+    """``pd.factorize(column, sort=False)`` for a label column: a categorical one (as the pairs
+    table's) gives its own small codes, without factorize's hash pass and int64 copy (14 MB of
+    a 30 s run's peak), when its categories are exactly the labels in order of first appearance."""
+    if isinstance(column.dtype, pd.CategoricalDtype):
+        codes = column.cat.codes.to_numpy()
+        k = len(column.cat.categories)
+        if codes.size and codes.min() >= 0:
+            runs = codes[np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])]  # one code per run
+            order = runs[np.sort(np.unique(runs, return_index=True)[1])]  # codes by first appearance
+            if np.array_equal(order, np.arange(k)):
+                return codes, column.cat.categories
+    codes64, uniques = pd.factorize(column, sort=False)
+    return codes64, pd.Index(uniques)
+
+
 def _label_codes(per_row: Sequence[str], categories: Sequence[str]) -> tuple[list[str], NDArray[np.integer]]:
     """The categories of :func:`_labels` and the code of each of ``per_row``."""
     cats = list(dict.fromkeys([*categories, *per_row]))
@@ -360,10 +376,12 @@ def apply_controller_state(
         kind: ``"simulated"`` or ``"recorded"``, written to ``controller_state`` where replaced.
     """
     out = pairs.copy(deep=False)  # copy-on-write: the columns replaced below leave ``pairs`` as it was
-    codes, names = pd.factorize(out["pair"], sort=False)
+    codes, names = label_codes(out["pair"])
     n_pairs = len(names)
     n = len(out) // max(n_pairs, 1)
-    if n_pairs == 0 or n_pairs * n != len(codes) or not np.all(codes.reshape(n_pairs, n) == np.arange(n_pairs)[:, None]):
+    blocks = n_pairs > 0 and n_pairs * n == len(codes) and bool(np.all(codes.reshape(n_pairs, n) == np.arange(n_pairs)[:, None]))
+    del codes
+    if not blocks:
         if n_pairs and len(out):
             msg = "apply_controller_state needs a pairs table of one source in pair blocks (as recompute makes it)"
             raise InputError(msg)
@@ -375,12 +393,14 @@ def apply_controller_state(
         if col in STATE_COLUMNS and columns[col].dtype not in (bool, float):
             columns[col] = columns[col].astype(float)
     replaced = _apply_state(columns, [str(v) for v in names], state)
-    for col, values in columns.items():
-        if col != "v_proj_mps":
-            out[col] = values.reshape(-1)
+    for col in list(columns):
+        values = columns.pop(col)
+        if col != "v_proj_mps":  # a Series: taken as it is (an array would be copied once more)
+            out[col] = pd.Series(values.reshape(-1), index=out.index, copy=False)
+        del values
     if replaced.any():
-        kinds, labels = pd.factorize(out["controller_state"], sort=False)
-        labels = [str(x) for x in labels]
+        kinds, uniques = label_codes(out["controller_state"])
+        labels = [str(x) for x in uniques]
         if kind not in labels:
             labels.append(kind)
         kinds = np.where(replaced.reshape(-1), labels.index(kind), kinds).astype(np.int32)

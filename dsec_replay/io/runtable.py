@@ -165,9 +165,11 @@ class RunTable:
             out[name] = HumanPartTrack(name, str(info["region"]), float(info["radius_m"]), a, b, valid)
         return out
 
-    def controller_state(self, field: str) -> dict[str, FloatArray]:
+    def controller_state(self, field: str, *, copy: bool = True) -> dict[str, FloatArray]:
         """Pair name -> (N,) aligned values of the recorded controller state's per-pair array
         ``field`` (column ``ctrl_<field>_<i>``), e.g. ``controller_state("damping_nspm")``.
+        ``copy=False``: read-only views of the table's columns where their layout allows (the
+        analysis's recorded source: 18 MB of a 30 s run's peak), else copies.
 
         Index ``i`` maps to ``header["controller_labels"]["pairs"][i]`` (or ``pair_names``;
         without such a label the keys are ``"0"``, ``"1"``...). Values are NaN where the
@@ -184,6 +186,10 @@ class RunTable:
         has_state = "controller_state" in self.header.get("streams", {}) or gap_column("controller_state") in self.frame.columns
         if not has_state:
             return {}
+        if self.header.get("controller_arrays_released"):
+            msg = (f"controller state field {field!r}: the per-pair arrays were released after the analysis "
+                   "read them (RunTable.release_controller_arrays); read the run table again (read_run_table)")  # fmt: skip
+            raise KeyError(msg)
         if f"ctrl_{field}" in self.frame.columns:
             msg = f"controller state field {field!r} is a scalar: read frame['ctrl_{field}']"
             raise KeyError(msg)
@@ -210,8 +216,27 @@ class RunTable:
             if placeholder or col not in self.frame.columns:
                 out[key] = np.full(n, np.nan)
             else:
-                out[key] = self.frame[col].to_numpy(dtype=np.float64, copy=True)
+                values = self.frame[col].to_numpy(dtype=np.float64, copy=copy)
+                if not copy:
+                    values = values.view()
+                    values.flags.writeable = False
+                out[key] = values
         return out
+
+    def release_controller_arrays(self) -> int:
+        """Drop the controller state's per-pair array columns (``ctrl_<field>_<i>``) from the frame,
+        in place, once their reader has taken what it needs; return how many were dropped.
+
+        ``analyze`` reads five of a recorded controller's array fields (:meth:`controller_state`)
+        and nothing else of them: the columns were 40 MB of a 30 s run's 46 MB table, held to the
+        end of the analysis (its peak: docs/reading.md#memory). Afterwards :meth:`controller_state`
+        raises KeyError naming this; the scalar ``ctrl_<field>`` columns and the gap column stay.
+        """
+        cols = [c for c in self.frame.columns if isinstance(c, str) and _ARRAY_COLUMN.fullmatch(c)]
+        for c in cols:  # in place: every holder of this frame sees it (``drop(inplace=)`` is deprecated)
+            del self.frame[c]
+        self.header["controller_arrays_released"] = True
+        return len(cols)
 
     @property
     def gaps(self) -> list[dict[str, Any]]:
@@ -266,6 +291,23 @@ def _packaged_controller_arrays() -> tuple[str, ...]:
 
 
 _PACKAGED_ARRAYS: tuple[str, ...] | None = None
+
+
+_ARRAY_COLUMN = re.compile(r"ctrl_(\w+?)_(\d+)")
+
+
+def consolidated(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame.copy()`` (one block per dtype), with the controller state's per-pair array columns
+    in blocks of their own: :meth:`RunTable.release_controller_arrays` then frees them whole.
+    (In the one float block they shared with every other column, the views the analysis takes of
+    its columns kept all of it alive.) The column order is ``frame``'s."""
+    apart = [c for c in frame.columns if isinstance(c, str) and _ARRAY_COLUMN.fullmatch(c)]
+    if not apart:
+        return frame.copy()
+    rest = frame.drop(columns=apart).copy()
+    arrays = frame[apart].copy()
+    both = pd.concat([rest, arrays], axis=1)
+    return both if list(both.columns) == list(frame.columns) else both[list(frame.columns)]
 
 
 def _recorded_controller_arrays(columns: Any) -> set[str]:
@@ -584,7 +626,7 @@ def build_run_table(
     frame = pd.DataFrame(data, index=index)
     for c, f in flags.items():
         frame[c] = f
-    frame = frame.copy()
+    frame = consolidated(frame)
 
     health = recording.health
     part_health = getattr(recording, "part_health", None)
