@@ -595,16 +595,15 @@ def _residual_stats(both: np.ndarray) -> dict[str, Any]:
 
 def _recorded_source(
     run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams,
-    kin: Kinematics | None = None,
+    kin: Kinematics | None = None, state: dict[str, dict[str, np.ndarray]] | None = None,
 ) -> tuple[Recomputed, dict[str, Any], Estimate]:  # fmt: skip
     """Physics of the recorded run, with the recorded controller's own state where it has one
-    (``kin``: the kinematics of its coordinates when already computed)."""
+    (``kin``: the kinematics of its coordinates when already computed; ``state``: that state when
+    already read, :func:`_recorded_state`)."""
     rt, model = run.run_table, run.model
+    state = _recorded_state(rt) if state is None else state
     frame = rt.frame
     q, v = _coordinates(frame, model)
-    state = _recorded_state(rt)
-    if hasattr(rt, "release_controller_arrays"):
-        rt.release_controller_arrays()  # nothing after this reads them: 40 MB of a 30 s run's peak
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
                     source="recorded", p_damp_w=p_damp or None, kin=kin)  # fmt: skip
@@ -793,6 +792,10 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
     primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
     law = options.law.resolve(model.total_mass_kg)
+    # the recorded controller's state, read once; then its per-pair array columns go (nothing else
+    # reads them: 40 MB of a 30 s run's 46 MB table, held to the end before; docs/reading.md#memory)
+    state = _recorded_state(rt)
+    rt.release_controller_arrays()
     frame = rt.frame
     humans = _humans(frame, rt, options, body_model)
     if not humans:
@@ -883,7 +886,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             forked.extend(replays)
         elif options.counterfactual:
             notes.append(f"no counterfactual replays: {cf_reason}")
-        rec, ctrl_info, estimate = _recorded_source(run, options, humans, law, kin)
+        rec, ctrl_info, estimate = _recorded_source(run, options, humans, law, kin, state)
+        del state
         robot = _robot_table(rec, frame)
         rec_groups = pair_groups(rec.pairs)  # the table per pair, once for the evidence and the metrics
         ev = _without_guiding(

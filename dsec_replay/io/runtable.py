@@ -224,8 +224,10 @@ class RunTable:
         return out
 
     def release_controller_arrays(self) -> int:
-        """Drop the controller state's per-pair array columns (``ctrl_<field>_<i>``) from the frame,
-        in place, once their reader has taken what it needs; return how many were dropped.
+        """Drop the controller state's per-pair array columns (``ctrl_<field>_<i>``) from the frame
+        once their reader has taken what it needs; return how many were dropped. ``frame`` becomes
+        a new DataFrame without them (a holder of the previous one keeps its columns, and their
+        memory: read ``frame`` again after this).
 
         ``analyze`` reads five of a recorded controller's array fields (:meth:`controller_state`)
         and nothing else of them: the columns were 40 MB of a 30 s run's 46 MB table, held to the
@@ -233,8 +235,8 @@ class RunTable:
         raises KeyError naming this; the scalar ``ctrl_<field>`` columns and the gap column stay.
         """
         cols = [c for c in self.frame.columns if isinstance(c, str) and _ARRAY_COLUMN.fullmatch(c)]
-        for c in cols:  # in place: every holder of this frame sees it (``drop(inplace=)`` is deprecated)
-            del self.frame[c]
+        if cols:  # (deleting them from this frame one by one, in place: 0.1 s for 330 columns)
+            self.frame = self.frame.drop(columns=cols)
         self.header["controller_arrays_released"] = True
         return len(cols)
 
