@@ -8,6 +8,7 @@ Each ``analyze`` runs in a fresh process under ``/usr/bin/time -v`` (maximum res
 
     .venv/bin/python bench/bench_memory.py --seconds 30 --sizes-mb 100,500,2000
     .venv/bin/python bench/bench_memory.py --counterfactual      # with the re-simulations
+    .venv/bin/python bench/bench_memory.py --counterfactual --timeline   # analyze's defaults
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="duration of every recording (s)")
     ap.add_argument("--sizes-mb", default="100,500,2000", help="target file sizes (MB)")
     ap.add_argument("--counterfactual", action="store_true", help="analyze with the re-simulations")
+    ap.add_argument("--timeline", action="store_true", help="analyze with the Rerun timeline (the default of analyze)")
     ap.add_argument("--format", default="bag", choices=("bag", "mcap"))
     ap.add_argument("--baseline", type=Path, default=None,
                     help="another checkout (e.g. the main tree) measured on the same files, side by side")
@@ -59,7 +61,9 @@ def main() -> None:
             path = Path(tmp) / f"run_{int(target)}.{args.format}"
             generate(path, args.seconds, kb)
             size = path.stat().st_size / 1e6
-            cmd = [py, "-m", "dsec_replay_cli", "analyze", str(path), "--no-rerun", "--force", "--out", str(Path(tmp) / "out")]
+            cmd = [py, "-m", "dsec_replay_cli", "analyze", str(path), "--force", "--out", str(Path(tmp) / "out")]
+            if not args.timeline:
+                cmd.append("--no-rerun")
             if not args.counterfactual:
                 cmd.append("--no-counterfactual")
             peak, wall, rc = _peak_mb(cmd)
@@ -67,7 +71,7 @@ def main() -> None:
             base = _peak_mb(cmd, args.baseline)[0] if args.baseline else float("nan")
             rows.append((size, peak, wall, rc, ins, base))
             path.unlink()
-    what = "analyze" + ("" if args.counterfactual else " --no-counterfactual")
+    what = "analyze" + ("" if args.counterfactual else " --no-counterfactual") + ("" if args.timeline else " --no-rerun")
     print(f"{what}, {args.seconds:.0f} s recordings ({args.format}), peak RSS against file size")
     print(f"{'file MB':>8} {'analyze MB':>11} {'wall s':>7} {'exit':>5} {'inspect MB':>11} {'baseline MB':>12}")
     for size, peak, wall, rc, ins, base in rows:
