@@ -512,6 +512,13 @@ def _sensed_links(model: RobotModel, rt: RunTable | None = None) -> set[str]:
     return model.rigid_descendants(link) if link is not None else set()
 
 
+def _timeline_forked() -> bool:
+    """Whether the timeline will be written in a forked child (then rerun is imported there only)."""
+    from dsec_replay.run_folder import timeline_forked
+
+    return timeline_forked()
+
+
 def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
     """pair -> field -> (N,) the recorded controller's own state on the run table's grid
     (copies: the table's array columns are released next, :meth:`RunTable.release_controller_arrays`)."""
@@ -913,7 +920,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         if estimate.reason is not None:
             notes.insert(0, estimate.reason)
         if replays:
-            if options.rerun and any(job.running for job in replays):
+            if options.rerun and any(job.running for job in replays) and not _timeline_forked():
                 import_meanwhile("rerun")  # the timeline's 0.8 s import, while this process waits
             computed = [x for job in replays for x in job.result()]
             names = "+".join(c for c, _, _ in computed)

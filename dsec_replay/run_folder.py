@@ -78,10 +78,16 @@ def _write_tables(analysis: Analysis, stage: Path) -> None:
     write_parquet([analysis.robot], stage / "robot.parquet")
 
 
-#: CPUs from which ``write_run`` writes the timeline in a forked child by default. On 2 CPUs the
-#: child only competes with the figure worker and the tables' thread (measured: the same wall
-#: time as writing it here, more CPU time; docs/analyze.md).
-FORK_MIN_CPUS = 3
+#: CPUs from which ``write_run`` writes the timeline in a forked child by default (and ``analyze``
+#: does not import rerun itself). From 2: the same wall time as writing it here on the shared
+#: 2-core machine, and the parent's peak RSS without rerun's ~90 MB (stop 12: 556 -> 482 MiB on a
+#: 30 s recording with a camera topic; docs/analyze.md). On one CPU a child only adds its faults.
+FORK_MIN_CPUS = 2
+
+
+def timeline_forked() -> bool:
+    """Whether ``write_run`` writes the timeline in a forked child by default (see :data:`FORK_MIN_CPUS`)."""
+    return _usable_cpus() >= FORK_MIN_CPUS
 
 
 def _usable_cpus() -> int:
@@ -139,7 +145,7 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
     from dsec_replay.render.pages import PageFigure, audit_markdown, run_html, run_markdown
 
     clock = clock or StepClock()
-    fork = _usable_cpus() >= FORK_MIN_CPUS if fork is None else fork
+    fork = timeline_forked() if fork is None else fork
     # (the worker's drawing is waited for before the staging is removed on an error or an interrupt:
     # a file it writes under the removal would leave the staging behind; the timeline's child is
     # stopped before)

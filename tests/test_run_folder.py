@@ -136,8 +136,8 @@ def test_a_failed_child_leaves_the_timeline_to_the_parent(analysis: Any, tmp_pat
     assert not list((tmp_path / "out").glob(".timeline.rrd.*"))  # no temporary file left
 
 
-@pytest.mark.parametrize(("cpus", "forked"), [(2, False), (4, True)])
-def test_the_default_forks_from_three_cpus(analysis: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+@pytest.mark.parametrize(("cpus", "forked"), [(1, False), (2, True), (4, True)])
+def test_the_default_forks_from_two_cpus(analysis: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                            cpus: int, forked: bool) -> None:  # fmt: skip
     import dsec_replay.run_folder as rf
     from dsec_replay.progress import StepClock
