@@ -521,7 +521,7 @@ def _timeline_forked() -> bool:
 
 def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
     """pair -> field -> (N,) the recorded controller's own state on the run table's grid
-    (copies: the table's array columns are released next, :meth:`RunTable.release_controller_arrays`)."""
+    (copies: the analysis goes on without the table's array columns, :meth:`RunTable.without_controller_arrays`)."""
     getter = getattr(rt, "controller_state", None)
     if getter is None:
         return {}
@@ -580,7 +580,7 @@ def _residual_stats(both: np.ndarray) -> dict[str, Any]:
     ``both`` is centred in place."""
     r, o = both[0], both[1]
     diff = o - r
-    max_abs = float(max(diff.max(), -diff.min()))
+    max_abs = abs(float(max(diff.max(), -diff.min())))  # (abs: never -0.0, as np.abs gives)
     diff *= diff
     rms = float(np.sqrt(np.mean(diff)))
     del diff
@@ -802,7 +802,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # the recorded controller's state, read once; then its per-pair array columns go (nothing else
     # reads them: 40 MB of a 30 s run's 46 MB table, held to the end before; docs/reading.md#memory)
     state = _recorded_state(rt)
-    rt.release_controller_arrays()
+    run = replace(run, run_table=rt.without_controller_arrays())  # the caller's table stays whole
+    rt = run.run_table
     frame = rt.frame
     humans = _humans(frame, rt, options, body_model)
     if not humans:

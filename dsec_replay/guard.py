@@ -12,8 +12,9 @@ replay about 5 min on a loaded 2-core machine) and scale with what the command r
   undecodable messages before). After the budget the alarm ticks every ``TICK_SECONDS``: an
   interrupt Python dropped (raised in a destructor or a native callback, "Exception ignored") is
   raised again, and a command still running ``STOP_SECONDS`` past its budget (its unwinding
-  stuck) is stopped at once: children killed, its staging folders and lock files removed, one
-  line, exit 3.
+  stuck, in Python or in native code) is stopped at once by a watchdog thread: children killed,
+  its staging folders and lock files removed (an output swap half done is put back), one line,
+  exit 3.
 ``DSEC_REPLAY_MAX_SECONDS`` overrides it (``0``: no guard). Installed by the process entry point
 only (never inside a library caller). There is no memory limit: with one (``RLIMIT_DATA``/``AS``)
 native libraries such as OpenBLAS abort the process on a failed allocation (exit 1, no cleanup)
@@ -26,6 +27,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -107,19 +109,33 @@ def install(budget: Budget) -> None:
         if not fired:
             fired = True
             interrupts.interrupt(GuardExceeded(msg))
-        elif time.monotonic() - deadline >= STOP_SECONDS:
-            stop_now(f"{msg}; it did not stop within {STOP_SECONDS:g} s of it, stopped now")
         else:
             interrupts.redeliver()
 
+    def watch(stopped: threading.Event) -> None:
+        # a thread, not the handler: Python runs handlers only while the main thread runs bytecode,
+        # and a main thread stuck in native code never would
+        if not stopped.wait(max(0.0, deadline + STOP_SECONDS - time.monotonic())):
+            stop_now(f"{msg}; it did not stop within {STOP_SECONDS:g} s of it, stopped now")
+
+    global _stopped
     interrupts.install()
+    from dsec_replay import outputs  # noqa: F401  (imported now: stop_now needs it, from any thread)
+
+    _stopped = threading.Event()
+    threading.Thread(target=watch, args=(_stopped,), name="dsec-replay-guard", daemon=True).start()
     signal.signal(signal.SIGALRM, expired)
     signal.setitimer(signal.ITIMER_REAL, seconds, TICK_SECONDS)
 
 
+_stopped: threading.Event | None = None  #: set by :func:`disarm`: the watchdog thread ends
+
+
 def disarm() -> None:
-    """Stop the alarm (the command has ended: its error, if any, is being reported)."""
+    """Stop the alarm and its watchdog (the command has ended: its error, if any, is being reported)."""
     signal.setitimer(signal.ITIMER_REAL, 0)
+    if _stopped is not None:
+        _stopped.set()
 
 
 def stop_now(message: str) -> None:

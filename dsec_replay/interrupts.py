@@ -20,7 +20,9 @@ thread at its next bytecode.
 Where Python drops an interrupt anyway (a handler run inside a destructor or a native library's
 callback: numba's object cache is one), :func:`install`'s hook recognizes it and keeps it: it is
 raised again at the next safe point (:func:`checkpoint`, between two steps of a command; the end
-of a section) or at the guard's next tick (:mod:`dsec_replay.guard`), never lost.
+of a section) or at the guard's next tick (:mod:`dsec_replay.guard`). (One that native code
+clears itself, or one dropped after a command's last step, is not seen: the guard's watchdog is
+the last resort for the wall clock.)
 
 The handlers call :func:`interrupt` (installed by the process entry point, :mod:`cli.entry`,
 and :func:`dsec_replay.guard.install`). Deferral applies to the main thread only (the only thread

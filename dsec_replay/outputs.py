@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -50,8 +51,17 @@ def atomic_write(path: Path, data: str | bytes, *, mode: int = 0o644) -> None:
 _live: set[Path] = set()
 
 
+#: (out, old) while :func:`staged_folder` swaps them: :func:`remove_live` puts ``old`` back
+_swap: tuple[Path, Path] | None = None
+
+
 def remove_live() -> None:
-    """Remove this process's staging folders and lock files (last resort; see :data:`_live`)."""
+    """Remove this process's staging folders and lock files (last resort; see :data:`_live`); a
+    swap cut between its two renames gets the previous result back under its name."""
+    swap = _swap
+    if swap is not None and not swap[0].exists() and swap[1].exists():
+        with contextlib.suppress(OSError):
+            os.replace(swap[1], swap[0])
     for path in list(_live):
         if path.is_dir():
             shutil.rmtree(path, ignore_errors=True)
@@ -191,6 +201,7 @@ def staged_folder(out: Path, *, force: bool = False, kind: str = "analysis") -> 
         # the handlers Python runs here when another thread received the signal (an interrupt that
         # arrives meanwhile is raised once the previous result is gone: dsec_replay/interrupts.py)
         with interrupts.deferred():
+            global _swap
             previous = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
             try:
                 if out.exists():
@@ -199,14 +210,23 @@ def staged_folder(out: Path, *, force: bool = False, kind: str = "analysis") -> 
                         raise OutputExistsError(msg)
                     if old.exists():
                         shutil.rmtree(old)
+                    _swap = (out, old)
                     os.replace(out, old)
+                    _live.add(old)
                     os.replace(stage, out)
                 else:
                     os.replace(stage, out)
+            except BaseException:  # the second rename failed: the previous result back under its name
+                if not out.exists() and old.exists():
+                    os.replace(old, out)
+                    _live.discard(old)
+                raise
             finally:
+                _swap = None
                 signal.pthread_sigmask(signal.SIG_SETMASK, previous)
             if old.exists():
                 shutil.rmtree(old, ignore_errors=True)
+            _live.discard(old)
     finally:
         with interrupts.deferred():  # a staging folder is removed whole
             if stage.exists():

@@ -13,10 +13,12 @@ parent's to report) and leaves with ``os._exit``: no ``finally`` of the parent r
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import traceback
 from collections.abc import Callable
@@ -28,7 +30,21 @@ from dsec_replay import interrupts
 T = TypeVar("T")
 
 
+def _die_with_parent() -> None:
+    """Linux: this child is killed when its parent dies (a pool worker killed by the guard, the
+    batch interrupted): no child computes on for nobody."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+            parent = multiprocessing.parent_process()
+            if parent is not None and os.getppid() != parent.pid:  # the parent died before the call
+                os._exit(0)
+
+
 def _child(fn: Callable[[], Any], conn: Connection) -> None:
+    _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGALRM, signal.SIG_IGN)  # the parent's wall-clock guard is the parent's

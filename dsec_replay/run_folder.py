@@ -25,6 +25,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dsec_replay import interrupts
 from dsec_replay.audit import AuditOptions, audit_analysis, canonical, dumps
 from dsec_replay.memory import trim_heap
 from dsec_replay.metrics.verdict import headline
@@ -171,7 +172,8 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
             # this one writes the JSON, the audit and the pages
             # (leaving the block waits for the thread: the staging is never removed under it)
             with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dsec-replay-tables") as tables:
-                written = tables.submit(_write_tables, analysis, stage)
+                with interrupts.deferred():  # the thread started and tracked (then left waits for it)
+                    written = tables.submit(_write_tables, analysis, stage)
                 (stage / "metrics.json").write_text(json.dumps(_sanitize(metrics), indent=2, allow_nan=False) + "\n")
                 (stage / "audit.json").write_text(dumps(doc))
                 (stage / "audit.md").write_text(audit_markdown(doc), encoding="utf-8")

@@ -198,3 +198,68 @@ while True:
         time.sleep(0.1)
     else:
         pytest.fail("the forked child outlived the stopped command")
+
+
+def test_a_command_stuck_in_native_code_is_stopped(tmp_path: Path) -> None:
+    """The main thread deadlocked inside C (no bytecode runs, so no handler): the guard's watchdog
+    thread still ends the command, its staging folder removed, one line, exit 3."""
+    code = f"""
+import ctypes
+from pathlib import Path
+from dsec_replay import guard, outputs
+guard.TICK_SECONDS, guard.STOP_SECONDS = 0.1, 0.5
+libc = ctypes.CDLL(None)
+mutex = ctypes.create_string_buffer(64)  # PTHREAD_MUTEX_INITIALIZER is all zeros on glibc
+libc.pthread_mutex_lock(mutex)
+outputs.staged_folder(Path({str(tmp_path / "out")!r})).__enter__()
+guard.install(guard.Budget(1.0, 0.2))
+libc.pthread_mutex_lock(mutex)  # a self-deadlock in C
+"""
+    proc = _python(code, timeout=30)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]
+    assert "did not stop within 0.5 s of it, stopped now" in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_swap_cut_between_its_renames_gets_the_previous_result_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The watchdog's last resort during the output swap (between "previous moved aside" and "new
+    moved in"): the previous result is put back under its name, nothing else is left."""
+    from dsec_replay import outputs
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "v").write_text("old")
+    real_replace = os.replace
+    calls: list[object] = []
+
+    def replace(src: object, dst: object) -> None:
+        calls.append(dst)
+        if len(calls) == 2:  # the new result's rename: the process is stopped right here
+            outputs.remove_live()
+            raise SystemExit(3)
+        real_replace(src, dst)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(SystemExit):
+        with staged_folder(out, force=True) as stage:
+            (stage / "v").write_text("new")
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert (out / "v").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_an_interrupted_batch_drops_its_queue() -> None:
+    """Ctrl-C (or the guard) during `report --jobs N`: the queued runs are dropped and the running
+    ones stopped, not all of them analyzed first (the pool's shutdown used to wait for the queue)."""
+    from dsec_replay.batch.runner import executor_for
+
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        with executor_for("local", 2, None) as pool:
+            futures = [pool.submit(time.sleep, 2.0) for _ in range(8)]
+            time.sleep(0.3)
+            raise KeyboardInterrupt
+    assert time.monotonic() - t0 < 4.0  # not 8 x 2 s / 2 workers
+    assert not [f for f in futures if f.done() and not f.cancelled() and f.exception() is None]  # none ran to its end
+    assert all(not p.is_alive() for p in __import__("multiprocessing").active_children())

@@ -19,6 +19,7 @@ run's ``metrics.json`` content (kilobytes), never its tables.
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
@@ -162,9 +163,20 @@ EXECUTORS = ("local", "dask")
 def executor_for(kind: str, workers: int, scheduler: str | None) -> Iterator[Executor]:
     """A ``concurrent.futures`` executor: a local process pool, or a Dask cluster's executor."""
     if kind == "local":
-        with ProcessPoolExecutor(max_workers=workers, initializer=limit_threads,
-                                 initargs=(worker_threads(workers),)) as pool:  # fmt: skip
+        before = set(multiprocessing.active_children())
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=limit_threads, initargs=(worker_threads(workers),))
+        try:
             yield pool
+        except BaseException:  # an error or an interrupt: the queue is dropped, the running runs stopped
+            pool.shutdown(wait=False, cancel_futures=True)
+            running = set(multiprocessing.active_children()) - before
+            for child in running:
+                child.kill()
+            for child in running:
+                child.join(5.0)
+            pool.shutdown(wait=True)
+            raise
+        pool.shutdown(wait=True)
         return
     try:
         from distributed import Client

@@ -188,7 +188,7 @@ class RunTable:
             return {}
         if self.header.get("controller_arrays_released"):
             msg = (f"controller state field {field!r}: the per-pair arrays were released after the analysis "
-                   "read them (RunTable.release_controller_arrays); read the run table again (read_run_table)")  # fmt: skip
+                   "read them (RunTable.without_controller_arrays); read the run table again (read_run_table)")  # fmt: skip
             raise KeyError(msg)
         if f"ctrl_{field}" in self.frame.columns:
             msg = f"controller state field {field!r} is a scalar: read frame['ctrl_{field}']"
@@ -223,22 +223,20 @@ class RunTable:
                 out[key] = values
         return out
 
-    def release_controller_arrays(self) -> int:
-        """Drop the controller state's per-pair array columns (``ctrl_<field>_<i>``) from the frame
-        once their reader has taken what it needs; return how many were dropped. ``frame`` becomes
-        a new DataFrame without them (a holder of the previous one keeps its columns, and their
-        memory: read ``frame`` again after this).
+    def without_controller_arrays(self) -> RunTable:
+        """This table without the controller state's per-pair array columns (``ctrl_<field>_<i>``),
+        for a reader that has taken what it needs of them (this table is left as it is).
 
         ``analyze`` reads five of a recorded controller's array fields (:meth:`controller_state`)
         and nothing else of them: the columns were 40 MB of a 30 s run's 46 MB table, held to the
-        end of the analysis (its peak: docs/reading.md#memory). Afterwards :meth:`controller_state`
-        raises KeyError naming this; the scalar ``ctrl_<field>`` columns and the gap column stay.
+        end of the analysis (its peak: docs/reading.md#memory). They sit in blocks of their own
+        (:func:`consolidated`), so once nothing holds this table they are freed whole. On the
+        table returned, :meth:`controller_state` raises KeyError naming this; the scalar
+        ``ctrl_<field>`` columns and the gap column stay.
         """
         cols = [c for c in self.frame.columns if isinstance(c, str) and _ARRAY_COLUMN.fullmatch(c)]
-        if cols:  # (deleting them from this frame one by one, in place: 0.1 s for 330 columns)
-            self.frame = self.frame.drop(columns=cols)
-        self.header["controller_arrays_released"] = True
-        return len(cols)
+        frame = self.frame.drop(columns=cols) if cols else self.frame.copy(deep=False)
+        return RunTable(frame, {**self.header, "controller_arrays_released": True}, self.urdf_text)
 
     @property
     def gaps(self) -> list[dict[str, Any]]:
@@ -300,7 +298,7 @@ _ARRAY_COLUMN = re.compile(r"ctrl_(\w+?)_(\d+)")
 
 def consolidated(frame: pd.DataFrame) -> pd.DataFrame:
     """``frame.copy()`` (one block per dtype), with the controller state's per-pair array columns
-    in blocks of their own: :meth:`RunTable.release_controller_arrays` then frees them whole.
+    in blocks of their own: :meth:`RunTable.without_controller_arrays` then lets them go whole.
     (In the one float block they shared with every other column, the views the analysis takes of
     its columns kept all of it alive.) The column order is ``frame``'s."""
     apart = [c for c in frame.columns if isinstance(c, str) and _ARRAY_COLUMN.fullmatch(c)]
