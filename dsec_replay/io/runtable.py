@@ -165,11 +165,9 @@ class RunTable:
             out[name] = HumanPartTrack(name, str(info["region"]), float(info["radius_m"]), a, b, valid)
         return out
 
-    def controller_state(self, field: str, *, copy: bool = True) -> dict[str, FloatArray]:
+    def controller_state(self, field: str) -> dict[str, FloatArray]:
         """Pair name -> (N,) aligned values of the recorded controller state's per-pair array
         ``field`` (column ``ctrl_<field>_<i>``), e.g. ``controller_state("damping_nspm")``.
-        ``copy=False``: read-only views of the table's columns where their layout allows (the
-        analysis's recorded source: 18 MB of a 30 s run's peak), else copies.
 
         Index ``i`` maps to ``header["controller_labels"]["pairs"][i]`` (or ``pair_names``;
         without such a label the keys are ``"0"``, ``"1"``...). Values are NaN where the
@@ -216,11 +214,7 @@ class RunTable:
             if placeholder or col not in self.frame.columns:
                 out[key] = np.full(n, np.nan)
             else:
-                values = self.frame[col].to_numpy(dtype=np.float64, copy=copy)
-                if not copy:
-                    values = values.view()
-                    values.flags.writeable = False
-                out[key] = values
+                out[key] = self.frame[col].to_numpy(dtype=np.float64, copy=True)
         return out
 
     def without_controller_arrays(self) -> RunTable:
