@@ -58,7 +58,8 @@ def sweep(
 ) -> None:
     """Replay the run under fixed impedance, BEC and DSEC-Aware for every combination of the given
     law parameters, and write sweep.csv/json/md and sweep.png (see docs/sweep.md)."""
-    from dsec_replay.sweep import check_output, display_rows, parse_grid, run_sweep, write_sweep
+    from dsec_replay.outputs import claim_output
+    from dsec_replay.sweep import display_rows, parse_grid, run_sweep, write_sweep
 
     options = replace(run, rerun=False)
     if controllers is not None:
@@ -66,11 +67,13 @@ def sweep(
     grid = parse_grid(param or [], options.law)
     name = path.name.removesuffix(".bag").removesuffix(".mcap")
     target = out if out is not None else Path("reports") / f"{name}_sweep"
-    check_output(target, force)
     console = Console(stderr=True)
-    with _progress(console) as progress:
-        result = run_sweep(path, options, grid, jobs=jobs, progress=progress)
-    write_sweep(result, target, force=force)
+    # as every command: --out apart from the input, replaced only with --force and only when this
+    # tool wrote it, one writer at a time (dsec_replay/outputs.py)
+    with claim_output(target, [path], force=force):
+        with _progress(console) as progress:
+            result = run_sweep(path, options, grid, jobs=jobs, progress=progress)
+        write_sweep(result, target, force=force)
     header, cells = display_rows(result)
     short = {
         "peak_impact_force_n": "peak F (N)", "first_contact_s": "contact (s)", "impact_speed_mps": "v impact (m/s)",

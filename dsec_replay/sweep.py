@@ -25,9 +25,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import shutil
-import tempfile
 import time
 import types
 import typing
@@ -42,7 +39,8 @@ import pandas as pd
 
 from dsec_replay import __version__
 from dsec_replay.analysis import AnalyzeOptions, LoadedRun, input_sha256, load_run
-from dsec_replay.errors import OutputExistsError, PhysicsError, UsageError
+from dsec_replay.errors import PhysicsError, UsageError
+from dsec_replay.outputs import staged_folder
 from dsec_replay.physics.params import LawParams
 
 #: Largest number of replays (combinations x controllers) one sweep may ask for.
@@ -498,43 +496,18 @@ def run_sweep(
 # --------------------------------------------------------------------------- files
 
 
-def check_output(out: Path, force: bool) -> None:
-    """Raise :class:`OutputExistsError` when ``out`` exists and ``force`` is not given."""
-    if out.exists() and not force:
-        raise OutputExistsError(f"{out} exists; use --force to replace it")
-
-
 @contextmanager
 def staged_output(out: Path, force: bool) -> Iterator[Path]:
-    """A staging folder next to ``out``, renamed into place when the block ends without error.
+    """A staging folder next to ``out``, renamed into place when the block ends without error:
+    :func:`dsec_replay.outputs.staged_folder`, as every command's (its marker file, interrupts
+    held back during the swap, the folder known to the wall-clock guard's last resort).
 
     An existing ``out`` needs ``force`` (:class:`OutputExistsError` otherwise, before anything is
     written); it is replaced only once the new folder is complete. On an error the staging
     folder is removed and ``out`` is left as it was.
     """
-    out = Path(out)
-    check_output(out, force)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    stage.chmod(0o755)  # mkdtemp makes it private; an output folder is an ordinary folder
-    try:
+    with staged_folder(Path(out), force=force, kind="sweep") as stage:
         yield stage
-        if out.exists():
-            check_output(out, force)
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
-            os.rmdir(old)
-            os.replace(out, old)
-            try:
-                os.replace(stage, out)
-            except BaseException:
-                os.replace(old, out)  # put the previous result back
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(stage, out)
-    finally:
-        if stage.exists():
-            shutil.rmtree(stage, ignore_errors=True)
 
 
 def _csv_frame(result: SweepResult) -> pd.DataFrame:

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 
 from dsec_replay.analysis import AnalyzeOptions, load_run
 from dsec_replay.errors import OutputExistsError, UsageError
+from dsec_replay.outputs import MARKER
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.counterfactual import replay
 from dsec_replay.sim.evaluate import summarize
@@ -115,7 +116,7 @@ def test_staged_output_is_atomic(tmp_path: Path) -> None:
         pytest.fail("must not be entered")
     with staged_output(out, force=True) as stage:
         (stage / "b.txt").write_text("2")
-    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "b.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["target"]  # no staging or old folder left
 
 
@@ -209,7 +210,7 @@ def test_cli_writes_the_files_and_refuses_to_overwrite(tmp_path: Path, dsec_swee
     out = tmp_path / "sweep1"
     res = runner.invoke(app, [*CLI_ARGS, "--out", str(out)])
     assert res.exit_code == 0, res.output + res.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["sweep.csv", "sweep.json", "sweep.md", "sweep.png"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "sweep.csv", "sweep.json", "sweep.md", "sweep.png"]
     assert "sweep 1/2: contact_force_fraction=0.2 dsec" in res.stderr
     assert "sweep 2/2: contact_force_fraction=0.6 dsec" in res.stderr
     assert (out / "sweep.csv").read_bytes() == library_csv
