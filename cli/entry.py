@@ -48,23 +48,26 @@ def main() -> None:
         from dsec_replay.errors import Terminated
 
         if isinstance(exc, Terminated):
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            _ignore_signals()
             sys.stderr.write("dsec-replay: terminated (SIGTERM): previous outputs left intact, staging removed\n")
             _exit_now(143)
         if isinstance(exc, guard.GuardExceeded):
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            _ignore_signals()
             sys.stderr.write(f"dsec-replay: error: {exc}\n")
             _exit_now(exc.exit_code)
         raise
-    if code in (130, 143):  # no second signal may interrupt the exit
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if code in (130, 143):
+        _ignore_signals()
     if code == 130:
         sys.stderr.write("dsec-replay: interrupted (SIGINT): previous outputs left intact, staging removed\n")
         _exit_now(130)
     sys.exit(code)
+
+
+def _ignore_signals() -> None:
+    """No second signal may interrupt the exit."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _exit_now(code: int) -> None:

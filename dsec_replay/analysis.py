@@ -545,12 +545,11 @@ def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> 
         for pair, fields in state.items():
             if fld not in fields:
                 continue
-            rows = rows_of[pair]
-            rec = fields[fld]
-            if len(values[rows]) != len(rec):
+            rec, ours = fields[fld], values[rows_of[pair]]
+            if len(ours) != len(rec):
                 continue
             ok = np.isfinite(rec)
-            picks.append((rec[ok], values[rows][ok]))
+            picks.append((rec[ok], ours[ok]))
         if not picks:
             continue
         # recorded and recomputed as the two rows of one array: the correlation's own layout
@@ -602,13 +601,12 @@ def _residual_stats(both: np.ndarray) -> dict[str, Any]:
 
 def _recorded_source(
     run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams,
-    kin: Kinematics | None = None, state: dict[str, dict[str, np.ndarray]] | None = None,
+    kin: Kinematics | None, state: dict[str, dict[str, np.ndarray]],
 ) -> tuple[Recomputed, dict[str, Any], Estimate]:  # fmt: skip
     """Physics of the recorded run, with the recorded controller's own state where it has one
-    (``kin``: the kinematics of its coordinates when already computed; ``state``: that state when
-    already read, :func:`_recorded_state`)."""
+    (``kin``: the kinematics of its coordinates when already computed; ``state``: that state,
+    :func:`_recorded_state`, read before the run table went on without its array columns)."""
     rt, model = run.run_table, run.model
-    state = _recorded_state(rt) if state is None else state
     frame = rt.frame
     q, v = _coordinates(frame, model)
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}

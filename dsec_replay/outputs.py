@@ -55,13 +55,20 @@ _live: set[Path] = set()
 _swap: tuple[Path, Path] | None = None
 
 
+def _put_back(out: Path, old: Path) -> None:
+    """A swap cut between its two renames: the previous result back under its name."""
+    if not out.exists() and old.exists():
+        os.replace(old, out)
+        _live.discard(old)
+
+
 def remove_live() -> None:
     """Remove this process's staging folders and lock files (last resort; see :data:`_live`); a
     swap cut between its two renames gets the previous result back under its name."""
     swap = _swap
-    if swap is not None and not swap[0].exists() and swap[1].exists():
+    if swap is not None:
         with contextlib.suppress(OSError):
-            os.replace(swap[1], swap[0])
+            _put_back(*swap)
     for path in list(_live):
         if path.is_dir():
             shutil.rmtree(path, ignore_errors=True)
@@ -216,10 +223,8 @@ def staged_folder(out: Path, *, force: bool = False, kind: str = "analysis") -> 
                     os.replace(stage, out)
                 else:
                     os.replace(stage, out)
-            except BaseException:  # the second rename failed: the previous result back under its name
-                if not out.exists() and old.exists():
-                    os.replace(old, out)
-                    _live.discard(old)
+            except BaseException:  # the second rename failed
+                _put_back(out, old)
                 raise
             finally:
                 _swap = None

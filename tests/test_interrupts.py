@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -67,26 +68,39 @@ def test_a_section_in_another_thread_defers_nothing() -> None:
     assert len(seen) == 1 and interrupts.pending() is None
 
 
-def test_an_interrupt_during_the_swap_lands_after_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Ctrl-C between "previous result moved aside" and "new result moved in" would lose both
-    names: the interrupt is kept until the swap is done, then raised."""
+def _previous_result(tmp_path: Path) -> Path:
     out = tmp_path / "out"
     out.mkdir()
     (out / "v").write_text("old")
+    return out
+
+
+def _replace_with(monkeypatch: pytest.MonkeyPatch, at: int, action: Callable[[], None]) -> list[object]:
+    """``os.replace`` running ``action`` at its ``at``-th call, before that rename (which an
+    exception from ``action`` prevents); returns the targets of the calls."""
     real_replace = os.replace
-    calls = []
+    calls: list[object] = []
 
     def replace(src: object, dst: object) -> None:
         calls.append(dst)
-        if len(calls) == 1:  # a handler running right here, as Python may run it
-            interrupts.interrupt(KeyboardInterrupt())
+        if len(calls) == at:
+            action()
         real_replace(src, dst)  # type: ignore[arg-type]
 
     monkeypatch.setattr(os, "replace", replace)
+    return calls
+
+
+def test_an_interrupt_during_the_swap_lands_after_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C between "previous result moved aside" and "new result moved in" would lose both
+    names: the interrupt is kept until the swap is done, then raised."""
+    out = _previous_result(tmp_path)
+    # a handler running right at the first rename, as Python may run it
+    calls = _replace_with(monkeypatch, 1, lambda: interrupts.interrupt(KeyboardInterrupt()))
     with pytest.raises(KeyboardInterrupt):
         with staged_folder(out, force=True) as stage:
             (stage / "v").write_text("new")
-    monkeypatch.setattr(os, "replace", real_replace)
+    monkeypatch.undo()
     assert len(calls) == 2 and (out / "v").read_text() == "new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging, no .out.old
 
@@ -227,24 +241,16 @@ def test_a_swap_cut_between_its_renames_gets_the_previous_result_back(tmp_path: 
     moved in"): the previous result is put back under its name, nothing else is left."""
     from dsec_replay import outputs
 
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "v").write_text("old")
-    real_replace = os.replace
-    calls: list[object] = []
+    def stopped_here() -> None:  # the new result's rename: the process is stopped right here
+        outputs.remove_live()
+        raise SystemExit(3)
 
-    def replace(src: object, dst: object) -> None:
-        calls.append(dst)
-        if len(calls) == 2:  # the new result's rename: the process is stopped right here
-            outputs.remove_live()
-            raise SystemExit(3)
-        real_replace(src, dst)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(os, "replace", replace)
+    out = _previous_result(tmp_path)
+    _replace_with(monkeypatch, 2, stopped_here)
     with pytest.raises(SystemExit):
         with staged_folder(out, force=True) as stage:
             (stage / "v").write_text("new")
-    monkeypatch.setattr(os, "replace", real_replace)
+    monkeypatch.undo()
     assert (out / "v").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
