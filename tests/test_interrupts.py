@@ -258,8 +258,11 @@ def test_a_swap_cut_between_its_renames_gets_the_previous_result_back(tmp_path: 
 def test_an_interrupted_batch_drops_its_queue() -> None:
     """Ctrl-C (or the guard) during `report --jobs N`: the queued runs are dropped and the running
     ones stopped, not all of them analyzed first (the pool's shutdown used to wait for the queue)."""
+    import multiprocessing
+
     from dsec_replay.batch.runner import executor_for
 
+    others = set(multiprocessing.active_children())  # children of earlier tests in this process
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         with executor_for("local", 2, None) as pool:
@@ -268,4 +271,4 @@ def test_an_interrupted_batch_drops_its_queue() -> None:
             raise KeyboardInterrupt
     assert time.monotonic() - t0 < 4.0  # not 8 x 2 s / 2 workers
     assert not [f for f in futures if f.done() and not f.cancelled() and f.exception() is None]  # none ran to its end
-    assert all(not p.is_alive() for p in __import__("multiprocessing").active_children())
+    assert not [p for p in set(multiprocessing.active_children()) - others if p.is_alive()]  # the pool's workers gone
