@@ -61,7 +61,25 @@ def main() -> None:
     if code == 130:
         sys.stderr.write("dsec-replay: interrupted (SIGINT): previous outputs left intact, staging removed\n")
         _exit_now(130)
-    sys.exit(code)
+    _finish(code)
+
+
+def _finish(code: int) -> None:
+    """Exit with ``code`` once the command has returned: its outputs are written and closed, its
+    threads and children joined. The exit handlers and the other threads are run and joined as
+    the interpreter would; then ``os._exit`` skips the interpreter's teardown of every module and
+    object, which cost 0.3-0.5 s after ``analyze`` (its tables freed object by object) and does
+    nothing for the outputs (docs/performance.md, "Exit")."""
+    import atexit
+    import threading
+
+    shutdown = getattr(threading, "_shutdown", None)  # what the interpreter runs first at its exit
+    if shutdown is not None:
+        shutdown()  # the threads' exit hooks (executors woken), then every non-daemon thread joined
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _ignore_signals() -> None:

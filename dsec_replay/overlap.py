@@ -14,14 +14,16 @@ parent's to report) and leaves with ``os._exit``: no ``finally`` of the parent r
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import multiprocessing
 import os
+import pickle
 import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
 from typing import Any, Generic, TypeVar
 
@@ -49,12 +51,59 @@ def _child(fn: Callable[[], Any], conn: Connection) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGALRM, signal.SIG_IGN)  # the parent's wall-clock guard is the parent's
     try:
-        conn.send(("ok", fn()))
+        send_value(conn, ("ok", fn()))
     except BaseException:  # any failure: the parent computes it itself
-        conn.send(("error", traceback.format_exc(limit=3)))
+        send_value(conn, ("error", traceback.format_exc(limit=3)))
     finally:
         conn.close()
         os._exit(0)
+
+
+def send_value(conn: Connection, value: Any) -> None:
+    """Send ``value`` to :func:`recv_value`: pickled (protocol 5) with its arrays' memory out of
+    band, written to the pipe straight from the arrays. ``conn.send`` pickled them into one
+    bytes object first and the receiver read that into another before unpickling: two copies
+    of a replay's ~60-80 MB tables, and as many fresh pages, per child (docs/performance.md)."""
+    buffers: list[pickle.PickleBuffer] = []
+    payload = pickle.dumps(value, protocol=5, buffer_callback=buffers.append)
+    views = [b.raw() for b in buffers]
+    conn.send((payload, [v.nbytes for v in views]))
+    fd = conn.fileno()
+    for view in views:
+        done = 0
+        while done < view.nbytes:
+            done += os.write(fd, view[done:])
+
+
+def recv_value(conn: Connection) -> Any:
+    """The value :func:`send_value` sent: its arrays read from the pipe into their own (writable)
+    memory, then the pickle loaded around them. EOFError when the sender died first."""
+    payload, sizes = conn.recv()
+    fd = conn.fileno()
+    buffers = []
+    for size in sizes:
+        buf = bytearray(size)
+        view, done = memoryview(buf), 0
+        while done < size:
+            n = os.readv(fd, [view[done:]])
+            if n == 0:
+                raise EOFError("the child ended while sending its result")
+            done += n
+        buffers.append(buf)
+    return pickle.loads(payload, buffers=buffers)
+
+
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[None]:
+    """Fork inside: the objects alive now are moved out of the collector's reach (``gc.freeze``)
+    for the fork and given back after it in this process. The child keeps them frozen: its
+    collections never visit (write to) the pages it shares with this process, which they did,
+    copying them page by page (Python's documented use of ``gc.freeze``; docs/performance.md)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 class Forked(Generic[T]):
@@ -73,7 +122,8 @@ class Forked(Generic[T]):
                     ctx = multiprocessing.get_context("fork")
                     recv, send = ctx.Pipe(duplex=False)
                     proc = ctx.Process(target=_child, args=(fn, send), daemon=True)
-                    proc.start()
+                    with frozen_heap():
+                        proc.start()
                 except (AssertionError, OSError, ValueError):  # daemonic parent, no processes: compute later, here
                     return
                 send.close()
@@ -93,7 +143,7 @@ class Forked(Generic[T]):
             conn, proc = self._conn, self._proc
             self._conn = self._proc = None
             try:
-                status, value = conn.recv()
+                status, value = recv_value(conn)
             except (EOFError, OSError):  # the child died before sending
                 status, value = "error", None
             except BaseException:  # interrupted while waiting: the child may block on a full pipe

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -310,6 +311,45 @@ def test_forked_falls_back_to_the_parent() -> None:
     cancelled = Forked(lambda: 1)
     cancelled.cancel()
     assert cancelled.result() == 1 and cancelled.where == "parent"
+
+
+def test_forked_values_cross_the_pipe_out_of_band() -> None:
+    """A child's value (a frame with float, int, bool and categorical columns, a non-contiguous
+    array, nested objects; 8 MB or more, past the pipe's buffer) arrives equal and writable; a
+    child that dies halfway through its arrays is a failure, computed again here."""
+    rng = np.random.default_rng(0)
+    frame = pd.DataFrame({"x": rng.normal(size=300_000), "n": np.arange(300_000), "b": rng.normal(size=300_000) > 0,
+                          "pair": pd.Categorical(rng.choice(["a~b", "c~d"], 300_000))})  # fmt: skip
+    strided = rng.normal(size=(400, 300))[:, ::3]
+    value = {"frame": frame, "strided": strided, "meta": [1, "two", None]}
+    job = Forked(lambda: value)
+    got = job.result()
+    assert job.where == "child"
+    pd.testing.assert_frame_equal(got["frame"], frame, check_exact=True)
+    np.testing.assert_array_equal(got["strided"], strided)
+    assert got["meta"] == [1, "two", None]
+    got["frame"].iloc[0, 0] = 1.0  # writable memory, not the pipe's read-only bytes
+
+    parent = os.getpid()
+
+    def dies_halfway() -> Any:  # in the child: the arrays' header sent, then the child is gone
+        if os.getpid() == parent:  # the parent's own computation after the failure
+            return value
+        import dsec_replay.overlap as ov
+
+        real_write = os.write
+
+        def cut(fd: int, data: Any) -> int:
+            real_write(fd, bytes(data[:1000]))
+            os._exit(0)
+
+        ov.os.write = cut  # type: ignore[assignment]
+        return value
+
+    job = Forked(dies_halfway)
+    again = job.result()  # the parent computes it
+    assert job.where == "parent"
+    pd.testing.assert_frame_equal(again["frame"], frame, check_exact=True)
 
 
 def _reference_pinned(touch: pd.DataFrame) -> bool:

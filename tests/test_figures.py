@@ -265,3 +265,19 @@ def test_ee_path_is_the_analysis_own(analysis: Analysis) -> None:
     recomputed = ee_path(dataclasses.replace(analysis, ee_path_m={}), link)
     for source, xyz in analysis.ee_path_m.items():
         assert np.array_equal(xyz, recomputed[source]), source
+
+
+def test_one_draw_writes_the_bytes_savefig_writes(analysis: Analysis, tmp_path: Path) -> None:
+    """``save_png`` (one draw) writes the PNG ``savefig`` writes (two draws), byte for byte, for
+    every figure: the constrained layout is the same after one draw."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    for draw in (F.force_figure, F.energy_figure, F.ee_path_figure, F.internal_states_figure):
+        fig, meta = draw(analysis)
+        fig.savefig(tmp_path / f"savefig_{meta.name}", dpi=F.DPI)
+        _close(fig)
+        fig, meta = draw(analysis)
+        F.save_png(fig, tmp_path / meta.name, F.DPI)
+        _close(fig)
+        assert (tmp_path / meta.name).read_bytes() == (tmp_path / f"savefig_{meta.name}").read_bytes(), meta.name

@@ -25,6 +25,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from dsec_replay import interrupts
+from dsec_replay.overlap import frozen_heap
 from dsec_replay.render.figure_data import FigureData
 
 
@@ -67,7 +68,8 @@ class FigureWorker:
             with interrupts.deferred():  # the fork (in submit) runs at-fork hooks no interrupt may split
                 self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method),
                                                  initializer=_warm)  # fmt: skip
-                self._pool.submit(_ready)  # start the process (and its imports) now
+                with frozen_heap():  # (dsec_replay/overlap.py)
+                    self._pool.submit(_ready)  # start the process (and its imports) now
         except (OSError, RuntimeError, ValueError):  # no processes here: draw in the caller
             self._pool = None
         except BaseException:  # an interrupt kept for the end of the fork: stop the worker, then unwind

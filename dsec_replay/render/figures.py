@@ -64,10 +64,27 @@ def figures(analysis: Analysis | FigureData, out: Path) -> list[Figure]:
     written: list[Figure] = []
     for draw in (force_figure, energy_figure, ee_path_figure, internal_states_figure):
         fig, meta = draw(data)
-        fig.savefig(out / meta.name, dpi=DPI)
+        save_png(fig, out / meta.name, DPI)
         plt.close(fig)
         written.append(meta)
     return written
+
+
+def save_png(fig: MplFigure, path: Path, dpi: float) -> None:
+    """``fig.savefig(path, dpi=dpi)`` (PNG, Agg) in one draw instead of two: with a layout engine
+    ``savefig`` draws the figure once without rendering, then again; the constrained layout is
+    computed in the draw either way, so one draw renders the same pixels (tested against
+    ``savefig``, byte for byte: tests/test_figures.py), for 25-30 % less time (docs/performance.md).
+    The PNG is written as ``savefig`` writes it (``imsave`` of the canvas with its metadata)."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.image import imsave
+
+    fig.set_dpi(dpi)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    metadata = {"Software": f"Matplotlib version{mpl.__version__}, https://matplotlib.org/"}
+    imsave(path, canvas.buffer_rgba(), format="png", origin="upper", dpi=dpi, metadata=metadata)
 
 
 # --------------------------------------------------------------------------- helpers

@@ -3,7 +3,9 @@
 Per control step, Python does only what must stay Python: Pinocchio's mass matrix and bias
 torques (one call), the run's input callbacks (scripted paths, the operator's intent force and
 base command, the goal, the completion predicate: user-supplied Python callables), contact
-events and stopping. Everything else is two compiled calls. The numbers are those of the
+events and stopping. Everything else is two compiled calls. A replay's inputs come as tables
+(``SimInputs.tables``): then they and the completion are a third compiled call
+(:mod:`dsec_replay.sim.kernel_inputs`) and no callback runs. The numbers are those of the
 plain-Python reference (:mod:`dsec_replay.sim.reference`), to rounding (tests/test_sim_kernel.py);
 runs are independent, so a run's result never depends on the batch it is in.
 """
@@ -15,7 +17,7 @@ import pandas as pd
 
 from dsec_replay.errors import PhysicsError
 from dsec_replay.model.robot import KinematicTree
-from dsec_replay.sim import kernel
+from dsec_replay.sim import kernel, kernel_inputs
 from dsec_replay.sim import kernel_kinematics as kinematics
 from dsec_replay.sim import kernel_layout as K
 from dsec_replay.sim.constants import RunConstants
@@ -174,6 +176,17 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     step_kernel = kernel.step
     prepare = kinematics.prepare
 
+    tables = inp.tables
+    complete, tables_done = False, False
+    if tables is not None:
+        table_args = (tables.t_s, tables.series, tables.progress_m, tables.params, tables.flags, np.zeros(kernel_inputs.C_N))
+        inputs_out = np.zeros(kernel_inputs.O_N)
+        # views of the evaluated inputs, passed to the step as the callbacks' arrays were
+        f_h = inputs_out[kernel_inputs.O_FORCE : kernel_inputs.O_FORCE + 3]
+        goal = inputs_out[kernel_inputs.O_GOAL : kernel_inputs.O_GOAL + 3]
+        cmd = inputs_out[kernel_inputs.O_CMD : kernel_inputs.O_CMD + 3] if has_base else zeros3
+        tables_done = bool(tables.flags[kernel_inputs.G_HAS_DONE])
+        evaluate_inputs = kernel_inputs.evaluate
     grid = path_grid(paths, n_steps, dt)
     for step in range(n_steps + 1):
         t = step * dt
@@ -187,12 +200,16 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
                 path_vel[i] = pv
         prepare(*prepared)
         m_upper, bias, grav = mass_bias_gravity(q_pin, v)
-        bp = body_pos.copy()
-        bv = body_vel.copy()
-        state = SimState(t, q.copy(), v.copy(), ee_p.copy(), ee_v.copy(), dict(zip(names_b, bp, strict=True)), dict(zip(names_b, bv, strict=True)))
-        f_h = np.asarray(intent_force(t, state), dtype=float)
-        goal = np.asarray(ee_goal_base(t), dtype=float)
-        cmd = np.asarray(base_cmd(t, state), dtype=float) if has_base else zeros3
+        state: SimState | None = None
+        if tables is not None:  # the inputs (and the completion) in compiled code
+            complete = evaluate_inputs(*table_args, t, q, ee_p, ee_v, inputs_out)
+            if done is not None and not tables_done and done_at is None:  # a completion the tables lack
+                state = _state(t, q, v, ee_p, ee_v, names_b, body_pos, body_vel)
+        else:
+            state = _state(t, q, v, ee_p, ee_v, names_b, body_pos, body_vel)
+            f_h = np.asarray(intent_force(t, state), dtype=float)
+            goal = np.asarray(ee_goal_base(t), dtype=float)
+            cmd = np.asarray(base_cmd(t, state), dtype=float) if has_base else zeros3
         lam_min = float(np.linalg.eigvalsh(np.triu(m_upper) + np.triu(m_upper, 1).T)[0]) if needs_lam_min else 0.0
         logging = step % decimate == 0
         vmax = step_kernel(*packed, m_upper, bias, grav, t, f_h, goal, cmd, lam_min, log[n_logged] if logging else log[0], logging)
@@ -219,8 +236,11 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             for pi in list(open_events):
                 if peak[pi] <= 0.0:
                     del open_events[pi]
-        if done is not None and done_at is None and done(t, state):
-            done_at = t
+        if done_at is None:
+            if tables_done:
+                done_at = t if complete else None
+            elif done is not None and state is not None and done(t, state):
+                done_at = t
         stop = (done_at is not None and t >= done_at + inp.settle_s) or (
             inp.stop_after_contact_s is not None and first_contact is not None and t >= first_contact + inp.stop_after_contact_s
         )
@@ -231,6 +251,14 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             break
     contacts = pd.DataFrame(events, columns=list(CONTACT_COLUMNS))
     return SimResult(log_frame(log[:n_logged], columns), contacts, [lay.names[i] for i in c.mon], done_at)
+
+
+def _state(t: float, q: np.ndarray, v: np.ndarray, ee_p: np.ndarray, ee_v: np.ndarray, names: list[str],
+           body_pos: np.ndarray, body_vel: np.ndarray) -> SimState:  # fmt: skip
+    """The state the input callbacks see (copies of the step's buffers)."""
+    bp, bv = body_pos.copy(), body_vel.copy()
+    return SimState(t, q.copy(), v.copy(), ee_p.copy(), ee_v.copy(), dict(zip(names, bp, strict=True)),
+                    dict(zip(names, bv, strict=True)))  # fmt: skip
 
 
 def path_grid(paths: list[Path], n_steps: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:

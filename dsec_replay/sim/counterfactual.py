@@ -92,6 +92,7 @@ from dsec_replay.sim.engine import (
     SimState,
     Simulator,
 )
+from dsec_replay.sim.kernel_inputs import input_tables
 from dsec_replay.sim.replay_time import ProgressClock, TrackPath
 from dsec_replay.sim.runner import region_table
 from dsec_replay.tracks import causal_linear_fit
@@ -226,7 +227,8 @@ def _done(model: RobotModel, target: Target, ee_link: str) -> Callable[[float, S
             prev["p"] = (t, pos.copy())
         if speed >= DONE_SPEED_MPS:  # the cheap test first (this runs at every control step)
             return False
-        return bool(np.linalg.norm(pos - center) <= target.radius_m)
+        d = (pos - center).tolist()  # the distance as the compiled inputs compute it (kernel_inputs)
+        return math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) <= target.radius_m
 
     return done
 
@@ -370,7 +372,8 @@ def recorded_inputs(
         # the operator's rows as Python floats only where a synchronized operator reads them per step
         intent_rows=intent.tolist() if synchronize else [], cmd_rows=cmd.tolist() if synchronize else [],
         v_rec_rows=np.asarray(v_rec, dtype=float).tolist() if synchronize else [],
-        ee_rows=ee.tolist() if synchronize else [], clock=ProgressClock(t, ee) if synchronize else None,
+        ee_rows=ee.tolist() if synchronize else [], v_rec=np.asarray(v_rec, dtype=float), ee=ee,
+        clock=ProgressClock(t, ee) if synchronize else None,
         yaw_idx=model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None,
         bodies=bodies,
         duration_s=float(t[-1]) + (max(extend_s, float(t[-1])) if synchronize else extend_s),
@@ -396,6 +399,9 @@ class RecordedInputs:
     cmd_rows: list[list[float]]
     v_rec_rows: list[list[float]]
     ee_rows: list[list[float]]
+    #: the recorded tool's velocity (m/s) and position (m, world), (N, 3) each
+    v_rec: FloatArray
+    ee: FloatArray
     #: the operator's clock at its start (synchronized replays; :meth:`ProgressClock.fresh` per replay)
     clock: ProgressClock | None
     yaw_idx: int | None
@@ -473,6 +479,14 @@ def sim_inputs(rec: RecordedInputs) -> SimInputs:
     def ee_goal(tt: float) -> FloatArray:
         return at(goal, tt if clock is None else clock.tau_s)
 
+    synchronized = rec.clock is not None
+    tables = input_tables(
+        rec.t, goal, cmd, intent, yaw_idx=yaw_idx,
+        clock=(rec.clock.progress_m, rec.clock.origin, rec.clock.axis, ProgressClock.GAIN_PER_S, ProgressClock.MAX_RATE,
+               ProgressClock.LEAD_M) if rec.clock is not None else None,
+        operator=(rec.v_rec, rec.ee, f_max, OPERATOR_GAIN_NSPM, OPERATOR_PATH_S, OPERATOR_ADMITTANCE_NSPM)
+        if synchronized else None,
+    )  # fmt: skip
     return SimInputs(
         duration_s=rec.duration_s,
         stop_after_contact_s=rec.stop_after_contact_s,
@@ -482,6 +496,7 @@ def sim_inputs(rec: RecordedInputs) -> SimInputs:
         base_cmd=base_cmd,
         intent_force=intent_force,
         bodies=list(rec.bodies),
+        tables=tables,
     )
 
 
@@ -586,5 +601,8 @@ def replay_inputs(
 def _inputs(recorded: RecordedInputs, model: RobotModel, target: Target | None, ee_link: str) -> SimInputs:
     inputs = sim_inputs(recorded)
     if target is not None:
-        inputs = replace(inputs, done=_done(model, target, ee_link))
+        tables = inputs.tables
+        if tables is not None and (target.link or ee_link) == ee_link:  # the completion in the tables too
+            tables = tables.with_done(np.asarray(target.xyz_m, dtype=float), target.radius_m, DONE_SPEED_MPS)
+        inputs = replace(inputs, done=_done(model, target, ee_link), tables=tables)
     return inputs

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import pandas as pd
@@ -16,6 +16,9 @@ from numpy.typing import NDArray
 from dsec_replay.errors import PhysicsError
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.contact import ContactLaw
+
+if TYPE_CHECKING:
+    from dsec_replay.sim.kernel_inputs import InputTables
 
 FloatArray = NDArray[np.float64]
 Controller = Literal["fi", "bec", "dsec"]
@@ -112,6 +115,10 @@ class SimInputs:
         velocities0: initial velocities (nv,); None starts at rest.
         stop_after_contact_s: end the run this long (s) after the first contact with a human
             part (collision scenarios measure the impact, not what follows).
+        tables: the same goal, base command and intent force (and, when they cover it, the
+            completion) as tables the compiled simulator evaluates itself, in compiled code
+            (:mod:`dsec_replay.sim.kernel_inputs`: the callbacks' numbers bit for bit); the
+            callbacks stay the reference, which the plain-Python engine calls.
     """
 
     duration_s: float
@@ -124,6 +131,7 @@ class SimInputs:
     settle_s: float = 0.2
     velocities0: FloatArray | None = None
     stop_after_contact_s: float | None = None
+    tables: InputTables | None = None
 
 
 @dataclass
