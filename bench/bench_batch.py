@@ -94,8 +94,8 @@ def _row(label: str, tries: list[dict[str, float]], base_s: float, workers: int,
 def columns(paths: Sequence[Path], work: Path, rounds: int = 3) -> None:
     """Reading a run table from the recording against from the column cache, in this process
     (fastest of ``rounds``; the first read of each file also imports the readers)."""
-    from dsec_replay.analysis import read_run_table
     from dsec_replay.batch.columns import ColumnCache
+    from dsec_replay.loading import read_run_table
     from dsec_replay.options import AnalyzeOptions
 
     options = AnalyzeOptions()

@@ -328,13 +328,18 @@ import sys, time
 from pathlib import Path
 from dsec_replay import analysis as A
 from dsec_replay.recompute import recompute
+try:
+    from dsec_replay.loading import load_run
+    from dsec_replay.run_inputs import body_part_tracks, coordinates
+except ImportError:  # a tree from before analysis.py was split (stop 13): --compare-with an older checkout
+    load_run, body_part_tracks, coordinates = A.load_run, A._humans, A._coordinates
 path = Path(sys.argv[1])
 options = A.AnalyzeOptions(counterfactual=False, rerun=False)
-run = A.load_run(path, options)
+run = load_run(path, options)
 frame = run.run_table.frame
 law = options.law.resolve(run.model.total_mass_kg)
-humans = A._humans(frame, run.run_table, options, run.body_model)
-q, v = A._coordinates(frame, run.model)
+humans = body_part_tracks(frame, run.run_table, options, run.body_model)
+q, v = coordinates(frame, run.model)
 best = float("inf")
 for _ in range(3):
     t0 = time.perf_counter()

@@ -1,7 +1,11 @@
 """``analyze``: one recording -> run table -> physics per source -> counterfactuals -> metrics.
 
 The pipeline of the architecture, in one place (orchestration; metrics compute in
-:mod:`dsec_replay.metrics`, files are written by :mod:`dsec_replay.run_folder`, drawing is in :mod:`dsec_replay.render`; nothing here draws):
+:mod:`dsec_replay.metrics`, files are written by :mod:`dsec_replay.run_folder`, drawing is in :mod:`dsec_replay.render`; nothing here draws).
+Its parts live in the modules named after them: the reading (:mod:`dsec_replay.loading`), what a
+run gives every source's physics (:mod:`dsec_replay.run_inputs`), the recorded or simulated
+controller state (:mod:`dsec_replay.controller_state`) and the sensitivity to the tracking error
+(:mod:`dsec_replay.sensitivity`); here, the order and the overlap of the steps:
 
 1. ingest: :func:`dsec_replay.io.readers.open_recording` and the aligned run table;
 2. model: the recording's ``/robot_description`` (``--urdf`` overrides, the packaged default is
@@ -26,7 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
 from pathlib import Path
@@ -36,12 +40,13 @@ import numpy as np
 import pandas as pd
 
 from dsec_replay import __version__
+from dsec_replay import sensitivity as sens
+from dsec_replay.controller_state import RECORDED_STATE_FIELDS, recorded_state, residuals, sim_state
 from dsec_replay.critical_points import HumanTrack
-from dsec_replay.errors import InputError, ModelError, UsageError
+from dsec_replay.errors import InputError, UsageError
 from dsec_replay.estimate import Estimate, estimate_contact_forces
-from dsec_replay.io.profile import apply_map, load_profile
-from dsec_replay.io.readers import open_recording, open_recordings
-from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.io.runtable import RunTable
+from dsec_replay.loading import LoadedRun, ReadTable, input_sha256, load_run, read_run_table
 from dsec_replay.memory import trim_heap
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.completion import (
@@ -58,25 +63,34 @@ from dsec_replay.metrics.contacts import Evidence, recorded_evidence, simulated_
 from dsec_replay.metrics.interaction import controllable_force_n
 from dsec_replay.metrics.smoothness import ee_kinematics, ldlj, sparc
 from dsec_replay.metrics.summary import source_metrics
-from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
-from dsec_replay.model.primitives import BodyPart, Primitive
+from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
 from dsec_replay.overlap import Forked, import_meanwhile
-from dsec_replay.physics.iso15066 import BodyModel, load_body_model
+from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
 from dsec_replay.recompute import (
     Recomputed,
     apply_controller_state,
     bec_damping_column,
-    label_codes,
     recompute,
+)
+from dsec_replay.run_inputs import (
+    FIXED_PART_RADIUS_M,
+    body_part_tracks,
+    coordinate_table,
+    coordinates,
+    end_effector_link,
+    period_s,
+    sensed_links,
+    sensor_link,
+    without_guiding,
+    wrench_force,
 )
 from dsec_replay.sim.counterfactual import is_guiding, replay, replay_inputs, simulator_settings
 from dsec_replay.sim.engine import ImpedanceParams
 from dsec_replay.sim.evaluate import summarize
-from dsec_replay.tracks import causal_linear_fit
 
 __all__ = [
     "Analysis",
@@ -92,26 +106,6 @@ __all__ = [
 SCHEMA_VERSION = 2
 #: A body part this close to the robot (m) is "near" for the controllable-force mask.
 CONTACT_GAP_M = 0.01
-#: Body-part tracks are smoothed over this window (s) before the physics (tracking noise).
-TRACK_SMOOTHING_S = 0.2
-#: Radius (m) of a body part given with --human (no recording or profile says otherwise).
-FIXED_PART_RADIUS_M = 0.05
-#: Fields of the recorded controller state -> pairs.parquet columns (what the controller applied).
-RECORDED_STATE_FIELDS = {"damping_nspm": "d_dsec_nspm", "p_damp_w": "p_damp_w", "binding": "binding"}
-#: Fields compared with the re-derivation (the residual in metrics.json).
-RESIDUAL_FIELDS = {"energy_j": "energy_j", "energy_bound_j": "energy_bound_j", "damping_nspm": "d_dsec_nspm"}
-#: Simulator log prefixes -> pairs.parquet columns (the simulated controller's own states).
-SIM_STATE_COLUMNS = {
-    "E": "energy_j", "Ebar": "energy_bound_j", "ebrate": "energy_bound_rate_jps", "pext": "p_ext_w",
-    "pdamp": "p_damp_w", "d": "d_dsec_nspm", "bind": "binding", "feasible": "dsec_feasible",
-}  # fmt: skip
-#: Axis shifts of the human position for the sensitivity of the recorded headline.
-SENSITIVITY_AXES = (("+x", (1, 0, 0)), ("-x", (-1, 0, 0)), ("+y", (0, 1, 0)), ("-y", (0, -1, 0)),
-                    ("+z", (0, 0, 1)), ("-z", (0, 0, -1)))  # fmt: skip
-
-
-def _period_s(frame: pd.DataFrame) -> float:
-    return max(float(np.median(np.diff(frame.index.to_numpy()))) * 1e-9, 1e-6)
 
 
 @dataclass(frozen=True)
@@ -150,97 +144,6 @@ class Analysis:
             return table
         first = next(iter(self.pair_tables.values()), None)
         return first.iloc[:0] if first is not None else pd.DataFrame()
-
-
-def input_sha256(path: Path) -> str:
-    """SHA-256 (hex) of a recording: the file's bytes, or a folder's files in sorted path order
-    (metrics.json ``input.sha256``; the report cache and the sweep use the same digest)."""
-    digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        with f.open("rb") as fh:
-            while block := fh.read(1 << 20):
-                digest.update(block)
-    return digest.hexdigest()
-
-
-def _model(rt: RunTable, options: AnalyzeOptions) -> tuple[RobotModel, str]:
-    default = RobotModel.default(base=options.base)
-    if options.urdf is not None:
-        return RobotModel.from_urdf_file(options.urdf, base=options.base), "file"
-    text = rt.urdf_text
-    if text is None:
-        return default, "default"
-    if hashlib.sha256(text.encode()).hexdigest() == default.urdf_sha256:
-        return default, "recording"  # the packaged default, with its reflected rotor inertia
-    return RobotModel.from_urdf_string(text, base=options.base), "recording"
-
-
-def _coordinates(frame: pd.DataFrame, model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    q = np.zeros((len(frame), model.nv))
-    v = np.zeros((len(frame), model.nv))
-    missing = [n for n in model.coordinate_names
-               if (n if n in BASE_COORDINATES else f"q_{n}") not in frame or f"v_{n}" not in frame]  # fmt: skip
-    if missing:
-        have = sorted(c.removeprefix("q_") for c in frame.columns if c.startswith("q_"))
-        base_missing = [n for n in missing if n in BASE_COORDINATES]
-        hints = []
-        if base_missing and len(base_missing) == len(missing):
-            hints.append("a fixed-base arm needs --base fixed")
-        else:
-            hints.append(f"the model {model.name!r} expects joints the recording lacks: give the robot's URDF with --urdf")
-            if base_missing:
-                hints.append("add --base fixed if the robot does not drive")
-        msg = (f"the recording has no {', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''} for model "
-               f"{model.name!r} (recorded joints: {', '.join(have[:6]) or 'none'}{' ...' if len(have) > 6 else ''}): "
-               + "; ".join(hints) + "; or map the joint-state topic with --map joint_states=TOPIC")
-        raise InputError(msg)
-    for i, name in enumerate(model.coordinate_names):
-        qc = name if name in BASE_COORDINATES else f"q_{name}"
-        q[:, i] = frame[qc].interpolate(limit_direction="both").to_numpy()
-        v[:, i] = frame[f"v_{name}"].interpolate(limit_direction="both").fillna(0.0).to_numpy()
-    return q, v
-
-
-def _coordinate_table(frame: pd.DataFrame, model: RobotModel, q: np.ndarray, v: np.ndarray) -> pd.DataFrame:
-    """``time_ns`` and the coordinates and velocities of a run, named as in its robot table
-    (:func:`_robot_table`: base coordinates by name, joints ``q_<name>``, velocities ``v_<name>``)."""
-    cols: dict[str, Any] = {"time_ns": frame.index.to_numpy()}
-    for i, name in enumerate(model.coordinate_names):
-        cols[name if name in BASE_COORDINATES else f"q_{name}"] = q[:, i]
-    for i, name in enumerate(model.coordinate_names):
-        cols[f"v_{name}"] = v[:, i]
-    return pd.DataFrame(cols)
-
-
-def _humans(
-    frame: pd.DataFrame, rt: RunTable, options: AnalyzeOptions, body_model: BodyModel, *, smooth: bool = True
-) -> dict[str, HumanTrack]:
-    """Body-part tracks on ``frame``'s grid: the run table's parts (a causal line fit over the
-    last TRACK_SMOOTHING_S against tracking noise when ``smooth``, :mod:`dsec_replay.tracks`)
-    and the ``--human`` fixed parts."""
-    out: dict[str, HumanTrack] = {}
-    n = len(frame)
-    for name, p in rt.human_parts().items():
-        cols = [f"{name}_{a}" for a in "xyz"]
-        if not all(c in frame for c in cols):
-            continue
-        pts = frame[cols].interpolate(limit_direction="both").to_numpy()
-        if not np.isfinite(pts).all():
-            continue
-        bcols = [f"{name}_b_{a}" for a in "xyz"]
-        b = frame[bcols].interpolate(limit_direction="both").to_numpy() if all(c in frame for c in bcols) else None
-        if b is not None and not np.isfinite(b).all():
-            b = None
-        if smooth:
-            t = (frame.index.to_numpy() - frame.index[0]) * 1e-9
-            pts = causal_linear_fit(pts, t, TRACK_SMOOTHING_S)
-            b = None if b is None else causal_linear_fit(b, t, TRACK_SMOOTHING_S)
-        out[name] = HumanTrack(BodyPart(name, p.region, p.radius_m), pts, b)
-    for name, xyz in options.humans.items():
-        region = body_model.region(name).id
-        out[name] = HumanTrack(BodyPart(name, region, FIXED_PART_RADIUS_M), np.tile(np.asarray(xyz, dtype=float), (n, 1)))
-    return out
 
 
 def _human_model(rt: RunTable, options: AnalyzeOptions, body_model: BodyModel) -> list[dict[str, Any]]:
@@ -399,204 +302,11 @@ def _task(
     return info, target, done
 
 
-@dataclass(frozen=True)
-class LoadedRun:
-    """A recording read into its run table, with the robot model, primitives and body model."""
-
-    recording: Any
-    run_table: RunTable
-    model: RobotModel
-    model_source: str
-    primitives: list[Primitive]
-    primitives_source: str
-    body_model: Any
-    geometry: list[dict[str, Any]] = field(default_factory=list)
-
-
-def read_run_table(paths: list[Path], options: AnalyzeOptions) -> tuple[Any, RunTable]:
-    """Open the recording (or the files of one run) and build its aligned run table."""
-    msg_paths = [Path(p) for p in options.msg_paths] or None
-    if len(paths) == 1:
-        recording = open_recording(paths[0], msg_paths=msg_paths)
-    else:
-        recording = open_recordings(paths, msg_paths=msg_paths)
-    profile = apply_map(load_profile(options.profile), list(options.maps))
-    return recording, build_run_table(recording, profile, urdf_override=options.urdf, time_base=options.time_base)
-
-
-#: ``load_run``'s reader: :func:`read_run_table`, or the batch's cache of extracted columns
-#: (:func:`dsec_replay.batch.columns.cached_reader`).
-ReadTable = Callable[[list[Path], AnalyzeOptions], tuple[Any, RunTable]]
-
-
-def load_run(path: Path | Sequence[Path], options: AnalyzeOptions, *, read: ReadTable = read_run_table) -> LoadedRun:
-    """Read a recording (or several files of one run) and resolve the robot model and collision
-    primitives with the run options (no physics yet)."""
-    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
-    if not paths:
-        msg = "no recording given"
-        raise UsageError(msg)
-    recording, rt = read(paths, options)
-    if options.strict:
-        _refuse_lost_data(rt)
-    model, model_source = _model(rt, options)
-    if options.armature:
-        model.set_armature({**model.armature, **options.armature})
-    primitives, prim_source = resolve_primitives(model.link_names, model.urdf_text, options.primitives)
-    geometry: list[dict[str, Any]] = []
-    if options.primitives is None and scan_urdf_collisions(model.urdf_text).skipped_meshes:
-        primitives, prim_source, geometry = _with_meshes(model, options, list(primitives), prim_source, rt)
-    return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model(), geometry)
-
-
-def _package_dirs(urdf: Path | None) -> list[Path]:
-    """Where ``package://`` meshes are searched: the URDF file's ancestors (a URDF inside its
-    package tree finds its meshes), then ROS_PACKAGE_PATH (in :mod:`dsec_replay.model.meshes`)."""
-    if urdf is None:
-        return []
-    parents = list(Path(urdf).resolve().parents)
-    return parents[:8]
-
-
-def _with_meshes(
-    model: RobotModel, options: AnalyzeOptions, primitives: list[Primitive], source: str, rt: RunTable
-) -> tuple[list[Primitive], str, list[dict[str, Any]]]:
-    """Add the URDF's collision meshes (as convex hulls, through coal) to its primitives; where
-    the mesh files cannot be found, keep the primitives and say so in the warnings."""
-    from dsec_replay.model.meshes import load_collision_geometry, mesh_primitives
-
-    warnings = rt.header.setdefault("warnings", [])
-    try:
-        geom = load_collision_geometry(model, options.urdf if options.urdf is not None else model.urdf_text,
-                                       package_dirs=_package_dirs(options.urdf))  # fmt: skip
-    except ModelError as err:
-        warnings.append(f"collision meshes not used: {err}; give the URDF with its meshes (--urdf FILE) "
-                        "or a --primitives file")  # fmt: skip
-        return primitives, source, []
-    meshes = mesh_primitives(geom)
-    mesh_links = {p.link for p in meshes}
-    kept = [p for p in primitives if not (source == "fallback" and p.link in mesh_links)]
-    warnings.extend(f"collision geometry: {w}" for w in geom.warnings)
-    report = [{"link": lk.link, "geometry": list(lk.kinds), "description": lk.summary} for lk in geom.links]
-    return kept + meshes, ("urdf+meshes" if source != "fallback" else "meshes+fallback"), report
-
-
-def _wrench_force(frame: pd.DataFrame) -> np.ndarray | None:
-    cols = ["wrench_fx_n", "wrench_fy_n", "wrench_fz_n"]
-    if not all(c in frame for c in cols):
-        return None
-    f = np.linalg.norm(frame[cols].to_numpy(dtype=float), axis=1)
-    return f if np.isfinite(f).any() else None
-
-
-def sensor_link(model: RobotModel, rt: RunTable | None = None) -> str | None:
-    """The force/torque sensor's link: the run table's wrench link (``--map wrench.link=LINK`` or
-    the messages' frame) when the model has it, else ``arm_ft_link`` (the default model's)."""
-    info = (rt.header.get("wrench") or {}) if rt is not None else {}
-    link = info.get("link") if isinstance(info, dict) else None
-    if isinstance(link, str) and link in model.link_names:
-        return link
-    return "arm_ft_link" if "arm_ft_link" in model.link_names else None
-
-
-def end_effector_link(model: RobotModel) -> str:
-    """``ee_link`` when the model has one, else its deepest link (the most joints from the root)."""
-    if "ee_link" in model.link_names:
-        return "ee_link"
-    depth = {lk: int(model.support_mask(lk).sum()) for lk in model.link_names}
-    return max(model.link_names, key=lambda lk: (depth[lk], -model.link_names.index(lk)))
-
-
-def _sensed_links(model: RobotModel, rt: RunTable | None = None) -> set[str]:
-    link = sensor_link(model, rt)
-    return model.rigid_descendants(link) if link is not None else set()
-
-
 def _timeline_forked() -> bool:
     """Whether the timeline will be written in a forked child (then rerun is imported there only)."""
     from dsec_replay.run_folder import timeline_forked
 
     return timeline_forked()
-
-
-def _recorded_state(rt: RunTable) -> dict[str, dict[str, np.ndarray]]:
-    """pair -> field -> (N,) the recorded controller's own state on the run table's grid
-    (copies: the analysis goes on without the table's array columns, :meth:`RunTable.without_controller_arrays`)."""
-    getter = getattr(rt, "controller_state", None)
-    if getter is None:
-        return {}
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for fld in sorted(set(RECORDED_STATE_FIELDS) | set(RESIDUAL_FIELDS)):
-        for pair, values in getter(fld).items():
-            out.setdefault(pair, {})[fld] = np.asarray(values, dtype=float)
-    return out
-
-
-def _residuals(pairs: pd.DataFrame, state: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
-    """Recomputed vs recorded controller state, per field over all pairs (where recorded)."""
-    out: dict[str, Any] = {}
-    codes, names = label_codes(pairs["pair"])
-    code_of = {str(v): k for k, v in enumerate(names)}
-    rows_of = {p: _rows_of(codes, code_of.get(p, -2)) for p in state}
-    del codes
-    for fld, col in RESIDUAL_FIELDS.items():
-        values = pairs[col].to_numpy(dtype=float)
-        picks: list[tuple[np.ndarray, np.ndarray]] = []  # (recorded, recomputed) of each pair, where recorded
-        for pair, fields in state.items():
-            if fld not in fields:
-                continue
-            rec, ours = fields[fld], values[rows_of[pair]]
-            if len(ours) != len(rec):
-                continue
-            ok = np.isfinite(rec)
-            picks.append((rec[ok], ours[ok]))
-        if not picks:
-            continue
-        # recorded and recomputed as the two rows of one array: the correlation's own layout
-        both = np.empty((2, sum(len(a) for a, _ in picks)))
-        at = 0
-        for a, b in picks:
-            both[0, at:at + len(a)], both[1, at:at + len(a)] = a, b
-            at += len(a)
-        del picks
-        out[col] = _residual_stats(both)
-        del both
-    return out
-
-
-def _rows_of(codes: np.ndarray, code: int) -> slice | np.ndarray:
-    """The rows of ``code``: a slice where they are one block (as recompute writes them), else positions."""
-    rows = np.flatnonzero(codes == code)
-    if rows.size and rows[-1] - rows[0] + 1 == rows.size:
-        return slice(int(rows[0]), int(rows[-1]) + 1)
-    return rows
-
-
-def _residual_stats(both: np.ndarray) -> dict[str, Any]:
-    """The residual of recomputed (row 1) against recorded (row 0): the numbers
-    ``np.sqrt(np.mean(d**2))``, ``np.max(np.abs(d))``, ``np.median`` and ``np.corrcoef`` give, with
-    one row-sized temporary at a time instead of their several (the peak of the recorded physics).
-    ``both`` is centred in place."""
-    r, o = both[0], both[1]
-    diff = o - r
-    max_abs = abs(float(max(diff.max(), -diff.min())))  # (abs: never -0.0, as np.abs gives)
-    diff *= diff
-    rms = float(np.sqrt(np.mean(diff)))
-    del diff
-    n = r.size
-    stats: dict[str, Any] = {"samples": int(n), "rms": rms, "max_abs": max_abs,
-                             "median_recorded": float(np.median(r)), "median_recomputed": float(np.median(o)),
-                             "correlation": None}  # fmt: skip
-    if n > 2 and np.std(r) > 0 and np.std(o) > 0:  # np.corrcoef(r, o)[0, 1], its steps on ``both`` in place
-        both -= np.average(both, axis=1)[:, None]
-        c = np.dot(both, both.T.conj())
-        c *= np.true_divide(1, n - 1)
-        stddev = np.sqrt(np.diag(c).real)
-        c /= stddev[:, None]
-        c /= stddev[None, :]
-        np.clip(c.real, -1, 1, out=c.real)
-        stats["correlation"] = float(c[0, 1])
-    return stats
 
 
 def _recorded_source(
@@ -605,10 +315,10 @@ def _recorded_source(
 ) -> tuple[Recomputed, dict[str, Any], Estimate]:  # fmt: skip
     """Physics of the recorded run, with the recorded controller's own state where it has one
     (``kin``: the kinematics of its coordinates when already computed; ``state``: that state,
-    :func:`_recorded_state`, read before the run table went on without its array columns)."""
+    :func:`recorded_state`, read before the run table went on without its array columns)."""
     rt, model = run.run_table, run.model
     frame = rt.frame
-    q, v = _coordinates(frame, model)
+    q, v = coordinates(frame, model)
     p_damp = {p: np.nan_to_num(f["p_damp_w"], nan=0.0) for p, f in state.items() if "p_damp_w" in f}
     rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, humans, run.body_model, law,
                     source="recorded", p_damp_w=p_damp or None, kin=kin)  # fmt: skip
@@ -616,117 +326,11 @@ def _recorded_source(
     estimate = estimate_contact_forces(model, frame, q, v, rec.pairs)
     info: dict[str, Any] = {"recorded": bool(state), "residual": {}}
     if state:
-        info["residual"] = _residuals(rec.pairs, state)
+        info["residual"] = residuals(rec.pairs, state)
         applied = {p: {RECORDED_STATE_FIELDS[k]: v_ for k, v_ in f.items() if k in RECORDED_STATE_FIELDS}
                    for p, f in state.items()}  # fmt: skip
         rec = Recomputed(apply_controller_state(rec.pairs, applied, "recorded"), rec.robot, rec.kin)
     return rec, info, estimate
-
-
-def _sim_state(cf_frame: pd.DataFrame, pairs: list[str]) -> dict[str, dict[str, np.ndarray]]:
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for p in pairs:
-        cols = {col: cf_frame[f"{pre}~{p}"].to_numpy(dtype=float) for pre, col in SIM_STATE_COLUMNS.items()
-                if f"{pre}~{p}" in cf_frame}  # fmt: skip
-        if cols:
-            out[p] = cols
-    return out
-
-
-def _headline(m: dict[str, Any]) -> dict[str, Any]:
-    w = m.get("worst_contact") or {}
-    hz = m.get("hazard") or {}
-    return {
-        "worst_contact_pair": w.get("pair"),
-        "worst_contact_start_s": w.get("start_s"),
-        "impact_speed_mps": w.get("impact_speed_mps"),
-        "predicted_impact_force_n": w.get("predicted_impact_force_n"),
-        "peak_force_n": w.get("peak_force_n"),
-        "within_transient_limit": w.get("within_transient_limit"),
-        "contacted_parts": sorted({c["body_part"] for c in m.get("contacts", [])}),
-        "max_energy_ratio_before_contact": m.get("max_energy_ratio_before_contact"),
-        "hazard_peak_predicted_impact_force_n": hz.get("peak_predicted_impact_force_n"),
-        "hazard_peak_danger_index": hz.get("peak_danger_index"),
-    }
-
-
-def _shift_headlines(
-    run: LoadedRun, humans: dict[str, HumanTrack], law: LawParams, guiding: Sequence[str],
-    kin: Kinematics | None, axes: Sequence[tuple[str, tuple[int, int, int]]],
-) -> dict[str, Any]:  # fmt: skip
-    """The recorded headline per shift of ``axes`` (every tracked body part moved by the tracking
-    error along the axis; the robot does not move: ``kin`` serves every shift)."""
-    rt, model = run.run_table, run.model
-    frame = rt.frame
-    q, v = _coordinates(frame, model)
-    delta = law.tracking_error_m
-    shifts: dict[str, Any] = {}
-    wrench = _wrench_force(frame)
-    t0 = int(frame.index[0])
-    for label, axis in axes:
-        off = delta * np.asarray(axis, dtype=float)
-        moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
-        rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded",
-                        kin=kin)  # fmt: skip
-        est = estimate_contact_forces(model, frame, q, v, rec.pairs)
-        groups = pair_groups(rec.pairs)
-        ev = _without_guiding(recorded_evidence(rec.pairs, wrench, _sensed_links(model, rt), est.force_n, groups),
-                              rec.pairs, guiding)  # fmt: skip
-        m = source_metrics(rec.pairs, rec.robot, ev, run.body_model, t0_ns=t0, dt_s=_period_s(frame),
-                           bec_column=bec_damping_column(law.bec_weighting), groups=groups)  # fmt: skip
-        shifts[label] = _headline(m)
-        # only the headline is kept: the shift's tables go before the next shift's are built (held
-        # until the name is rebound, two pairs tables were alive at once: +90 MB on a 30 s run)
-        del rec, est, groups, ev, m
-    return shifts
-
-
-def _sensitivity(
-    run: LoadedRun, options: AnalyzeOptions, humans: dict[str, HumanTrack], law: LawParams, nominal: dict[str, Any],
-    guiding: Sequence[str] = (), kin: Kinematics | None = None, *, shifts: dict[str, Any] | None = None,
-) -> dict[str, Any]:  # fmt: skip
-    """The recorded headline with every tracked body part shifted by +-delta along each world axis
-    (``shifts``: the headlines of :func:`_shift_headlines` when computed elsewhere, else here)."""
-    delta = law.tracking_error_m
-    if shifts is None:
-        shifts = _shift_headlines(run, humans, law, guiding, kin, SENSITIVITY_AXES)
-    shifts = {label: shifts[label] for label, _ in SENSITIVITY_AXES}  # axis order, whoever computed them
-    base = _headline(nominal)
-    ranges: dict[str, Any] = {}
-    for key, value in base.items():
-        vals = [s[key] for s in shifts.values()]
-        if isinstance(value, (int, float)) and not isinstance(value, bool) and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals
-        ):
-            ranges[key] = {"nominal": value, "min": min([value, *vals]), "max": max([value, *vals])}
-        else:
-            ranges[key] = {"nominal": value, "changes": any(x != value for x in vals)}
-    changes = [k for k in ("worst_contact_pair", "within_transient_limit", "contacted_parts")
-               if any(s[k] != base[k] for s in shifts.values())]  # fmt: skip
-    return {
-        "human_position_error_m": delta,
-        "shifts": list(shifts),
-        "headline": ranges,
-        "per_shift": shifts,
-        "depends_on_tracking": changes,
-        "note": (
-            "the recorded source recomputed with every tracked body part moved by the tracking error along "
-            "each world axis; 'depends_on_tracking' lists what changes (worst pair, whether it is within F_T, "
-            "which parts are touched)"
-        ),
-    }
-
-
-def _without_guiding(ev: Evidence, pairs: pd.DataFrame, guiding: Sequence[str]) -> Evidence:
-    """The evidence with the guiding hand's pairs never touching: on a guidance task its force
-    at the handle is the operator's input (``peak_operator_force_n``), not a contact, as in the
-    replays, where the hand is attached to the tool and pushes through the intent force."""
-    if not guiding:
-        return ev
-    drop = {str(p) for p in pairs.loc[pairs["body_part"].isin(list(guiding)), "pair"].unique()}
-    touching = {p: (np.zeros_like(m) if p in drop else m) for p, m in ev.touching.items()}
-    note = ev.note + f"; guiding parts ({', '.join(guiding)}): the operator's input, not contacts"
-    return replace(ev, touching=touching, note=note)
 
 
 def _counterfactual_blocker(model: RobotModel, primitives: Sequence[Primitive], rt: RunTable) -> str | None:
@@ -767,21 +371,6 @@ def _primitive_info(prim: Primitive) -> dict[str, Any]:
     return info
 
 
-def _refuse_lost_data(rt: RunTable) -> None:
-    """``--strict``: any lost or recovered data is an error (exit 3) naming the first loss."""
-    h = rt.header.get("health") or {}
-    lost = list(h.get("lost") or [])
-    problems = [str(x.get("what")) for x in lost]
-    if h.get("truncated"):
-        problems.append("the recording is cut short (no complete index/footer)")
-    if h.get("recovered") and not problems:
-        problems.append("messages were recovered by a linear scan (the index was unusable)")
-    problems += [str(w) for w in rt.header.get("clock", {}).get("problems", [])]
-    if problems:
-        msg = f"--strict: the recording lost data ({len(problems)} problem(s)); first: {problems[0]}"
-        raise InputError(msg)
-
-
 def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, clock: StepClock | None = None,
                       read: ReadTable = read_run_table) -> Analysis:  # fmt: skip
     """Run the whole pipeline on one recording, or several files of one run (no files written).
@@ -799,11 +388,11 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     law = options.law.resolve(model.total_mass_kg)
     # the recorded controller's state, read once; then its per-pair array columns go (nothing else
     # reads them: 40 MB of a 30 s run's 46 MB table, held to the end before; docs/reading.md#memory)
-    state = _recorded_state(rt)
+    state = recorded_state(rt)
     run = replace(run, run_table=rt.without_controller_arrays())  # the caller's table stays whole
     rt = run.run_table
     frame = rt.frame
-    humans = _humans(frame, rt, options, body_model)
+    humans = body_part_tracks(frame, rt, options, body_model)
     if not humans:
         msg = "no body part is tracked in the recording; give one with --human PART=X,Y,Z"
         raise InputError(msg)
@@ -812,12 +401,12 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # the kinematics first (the recorded run's and the replays' inputs share them): with them the
     # task, then the replays and the sensitivity start in forked children while this process
     # computes the recorded run's physics (both cores busy from here on)
-    q, v = _coordinates(frame, model)
+    q, v = coordinates(frame, model)
     kin = model.kinematics(q)
-    coordinates = _coordinate_table(frame, model, q, v)
-    dt_s = _period_s(frame)
-    task, target, done = _task(rt, options, model, coordinates, kin)
-    guiding = guiding_parts(model, coordinates, humans, kin) if task["kind"] == "guidance" else []
+    coord_table = coordinate_table(frame, model, q, v)
+    dt_s = period_s(frame)
+    task, target, done = _task(rt, options, model, coord_table, kin)
+    guiding = guiding_parts(model, coord_table, humans, kin) if task["kind"] == "guidance" else []
     task["guiding_parts"] = guiding
     ee_link = end_effector_link(model)
     notes: list[str] = []
@@ -828,13 +417,13 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     # the rest: one child with all six was the last process running on a 120 s recording, 8 s after
     # short replays); not half of them here without replays: a shift's tables on top of the
     # recorded run's were this process's peak (docs/reading.md#memory); the same headlines either way
-    halves = [SENSITIVITY_AXES[3:], SENSITIVITY_AXES[:3]]
+    halves = [sens.SENSITIVITY_AXES[3:], sens.SENSITIVITY_AXES[:3]]
     # the kinematics reach the children through a box this process empties once they run (28 MB of
     # a 30 s run, held to its peak otherwise); a fallback here computes them again (the same numbers)
     kin_box: list[Kinematics | None] = [kin]
 
     def shift_headlines(axes: Sequence[tuple[str, tuple[int, int, int]]]) -> dict[str, Any]:
-        return _shift_headlines(run, humans, law, guiding, kin_box[0], axes)
+        return sens.shift_headlines(run, humans, law, guiding, kin_box[0], axes)
 
     shift_jobs = [Forked(partial(shift_headlines, axes)) for axes in halves] if options.sensitivity else []
     forked: list[Forked[Any]] = list(shift_jobs)
@@ -854,12 +443,12 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             def physics(cf: Any) -> Physics:
                 """Metrics, pairs and robot tables and end-effector path of one replay."""
                 cf_frame = cf.frame
-                dt_cf = _period_s(cf_frame)
-                cq, cv = _coordinates(cf_frame, model)
-                cf_humans = _humans(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
+                dt_cf = period_s(cf_frame)
+                cq, cv = coordinates(cf_frame, model)
+                cf_humans = body_part_tracks(cf_frame, rt, replace(options, humans=options.humans), body_model, smooth=False)
                 # with what the simulated controller computed and applied, not a re-derivation
                 res = recompute(model, cf_frame.index.to_numpy(), cq, cv, primitives, cf_humans, body_model, law,
-                                source=cf.controller, dt_s=dt_cf, state=_sim_state(cf_frame, cf.result.pairs),
+                                source=cf.controller, dt_s=dt_cf, state=sim_state(cf_frame, cf.result.pairs),
                                 state_kind="simulated")  # fmt: skip
                 pairs_cf = res.pairs
                 cf_robot = _robot_table(Recomputed(pairs_cf, res.robot), cf_frame)
@@ -896,8 +485,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
         del state
         robot = _robot_table(rec, frame)
         rec_groups = pair_groups(rec.pairs)  # the table per pair, once for the evidence and the metrics
-        ev = _without_guiding(
-            recorded_evidence(rec.pairs, _wrench_force(frame), _sensed_links(model, rt), estimate.force_n, rec_groups),
+        ev = without_guiding(
+            recorded_evidence(rec.pairs, wrench_force(frame), sensed_links(model, rt), estimate.force_n, rec_groups),
             rec.pairs, guiding,
         )  # fmt: skip
         recorded = source_metrics(rec.pairs, robot, ev, body_model, t0_ns=t0, dt_s=dt_s, bec_column=bec_col,
@@ -938,7 +527,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     sensitivity = None
     if shift_jobs:
         shifted = {label: h for job in shift_jobs for label, h in job.result().items()}
-        sensitivity = _sensitivity(run, options, humans, law, sources["recorded"], guiding, shifts=shifted)
+        sensitivity = sens.sensitivity(run, options, humans, law, sources["recorded"], guiding, shifts=shifted)
         where = sorted({job.where for job in shift_jobs})
         clock.step("sensitivity", f"{len(shifted)} shifts, in {' and '.join(where)}{' during the replays' if replaying else ''}")
     regions = sorted({h.part.region for h in humans.values()})
@@ -960,7 +549,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
             "coordinates": list(model.coordinate_names), "primitives_source": prim_source,
             "primitives": [_primitive_info(p) for p in primitives],
             "geometry": run.geometry,
-            "sensed_links": sorted(_sensed_links(model, rt)), "sensor_link": sensor_link(model, rt),
+            "sensed_links": sorted(sensed_links(model, rt)), "sensor_link": sensor_link(model, rt),
             "end_effector_link": end_effector_link(model),
         },
         "human_model": _human_model(rt, options, body_model),

@@ -4,7 +4,7 @@ For every combination (cartesian product) of the swept :class:`~dsec_replay.phys
 values, the recording is replayed under each requested controller
 (:func:`dsec_replay.sim.counterfactual.replay`) and each run is summarized
 (:func:`dsec_replay.sim.evaluate.summarize`). The recording is loaded once per process
-(:func:`dsec_replay.analysis.load_run`); with ``jobs > 1`` the (combination, controller) replays
+(:func:`dsec_replay.loading.load_run`); with ``jobs > 1`` the (combination, controller) replays
 are spread over a process pool whose workers each load it once, and the rows are sorted back into
 combination order, so the result does not depend on ``jobs``.
 
@@ -38,8 +38,9 @@ import numpy as np
 import pandas as pd
 
 from dsec_replay import __version__
-from dsec_replay.analysis import AnalyzeOptions, LoadedRun, input_sha256, load_run
 from dsec_replay.errors import PhysicsError, UsageError
+from dsec_replay.loading import LoadedRun, input_sha256, load_run
+from dsec_replay.options import AnalyzeOptions
 from dsec_replay.outputs import staged_folder
 from dsec_replay.physics.params import LawParams
 

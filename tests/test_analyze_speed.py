@@ -19,6 +19,9 @@ import pandas as pd
 import pytest
 
 from dsec_replay import analysis as A
+from dsec_replay import loading as L
+from dsec_replay import run_inputs as RI
+from dsec_replay import sensitivity as S
 from dsec_replay.critical_points import CriticalPair
 from dsec_replay.errors import InputError
 from dsec_replay.model.robot import Kinematics, RobotModel
@@ -42,11 +45,11 @@ def run() -> dict[str, Any]:
     if not FIXTURE.exists():
         pytest.skip("fixtures missing: run `make fixtures`")
     options = A.AnalyzeOptions(counterfactual=False, rerun=False)
-    loaded = A.load_run(FIXTURE, options)
+    loaded = L.load_run(FIXTURE, options)
     frame = loaded.run_table.frame
     law = options.law.resolve(loaded.model.total_mass_kg)
-    humans = A._humans(frame, loaded.run_table, options, loaded.body_model)
-    q, v = A._coordinates(frame, loaded.model)
+    humans = RI.body_part_tracks(frame, loaded.run_table, options, loaded.body_model)
+    q, v = RI.coordinates(frame, loaded.model)
     return {"loaded": loaded, "options": options, "law": law, "humans": humans, "q": q, "v": v,
             "t": frame.index.to_numpy()}  # fmt: skip
 
@@ -279,7 +282,7 @@ def test_recorded_kinematics_computed_once(monkeypatch: pytest.MonkeyPatch) -> N
 
     monkeypatch.setattr(RobotModel, "kinematics", counted)
     A.analyze_recording(FIXTURE, A.AnalyzeOptions(counterfactual=False, rerun=False, sensitivity=True))
-    n = len(A.load_run(FIXTURE, A.AnalyzeOptions()).run_table.frame)
+    n = len(L.load_run(FIXTURE, A.AnalyzeOptions()).run_table.frame)
     # the recorded run's samples: once for the recompute, reused by the six sensitivity shifts,
     # the task, the guiding rule and the motion metrics (the figures draw the analysis' ee path)
     assert calls.count(n) == 1, calls
@@ -289,14 +292,14 @@ def test_sensitivity_in_a_forked_child_equals_inline(run: dict[str, Any]) -> Non
     lr, options, law, humans = run["loaded"], run["options"], run["law"], run["humans"]
     nominal = A.analyze_recording(FIXTURE, A.AnalyzeOptions(counterfactual=False, rerun=False, sensitivity=False))
     rec = nominal.metrics["sources"]["recorded"]
-    inline = A._sensitivity(lr, options, humans, law, rec)
-    forked = Forked(lambda: A._sensitivity(lr, options, humans, law, rec))
+    inline = S.sensitivity(lr, options, humans, law, rec)
+    forked = Forked(lambda: S.sensitivity(lr, options, humans, law, rec))
     assert forked.result() == inline and forked.where == "child"
     # the six shifts in two halves (a child each, as analyze does during the replays)
-    halves = [Forked(lambda axes=axes: A._shift_headlines(lr, humans, law, (), None, axes))
-              for axes in (A.SENSITIVITY_AXES[3:], A.SENSITIVITY_AXES[:3])]  # fmt: skip
+    halves = [Forked(lambda axes=axes: S.shift_headlines(lr, humans, law, (), None, axes))
+              for axes in (S.SENSITIVITY_AXES[3:], S.SENSITIVITY_AXES[:3])]  # fmt: skip
     shifts = {k: h for job in halves for k, h in job.result().items()}
-    assert A._sensitivity(lr, options, humans, law, rec, shifts=shifts) == inline
+    assert S.sensitivity(lr, options, humans, law, rec, shifts=shifts) == inline
 
 
 def test_forked_falls_back_to_the_parent() -> None:

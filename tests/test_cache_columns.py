@@ -14,14 +14,14 @@ from typing import Any
 import pandas.testing as pdt
 import pytest
 
-import dsec_replay.analysis
-from dsec_replay.analysis import read_run_table
+import dsec_replay.loading
 from dsec_replay.batch import cache as cache_mod
 from dsec_replay.batch import columns
 from dsec_replay.batch.cache import input_sha256, reading_config
 from dsec_replay.batch.columns import ColumnCache, columns_key
 from dsec_replay.batch.runner import analyze_one
 from dsec_replay.io.runtable import RunTable
+from dsec_replay.loading import read_run_table
 from dsec_replay.options import AnalyzeOptions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,13 +68,13 @@ def test_hit_does_not_read_the_recording(tmp_path: Path, monkeypatch: pytest.Mon
     cache = ColumnCache(tmp_path, input_sha256(path))
     cache.read([path], QUICK)
     calls: list[Any] = []
-    real = dsec_replay.analysis.read_run_table
+    real = dsec_replay.loading.read_run_table
 
     def counting(paths: list[Path], options: AnalyzeOptions) -> Any:
         calls.append(paths)
         return real(paths, options)
 
-    monkeypatch.setattr(dsec_replay.analysis, "read_run_table", counting)
+    monkeypatch.setattr(dsec_replay.loading, "read_run_table", counting)
     # another law, other controllers, other humans: the same reading options, a hit
     other = replace(QUICK, controllers=("dsec",), humans={"hand": (1.0, 0.0, 1.0)}, sensitivity=True)
     cache.read([path], other)

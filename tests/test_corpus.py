@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from dsec_replay.analysis import load_run
 from dsec_replay.errors import DsecReplayError
 from dsec_replay.io.inspect import inspect_paths
+from dsec_replay.loading import load_run
 from dsec_replay.options import AnalyzeOptions
 from tests.corpus import FIXTURES, Case, cases
 

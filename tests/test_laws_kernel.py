@@ -88,13 +88,15 @@ def test_recorded_damping_power_equals_the_numpy_path() -> None:
 @pytest.mark.parametrize("name", ["guidance_dsec_t000.mcap", "ee_hand_dsec_t000.bag"])
 def test_fixtures_equal_the_numpy_path(name: str) -> None:
     from dsec_replay import analysis as A
+    from dsec_replay import loading as L
+    from dsec_replay import run_inputs as RI
     from dsec_replay.recompute import sample_period_s
 
     options = A.AnalyzeOptions(counterfactual=False, rerun=False)
-    run = A.load_run(FIXTURES / name, options)
+    run = L.load_run(FIXTURES / name, options)
     frame = run.run_table.frame
-    humans = A._humans(frame, run.run_table, options, run.body_model)
-    q, v = A._coordinates(frame, run.model)
+    humans = RI.body_part_tracks(frame, run.run_table, options, run.body_model)
+    q, v = RI.coordinates(frame, run.model)
     geo = pair_geometry(run.model, run.model.kinematics(q), run.primitives, humans, v)
     t = frame.index.to_numpy()
     params = options.law.resolve(run.model.total_mass_kg)

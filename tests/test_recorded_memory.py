@@ -1,6 +1,6 @@
 """The recorded source's memory savings keep its numbers (issue 11 goal 3, stop 12).
 
-* :func:`dsec_replay.analysis._residual_stats` gives numpy's own numbers (``np.corrcoef``,
+* :func:`dsec_replay.controller_state.residual_stats` gives numpy's own numbers (``np.corrcoef``,
   ``np.median``, the rms and max of the difference) bit for bit, with fewer temporaries;
 * :func:`dsec_replay.recompute.label_codes` equals ``pd.factorize`` whenever it takes the
   categorical shortcut, and falls back to it otherwise;
@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dsec_replay.analysis import _residual_stats
+from dsec_replay.controller_state import residual_stats as _residual_stats
 from dsec_replay.io.runtable import RunTable, consolidated
 from dsec_replay.recompute import label_codes
 

@@ -163,3 +163,24 @@ def test_index_log_times_equal_the_decoded_ones() -> None:
             for m in rec.messages(topics=topics):
                 decoded.setdefault(m.topic, []).append(m.log_time_ns)
         assert fast == {k: sorted(v) for k, v in decoded.items()}, path.name
+
+
+def test_the_exit_runs_the_exit_handlers_and_joins_threads(tmp_path: Path) -> None:
+    """The entry point exits without the interpreter's teardown, after what the interpreter would
+    have run: the exit handlers, every non-daemon thread joined, the streams flushed."""
+    marker = tmp_path / "thread-done"
+    code = (
+        "import atexit, sys, threading, time\n"
+        "from dsec_replay_cli import entry\n"
+        "atexit.register(lambda: print('exit handler ran'))\n"
+        f"threading.Thread(target=lambda: (time.sleep(0.5), open({str(marker)!r}, 'w').close())).start()\n"
+        "sys.argv = ['dsec-replay', 'inspect', '--help']\n"
+        "entry.main()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "inspect" in out.stdout and out.stdout.rstrip().endswith("exit handler ran")
+    assert marker.exists()
+    bad = subprocess.run([sys.executable, "-c", code.replace("'inspect', '--help'", "'inspect', 'no-such-file'")],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
+    assert bad.returncode == 3 and "no-such-file" in bad.stderr and "exit handler ran" in bad.stdout

@@ -16,8 +16,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from dsec_replay.analysis import AnalyzeOptions, load_run
+from dsec_replay.analysis import AnalyzeOptions
 from dsec_replay.errors import OutputExistsError, UsageError
+from dsec_replay.loading import load_run
 from dsec_replay.outputs import MARKER
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.counterfactual import replay

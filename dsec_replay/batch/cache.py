@@ -41,8 +41,8 @@ _code_digests: dict[tuple[str, ...] | None, str] = {}
 
 
 def input_sha256(path: Path) -> str:
-    """SHA-256 (hex) of a recording (``metrics.json`` ``input.sha256``; see analysis.input_sha256)."""
-    from dsec_replay.analysis import input_sha256 as digest
+    """SHA-256 (hex) of a recording (``metrics.json`` ``input.sha256``; see loading.input_sha256)."""
+    from dsec_replay.loading import input_sha256 as digest
 
     return digest(path)
 
@@ -126,7 +126,7 @@ def options_config(options: AnalyzeOptions) -> dict[str, Any]:
 
 
 def _package_dirs(urdf: str | None) -> list[Path]:
-    from dsec_replay.analysis import _package_dirs as dirs
+    from dsec_replay.loading import package_dirs as dirs
 
     return dirs(Path(urdf) if urdf is not None else None)
 

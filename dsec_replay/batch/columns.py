@@ -41,13 +41,13 @@ from dsec_replay.batch.cache import code_sha256, input_sha256, library_versions,
 from dsec_replay.outputs import atomic_write
 
 if TYPE_CHECKING:
-    from dsec_replay.analysis import ReadTable
     from dsec_replay.io.runtable import RunTable
+    from dsec_replay.loading import ReadTable
     from dsec_replay.options import AnalyzeOptions
 
 #: The code that produces a run table (relative to the ``dsec_replay`` package): its digest is
 #: part of the key. The physics and the simulator are not (they never change the columns).
-READ_CODE = ("io/", "physics/", "model/data/", "analysis.py", "errors.py")
+READ_CODE = ("io/", "physics/", "model/data/", "loading.py", "errors.py")
 
 
 def columns_key(sha256: str, reading: Mapping[str, Any]) -> str:
@@ -152,8 +152,8 @@ class ColumnCache:
         return True
 
     def read(self, paths: list[Path], options: AnalyzeOptions) -> tuple[Any, RunTable]:
-        """A :data:`dsec_replay.analysis.ReadTable`: the cached run table, or read and store it."""
-        from dsec_replay.analysis import read_run_table
+        """A :data:`dsec_replay.loading.ReadTable`: the cached run table, or read and store it."""
+        from dsec_replay.loading import read_run_table
 
         if len(paths) != 1:  # a multi-file run: not cached (report analyzes one file per run)
             self.last = "miss"

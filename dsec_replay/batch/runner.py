@@ -127,8 +127,9 @@ def analyze_one(
         threads: cap the numeric libraries' thread pools (a Dask worker; a local pool worker
             is capped by its initializer already).
     """
-    from dsec_replay.analysis import analyze_recording, read_run_table
+    from dsec_replay.analysis import analyze_recording
     from dsec_replay.batch.columns import ColumnCache
+    from dsec_replay.loading import read_run_table
 
     start = time.perf_counter()
     cache = ColumnCache(Path(columns), sha256) if columns is not None else None

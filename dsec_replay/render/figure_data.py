@@ -109,7 +109,7 @@ def figure_data(analysis: Analysis | FigureData) -> FigureData:
     """The figures' inputs from ``analysis`` (returned as is when it already is a FigureData)."""
     if isinstance(analysis, FigureData):
         return analysis
-    from dsec_replay.analysis import end_effector_link
+    from dsec_replay.run_inputs import end_effector_link
 
     link = end_effector_link(analysis.model)
     robot = analysis.robot[[c for c in ROBOT_COLUMNS if c in analysis.robot]]
