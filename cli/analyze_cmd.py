@@ -6,7 +6,7 @@ import shlex
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -14,6 +14,9 @@ from rich.table import Table
 
 from dsec_replay.options import AnalyzeOptions
 from dsec_replay_cli.options import parse_controllers, run_options
+
+if TYPE_CHECKING:
+    from dsec_replay.render.timeline_worker import TimelineWorker
 
 
 def _command() -> str:
@@ -41,6 +44,15 @@ def analyze(
 ) -> None:
     """Recompute E_j, Ē_j, damping, impact force and Danger Index per critical pair, replay the run
     under fixed impedance, BEC and DSEC-Aware, and write tables, metrics and figures."""
+    from dsec_replay.render.timeline_worker import TimelineWorker
+
+    # first, before the analysis imports its libraries: the timeline's worker imports rerun meanwhile
+    with TimelineWorker(enabled=not no_rerun and run.rerun) as timeline_worker:
+        _analyze(paths, run, out, controllers, no_counterfactual, no_rerun, export, force, timeline_worker)
+
+
+def _analyze(paths: list[Path], run: AnalyzeOptions, out: Path | None, controllers: str | None, no_counterfactual: bool,
+             no_rerun: bool, export: bool, force: bool, timeline_worker: TimelineWorker) -> None:  # fmt: skip
     from dsec_replay.analysis import analyze_recording
     from dsec_replay.outputs import claim_output
     from dsec_replay.progress import StepClock
@@ -62,7 +74,7 @@ def analyze(
         clock.note(f"analyzing {', '.join(p.name for p in paths)} -> {target}")
         analysis = analyze_recording(paths[0] if len(paths) == 1 else paths, options, clock=clock)
         head = write_run(analysis, target, force=force, command=_command(), clock=clock, export=export,
-                         figure_worker=figure_worker)  # fmt: skip
+                         figure_worker=figure_worker, timeline_worker=timeline_worker)  # fmt: skip
     table = Table(title=f"dsec-replay analyze {path.name} -> {target} (worst contact per source)")
     for col in ("source", "worst contact", "start (s)", "impact speed (m/s)", "predicted F_imp at impact (N)",
                 "peak force (N)", "max E_j/Ē_j before contact"):  # fmt: skip

@@ -104,6 +104,8 @@ __all__ = [
 ]  # fmt: skip
 
 SCHEMA_VERSION = 2
+#: Niceness increment of the sensitivity's children (docs/analyze.md, "sensitivity during the replays").
+SHIFT_NICE = 5
 #: A body part this close to the robot (m) is "near" for the controllable-force mask.
 CONTACT_GAP_M = 0.01
 
@@ -425,7 +427,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     def shift_headlines(axes: Sequence[tuple[str, tuple[int, int, int]]]) -> dict[str, Any]:
         return sens.shift_headlines(run, humans, law, guiding, kin_box[0], axes)
 
-    shift_jobs = [Forked(partial(shift_headlines, axes)) for axes in halves] if options.sensitivity else []
+    # (niced: the replays are the critical path; the shifts fill the cores where they would idle)
+    shift_jobs = [Forked(partial(shift_headlines, axes), nice=SHIFT_NICE) for axes in halves] if options.sensitivity else []
     forked: list[Forked[Any]] = list(shift_jobs)
     Physics = tuple[dict[str, Any], pd.DataFrame, pd.DataFrame, np.ndarray]
     replays: list[Forked[list[tuple[str, float, Physics]]]] = []

@@ -32,7 +32,7 @@ from dsec_replay import interrupts
 T = TypeVar("T")
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Linux: this child is killed when its parent dies (a pool worker killed by the guard, the
     batch interrupted): no child computes on for nobody."""
     if sys.platform.startswith("linux"):
@@ -45,8 +45,11 @@ def _die_with_parent() -> None:
                 os._exit(0)
 
 
-def _child(fn: Callable[[], Any], conn: Connection) -> None:
-    _die_with_parent()
+def _child(fn: Callable[[], Any], conn: Connection, nice: int = 0) -> None:
+    die_with_parent()
+    if nice:
+        with contextlib.suppress(OSError):
+            os.nice(nice)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGALRM, signal.SIG_IGN)  # the parent's wall-clock guard is the parent's
@@ -109,7 +112,9 @@ def frozen_heap() -> Iterator[None]:
 class Forked(Generic[T]):
     """``fn()`` computed in a forked child from now on; :meth:`result` returns its value."""
 
-    def __init__(self, fn: Callable[[], T], *, enabled: bool = True) -> None:
+    def __init__(self, fn: Callable[[], T], *, enabled: bool = True, nice: int = 0) -> None:
+        """``nice``: the child's niceness increment (work off the critical path, which then runs
+        where a core would idle, e.g. while the last replay ends alone)."""
         self._fn = fn
         self._proc: Any = None
         self._conn: Connection | None = None
@@ -121,7 +126,7 @@ class Forked(Generic[T]):
                 try:
                     ctx = multiprocessing.get_context("fork")
                     recv, send = ctx.Pipe(duplex=False)
-                    proc = ctx.Process(target=_child, args=(fn, send), daemon=True)
+                    proc = ctx.Process(target=_child, args=(fn, send, nice), daemon=True)
                     with frozen_heap():
                         proc.start()
                 except (AssertionError, OSError, ValueError):  # daemonic parent, no processes: compute later, here

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 
     from dsec_replay.analysis import Analysis
     from dsec_replay.render.figure_worker import FigureWorker
+    from dsec_replay.render.timeline_worker import TimelineWorker
 
 
 def _sanitize(obj: Any) -> Any:
@@ -103,11 +104,12 @@ def _wait(timeline: Forked[Path], clock: StepClock) -> None:
     clock.step("timeline", "forked child (this step is the wait)" if timeline.where == "child" else "")
 
 
-def _timeline(analysis: Analysis, path: Path) -> Path:
-    """Write the timeline (the forked child's work: rerun is imported there only)."""
+def _timeline(analysis: Analysis, path: Path, worker: TimelineWorker | None = None) -> Path:
+    """Write the timeline (the forked child's work: rerun is imported there only, or in the warm
+    ``worker``, which then writes it from the child's recorded calls)."""
     from dsec_replay.render.timeline import write_timeline
 
-    written = write_timeline(analysis, path, analysis.primitives)
+    written = write_timeline(analysis, path, analysis.primitives, worker=worker)
     written.chmod(0o644)
     return written
 
@@ -129,7 +131,8 @@ def _settled() -> Iterator[list[Future[Any]]]:
 
 def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: str = "",
               clock: StepClock | None = None, export: bool = False,
-              figure_worker: FigureWorker | None = None, fork: bool | None = None) -> dict[str, Any]:  # fmt: skip
+              figure_worker: FigureWorker | None = None, fork: bool | None = None,
+              timeline_worker: TimelineWorker | None = None) -> dict[str, Any]:  # fmt: skip
     """Write the analysis folder ``out`` atomically; return the headline (verdict first).
 
     ``export``: also write ``export/`` (the run table as Parquet and JSON MCAP with PlotJuggler and
@@ -139,7 +142,9 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
     timeline in a forked child (:class:`dsec_replay.overlap.Forked`, started first; rerun is
     imported there only) while this process writes the rest, waited for last; ``fork=False``:
     here, while the tables are encoded (where no child can run: here, last); ``None`` (default):
-    forked when the process has at least :data:`FORK_MIN_CPUS` CPUs. The files are the same.
+    forked when the process has at least :data:`FORK_MIN_CPUS` CPUs. ``timeline_worker``: a warm
+    worker that imported rerun while the analysis ran (:mod:`dsec_replay.render.timeline_worker`,
+    what ``analyze`` starts): the timeline's calls are made there. The files are the same.
     """
     from dsec_replay.render.figure_data import figure_data
     from dsec_replay.render.figures import figures
@@ -153,7 +158,7 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
     with staged_folder(out, force=force) as stage, _settled() as background:
         (stage / "figures").mkdir()
         # forked first, before the tables' thread starts (a fork copies no running thread's locks)
-        timeline = (Forked(partial(_timeline, analysis, stage / "timeline.rrd"), enabled=fork)
+        timeline = (Forked(partial(_timeline, analysis, stage / "timeline.rrd", timeline_worker), enabled=fork)
                     if analysis.rerun else None)  # fmt: skip
         try:
             data = figure_data(analysis)

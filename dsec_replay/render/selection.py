@@ -135,12 +135,14 @@ def ranked_pairs(
     peak = dict(zip((str(n) for n in names), highest.tolist(), strict=True))
     order = sorted(peak, key=lambda p: (p not in peak_force, -peak_force.get(p, 0.0), -float(peak[p]), p))
     first = pairs[["pair", "primitive", "body_part", "body_region"]].iloc[np.sort(at)]
-    first = first.set_index(first["pair"].astype(str))
-    return [
-        PairInfo(str(p), str(first.at[p, "primitive"]), str(first.at[p, "body_part"]),
-                 str(first.at[p, "body_region"]), _region_limits(analysis, str(first.at[p, "body_region"]), contacts))
-        for p in order
-    ]  # fmt: skip
+    # each pair's labels as Python strings once (``DataFrame.at`` cost ~0.3 ms a call on these
+    # categorical columns), each region's limits once (a body-model lookup each)
+    labels: dict[str, tuple[str, str, str]] = {
+        str(pair): (str(prim), str(part), str(region))
+        for pair, prim, part, region in zip(*(first[c].tolist() for c in first.columns), strict=True)
+    }
+    limits = {r: _region_limits(analysis, r, contacts) for r in {lab[2] for lab in labels.values()}}
+    return [PairInfo(p, *labels[p], dict(limits[labels[p][2]])) for p in order]
 
 
 def energy_ratio(energy_j: FloatArray, bound_j: FloatArray) -> FloatArray:

@@ -63,6 +63,7 @@ from dsec_replay.render.selection import (
 if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis
     from dsec_replay.model.robot import RobotModel
+    from dsec_replay.render.timeline_worker import TimelineWorker
 
 FloatArray = NDArray[np.float64]
 
@@ -478,10 +479,13 @@ VIEWS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 
-def build_blueprint(sources: Sequence[str], worst: dict[str, PairInfo]) -> Any:
+def build_blueprint(sources: Sequence[str], worst: dict[str, PairInfo], rr: Any = None) -> Any:
     """Default layout: the 3-D views (a tab per source) beside the time series of each source's
-    worst pair (one view per quantity, every source in it) over the contact-event log."""
-    import rerun.blueprint as rrb
+    worst pair (one view per quantity, every source in it) over the contact-event log (``rr``:
+    the rerun module, or a tape of it; imported when not given)."""
+    if rr is None:
+        import rerun as rr
+    rrb = rr.blueprint
 
     views3d = [
         rrb.Spatial3DView(origin="/world", contents=[f"+ /world/{source_part(s)}/**", "+ /world/human/**"],
@@ -503,7 +507,8 @@ def build_blueprint(sources: Sequence[str], worst: dict[str, PairInfo]) -> Any:
     return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(*views3d), right, column_shares=[2, 3]))
 
 
-def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive]) -> Path:
+def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive], *,
+                   worker: TimelineWorker | None = None) -> Path:  # fmt: skip
     """Write the Rerun timeline of ``analysis`` to ``path`` (``.rrd``, atomically); return ``path``.
 
     Args:
@@ -511,19 +516,18 @@ def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive]) 
         path: the ``.rrd`` file to write (replaced if it exists: written to a temporary file in
             the same folder, then renamed into place).
         primitives: the robot's collision primitives (those the analysis used).
+        worker: a :class:`~dsec_replay.render.timeline_worker.TimelineWorker` that has imported
+            rerun: the calls are recorded here (no rerun import) and made there; when it cannot,
+            rerun is imported here and the calls made here. The same file either way.
 
     Raises:
         InputError: the robot table lacks a model coordinate, or a primitive has an unknown shape.
         UsageError: the file cannot be written.
     """
-    import rerun as rr
-
     sources = source_order(analysis)
     by_source = pairs_by_source(analysis)
     empty = analysis.source_pairs("")  # no source of that name: the columns, no rows
     top = {s: ranked_pairs(analysis, s, by_source.get(s, empty))[:TOP_PAIRS] for s in sources}
-    worst = {s: t[0] for s, t in top.items() if t}
-    sha = str((analysis.metrics.get("input") or {}).get("sha256", ""))
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -533,11 +537,44 @@ def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive]) 
         msg = f"cannot write the timeline {path}: {err.strerror or err}"
         raise UsageError(msg) from err
     tmp = Path(tmp_name)
+    try:
+        written = False
+        if worker is not None and worker.running:
+            from dsec_replay.render.rerun_tape import Tape
+            from dsec_replay.render.timeline_worker import TimelineWorkerError
+
+            tape = Tape()
+            _record(tape.rerun, analysis, primitives, tmp, sources, by_source, top)
+            try:
+                worker.play(tape.ops)
+                written = True
+            except TimelineWorkerError:  # the worker is gone or failed: rerun here, the same file
+                pass
+        if not written:
+            import rerun as rr
+
+            _record(rr, analysis, primitives, tmp, sources, by_source, top)
+        os.replace(tmp, path)
+    except OSError as err:
+        msg = f"cannot write the timeline {path}: {err.strerror or err}"
+        raise UsageError(msg) from err
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return path
+
+
+def _record(rr: Any, analysis: Analysis, primitives: list[Primitive], tmp: Path, sources: list[str],
+            by_source: dict[str, pd.DataFrame], top: dict[str, list[PairInfo]]) -> None:  # fmt: skip
+    """Every call of the timeline on ``rr`` (rerun, or a tape of it), the recording saved to ``tmp``."""
+    empty = analysis.source_pairs("")
+    worst = {s: t[0] for s, t in top.items() if t}
+    sha = str((analysis.metrics.get("input") or {}).get("sha256", ""))
     rec = rr.RecordingStream(
         APPLICATION_ID, recording_id=f"dsec-replay-{sha[:16]}" if sha else None
     )
     try:
-        rec.save(tmp, default_blueprint=build_blueprint(sources, worst))
+        rec.save(str(tmp), default_blueprint=build_blueprint(sources, worst, rr))
         _send_tracked_humans(rr, rec, analysis)
         for source in sources:
             robot = analysis.robot[analysis.robot["source"] == source].sort_values("time_ns")
@@ -546,14 +583,5 @@ def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive]) 
             _send_human_and_arrows(rr, rec, source, pairs)
             _send_source_series(rr, rec, source, robot, pairs, top[source])
             _send_contacts(rr, rec, analysis, source, robot, top[source])
-        rec.disconnect()  # flushes and writes the footer the readers need
-        os.replace(tmp, path)
-    except OSError as err:
-        msg = f"cannot write the timeline {path}: {err.strerror or err}"
-        raise UsageError(msg) from err
     finally:
-        with contextlib.suppress(Exception):
-            rec.disconnect()
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-    return path
+        rec.disconnect()  # flushes and writes the footer the readers need
