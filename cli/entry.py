@@ -7,6 +7,7 @@ traceback. Exit codes: README "Exit codes" and :mod:`dsec_replay.errors`.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -67,9 +68,13 @@ def main() -> None:
 def _finish(code: int) -> None:
     """Exit with ``code`` once the command has returned: its outputs are written and closed, its
     threads and children joined. The exit handlers and the other threads are run and joined as
-    the interpreter would; then ``os._exit`` skips the interpreter's teardown of every module and
-    object, which cost 0.3-0.5 s after ``analyze`` (its tables freed object by object) and does
-    nothing for the outputs (docs/performance.md, "Exit")."""
+    the interpreter would, the streams flushed (Python's and the C library's); then ``os._exit``
+    skips the interpreter's teardown of every module and object, which cost 0.3-0.5 s after
+    ``analyze`` (its tables freed object by object) and does nothing for the outputs
+    (docs/performance.md, "Stop 13"). Under a profiler or a tracer (``python -m cProfile -o``,
+    coverage), whose wrapper writes after ``main`` returns, the interpreter exits as usual."""
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
     import atexit
     import threading
 
@@ -77,8 +82,15 @@ def _finish(code: int) -> None:
     if shutdown is not None:
         shutdown()  # the threads' exit hooks (executors woken), then every non-daemon thread joined
     atexit._run_exitfuncs()
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (``| head``): as Python's own exit, code 120
+            code = code or 120
+    with contextlib.suppress(Exception):  # what native code wrote through C's stdio
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
     os._exit(code)
 
 

@@ -54,9 +54,11 @@ def _child(fn: Callable[[], Any], conn: Connection, nice: int = 0) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGALRM, signal.SIG_IGN)  # the parent's wall-clock guard is the parent's
     try:
-        send_value(conn, ("ok", fn()))
-    except BaseException:  # any failure: the parent computes it itself
-        send_value(conn, ("error", traceback.format_exc(limit=3)))
+        try:
+            message = _packed(("ok", fn()))
+        except BaseException:  # any failure (the computation, or its pickling): the parent computes it
+            message = _packed(("error", traceback.format_exc(limit=3)))
+        _write(conn, message)  # a failure once writing began: exit, the parent sees the pipe end
     finally:
         conn.close()
         os._exit(0)
@@ -66,10 +68,19 @@ def send_value(conn: Connection, value: Any) -> None:
     """Send ``value`` to :func:`recv_value`: pickled (protocol 5) with its arrays' memory out of
     band, written to the pipe straight from the arrays. ``conn.send`` pickled them into one
     bytes object first and the receiver read that into another before unpickling: two copies
-    of a replay's ~60-80 MB tables, and as many fresh pages, per child (docs/performance.md)."""
+    of a replay's ~60-80 MB tables, and as many fresh pages, per child (docs/performance.md).
+    Pickling fails before anything is written."""
+    _write(conn, _packed(value))
+
+
+def _packed(value: Any) -> tuple[bytes, list[memoryview]]:
     buffers: list[pickle.PickleBuffer] = []
     payload = pickle.dumps(value, protocol=5, buffer_callback=buffers.append)
-    views = [b.raw() for b in buffers]
+    return payload, [b.raw() for b in buffers]
+
+
+def _write(conn: Connection, message: tuple[bytes, list[memoryview]]) -> None:
+    payload, views = message
     conn.send((payload, [v.nbytes for v in views]))
     fd = conn.fileno()
     for view in views:

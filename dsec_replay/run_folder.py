@@ -104,10 +104,15 @@ def _wait(timeline: Forked[Path], clock: StepClock) -> None:
     clock.step("timeline", "forked child (this step is the wait)" if timeline.where == "child" else "")
 
 
-def _timeline(analysis: Analysis, path: Path, worker: TimelineWorker | None = None) -> Path:
+def _timeline(analysis: Analysis, path: Path, worker: TimelineWorker | None = None, parent_pid: int | None = None) -> Path:
     """Write the timeline (the forked child's work: rerun is imported there only, or in the warm
-    ``worker``, which then writes it from the child's recorded calls)."""
+    ``worker``, which then writes it from the child's recorded calls). In ``parent_pid`` itself
+    (the child failed, or none could run) without the worker: a child that died while talking to
+    it may have left its pipes mid-message."""
     from dsec_replay.render.timeline import write_timeline
+
+    if parent_pid is not None and os.getpid() == parent_pid:
+        worker = None
 
     written = write_timeline(analysis, path, analysis.primitives, worker=worker)
     written.chmod(0o644)
@@ -158,7 +163,8 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
     with staged_folder(out, force=force) as stage, _settled() as background:
         (stage / "figures").mkdir()
         # forked first, before the tables' thread starts (a fork copies no running thread's locks)
-        timeline = (Forked(partial(_timeline, analysis, stage / "timeline.rrd", timeline_worker), enabled=fork)
+        timeline = (Forked(partial(_timeline, analysis, stage / "timeline.rrd", timeline_worker, os.getpid()),
+                           enabled=fork)
                     if analysis.rerun else None)  # fmt: skip
         try:
             data = figure_data(analysis)
@@ -210,6 +216,8 @@ def write_run(analysis: Analysis, out: Path, *, force: bool = False, command: st
         except BaseException:
             if timeline is not None:
                 timeline.cancel()  # before the staging is removed
+            if timeline_worker is not None:
+                timeline_worker.close()  # killed and joined: nothing of it writes into the staging any more
             raise
     return head
 

@@ -58,7 +58,8 @@ def test_compiled_inputs_are_the_callbacks_bit_for_bit(synchronize: bool, yaw: b
     state = np.zeros(ki.C_N)
     out = np.zeros(ki.O_N)
     rng = np.random.default_rng(1)
-    times = np.concatenate([np.arange(0.0, rec.duration_s, 1e-3), [rec.duration_s] * 2])
+    # the control grid, the recorded instants themselves (ties of the lookups) and past the end
+    times = np.sort(np.concatenate([np.arange(0.0, rec.duration_s, 1e-3), rec.t, [rec.duration_s] * 2]))
     clipped = 0
     for step, tt in enumerate(times.tolist()):
         if step % 97 == 0:

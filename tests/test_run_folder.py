@@ -125,10 +125,10 @@ def test_a_failed_child_leaves_the_timeline_to_the_parent(analysis: Any, tmp_pat
     parent = os.getpid()
     real = rf._timeline
 
-    def flaky(an: Any, path: Path, worker: Any = None) -> Path:
+    def flaky(an: Any, path: Path, *rest: Any) -> Path:
         if os.getpid() != parent:
             raise RuntimeError("child failure")
-        return real(an, path, worker)
+        return real(an, path, *rest)
 
     monkeypatch.setattr(rf, "_timeline", flaky)
     write_run(analysis, tmp_path / "out", command="t", fork=True)

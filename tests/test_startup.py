@@ -184,3 +184,23 @@ def test_the_exit_runs_the_exit_handlers_and_joins_threads(tmp_path: Path) -> No
     bad = subprocess.run([sys.executable, "-c", code.replace("'inspect', '--help'", "'inspect', 'no-such-file'")],
                          capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
     assert bad.returncode == 3 and "no-such-file" in bad.stderr and "exit handler ran" in bad.stdout
+
+
+def test_under_a_profiler_the_interpreter_exits_as_usual(tmp_path: Path) -> None:
+    """A profiler's or tracer's wrapper writes after ``main`` returns: then ``main`` ends with
+    ``SystemExit`` (the interpreter's own exit), not ``os._exit``."""
+    code = (
+        "import sys\n"
+        "from dsec_replay_cli import entry\n"
+        "if sys.argv[1] == 'profiled': sys.setprofile(lambda *a: None)\n"
+        "sys.argv = ['dsec-replay', '--help']\n"
+        "try:\n"
+        "    entry.main()\n"
+        "except SystemExit as exc:\n"
+        "    sys.setprofile(None)\n"
+        "    print('returned to the wrapper', exc.code)\n"
+    )
+    for mode, returned in (("profiled", True), ("plain", False)):
+        out = subprocess.run([sys.executable, "-c", code, mode], capture_output=True, text=True, timeout=120, cwd=ROOT)
+        assert out.returncode == 0, out.stderr
+        assert ("returned to the wrapper 0" in out.stdout) is returned, mode

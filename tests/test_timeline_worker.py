@@ -190,9 +190,45 @@ def test_no_worker_on_one_cpu_or_when_disabled(monkeypatch: pytest.MonkeyPatch) 
 def test_write_run_with_the_worker_writes_the_same_timeline(analysis: Any, direct: dict[str, Any], tmp_path: Path,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
     """Through ``write_run`` (the timeline's forked child records, the worker plays)."""
+    import dsec_replay.render.timeline as timeline
     from dsec_replay.run_folder import write_run
 
+    def no_rerun_here(*a: Any, **k: Any) -> None:
+        raise AssertionError("the calls were made with rerun, not played by the worker")
+
     monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(timeline, "_send_tracked_humans", _recording_only(timeline._send_tracked_humans, no_rerun_here))
     with tw.TimelineWorker() as worker:
         write_run(analysis, tmp_path / "out", command="t", fork=True, timeline_worker=worker)
+    assert _content(tmp_path / "out" / "timeline.rrd") == direct
+
+
+def test_a_child_dead_mid_tape_neither_hangs_nor_reuses_the_worker(analysis: Any, direct: dict[str, Any],
+                                                                    tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    """The timeline's child dies halfway through sending its tape: the parent writes the timeline
+    itself, without the worker (whose pipe is left mid-message), the same file."""
+    import os
+
+    from dsec_replay import overlap
+    from dsec_replay.run_folder import write_run
+
+    parent = os.getpid()
+    real_write = os.write
+
+    def cut(fd: int, data: Any) -> int:
+        if os.getpid() != parent:  # the child: part of the tape's arrays, then gone
+            real_write(fd, bytes(memoryview(data)[:100]))
+            os._exit(0)
+        return real_write(fd, data)
+
+    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(overlap.os, "write", cut)
+    with tw.TimelineWorker() as worker:
+        used: list[Any] = []
+        real_play = tw.TimelineWorker.play
+        monkeypatch.setattr(tw.TimelineWorker, "play", lambda self, ops: (used.append(os.getpid()), real_play(self, ops)))
+        write_run(analysis, tmp_path / "out", command="t", fork=True, timeline_worker=worker)
+        assert parent not in used  # the parent's own timeline did not go through the worker
+    monkeypatch.setattr(overlap.os, "write", real_write)
     assert _content(tmp_path / "out" / "timeline.rrd") == direct

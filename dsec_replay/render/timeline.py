@@ -529,14 +529,7 @@ def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive], 
     empty = analysis.source_pairs("")  # no source of that name: the columns, no rows
     top = {s: ranked_pairs(analysis, s, by_source.get(s, empty))[:TOP_PAIRS] for s in sources}
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        os.close(fd)
-    except OSError as err:
-        msg = f"cannot write the timeline {path}: {err.strerror or err}"
-        raise UsageError(msg) from err
-    tmp = Path(tmp_name)
+    tmps: list[Path] = []
     try:
         written = False
         if worker is not None and worker.running:
@@ -544,24 +537,34 @@ def write_timeline(analysis: Analysis, path: Path, primitives: list[Primitive], 
             from dsec_replay.render.timeline_worker import TimelineWorkerError
 
             tape = Tape()
-            _record(tape.rerun, analysis, primitives, tmp, sources, by_source, top)
+            _record(tape.rerun, analysis, primitives, _temporary(path, tmps), sources, by_source, top)
             try:
                 worker.play(tape.ops)
                 written = True
             except TimelineWorkerError:  # the worker is gone or failed: rerun here, the same file
-                pass
+                pass  # (in a file of its own: a failed worker's recording may still be writing its)
         if not written:
             import rerun as rr
 
-            _record(rr, analysis, primitives, tmp, sources, by_source, top)
-        os.replace(tmp, path)
+            _record(rr, analysis, primitives, _temporary(path, tmps), sources, by_source, top)
+        os.replace(tmps[-1], path)
     except OSError as err:
         msg = f"cannot write the timeline {path}: {err.strerror or err}"
         raise UsageError(msg) from err
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        for tmp in tmps:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
     return path
+
+
+def _temporary(path: Path, made: list[Path]) -> Path:
+    """A new temporary file beside ``path`` (appended to ``made``: removed at the end)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    made.append(Path(name))
+    return made[-1]
 
 
 def _record(rr: Any, analysis: Analysis, primitives: list[Primitive], tmp: Path, sources: list[str],

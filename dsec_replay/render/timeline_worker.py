@@ -79,9 +79,12 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
                 from dsec_replay.render.rerun_tape import play
 
                 play(ops, rr)
-                outbox.send(("ok", None))
             except Exception:
+                # and end: the recording this play opened may still be writing its file (the
+                # caller writes another, elsewhere); no later job may read a stream left mid-message
                 outbox.send(("error", traceback.format_exc(limit=3)))
+                return
+            outbox.send(("ok", None))
     finally:
         os._exit(0)
 
@@ -111,6 +114,9 @@ class TimelineWorker:
                 self._proc, self._to, self._from = proc, to_worker, from_worker
         except (AssertionError, OSError, ValueError):  # no processes here: the timeline imports rerun itself
             self.close()
+        except BaseException:  # an interrupt kept for the end of the fork: stop the worker, then unwind
+            self.close()
+            raise
 
     @property
     def running(self) -> bool:
@@ -120,7 +126,8 @@ class TimelineWorker:
     def play(self, ops: list[Any]) -> None:
         """Have the worker make the recorded calls ``ops`` (which write the timeline's file); wait
         for it. Raises TimelineWorkerError when it cannot (the caller writes the timeline itself).
-        One caller at a time (the timeline's child, or this process)."""
+        One caller, once: the timeline's forked child (``write_run`` never gives the worker to
+        its own fallback: a child that died mid-message would leave the pipes out of step)."""
         if self._to is None or self._from is None:
             raise TimelineWorkerError("no timeline worker")
         try:
