@@ -4,7 +4,6 @@ in a forked child, against the old paths (one concatenated table; the timeline w
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +14,7 @@ import pytest
 
 from dsec_replay.render.selection import pairs_by_source
 from dsec_replay.run_folder import write_parquet, write_run
+from tests.rrd_content import rrd_content
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 
@@ -86,20 +86,6 @@ def test_pairs_file_equals_the_concatenated_table(analysis: Any, folders: dict[s
         pd.testing.assert_frame_equal(robot, analysis.robot.reset_index(drop=True))
 
 
-def _timeline(path: Path) -> dict[str, dict[str, list[Any]]]:
-    """entity -> column -> values over its chunks, without the recording's wall-clock start time."""
-    from rerun.chunk import RrdReader
-
-    out: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
-    for chunk in RrdReader(path).stream().to_chunks():
-        batch = chunk.to_record_batch()
-        for i, name in enumerate(batch.schema.names):
-            if name == "rerun.controls.RowId" or name.endswith(":start_time"):
-                continue
-            out[chunk.entity_path][f"static:{name}" if chunk.is_static else name].extend(batch.column(i).to_pylist())
-    return {k: dict(v) for k, v in out.items()}
-
-
 def test_forked_and_serial_folders_are_the_same(folders: dict[str, Path]) -> None:
     forked, serial = folders["forked"], folders["serial"]
     names = sorted(str(p.relative_to(forked)) for p in forked.rglob("*") if p.is_file())
@@ -110,7 +96,7 @@ def test_forked_and_serial_folders_are_the_same(folders: dict[str, Path]) -> Non
     assert json.loads((forked / "metrics.json").read_text())["verdict"]
     assert (forked / "timeline.rrd").stat().st_mode & 0o777 == 0o644
     pytest.importorskip("rerun")
-    a, b = _timeline(forked / "timeline.rrd"), _timeline(serial / "timeline.rrd")
+    a, b = rrd_content(forked / "timeline.rrd"), rrd_content(serial / "timeline.rrd")
     assert len(a) > 10 and a == b
 
 

@@ -7,7 +7,6 @@ caller, with the same file."""
 from __future__ import annotations
 
 import pickle
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +16,9 @@ import pytest
 from dsec_replay.render import timeline_worker as tw
 from dsec_replay.render.rerun_tape import Tape, play
 from dsec_replay.render.timeline import write_timeline
+from tests.rrd_content import rrd_content
 
 pytest.importorskip("rerun")
-from rerun.chunk import RrdReader
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 
@@ -86,18 +85,6 @@ def test_played_calls_are_the_direct_calls() -> None:
         bool(tape.rerun.Thing())
 
 
-def _content(path: Path) -> dict[str, dict[str, list[Any]]]:
-    """entity -> column -> values over the file's chunks, without the recording's wall-clock start."""
-    out: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
-    for chunk in RrdReader(path).stream().to_chunks():
-        batch = chunk.to_record_batch()
-        for i, name in enumerate(batch.schema.names):
-            if name == "rerun.controls.RowId" or name.endswith(":start_time"):
-                continue
-            out[chunk.entity_path][f"static:{name}" if chunk.is_static else name].extend(batch.column(i).to_pylist())
-    return {k: dict(v) for k, v in out.items()}
-
-
 @pytest.fixture(scope="module")
 def analysis() -> Any:
     if not FIXTURE.exists():
@@ -109,7 +96,7 @@ def analysis() -> Any:
 
 @pytest.fixture(scope="module")
 def direct(analysis: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _content(write_timeline(analysis, tmp_path_factory.mktemp("direct") / "timeline.rrd", analysis.primitives))
+    return rrd_content(write_timeline(analysis, tmp_path_factory.mktemp("direct") / "timeline.rrd", analysis.primitives))
 
 
 def test_the_worker_writes_the_direct_file(analysis: Any, direct: dict[str, Any], tmp_path: Path,
@@ -127,7 +114,7 @@ def test_the_worker_writes_the_direct_file(analysis: Any, direct: dict[str, Any]
         monkeypatch.setattr(timeline, "_send_tracked_humans", _recording_only(timeline._send_tracked_humans, no_rerun_here))
         for k in range(2):
             path = write_timeline(analysis, tmp_path / f"t{k}.rrd", analysis.primitives, worker=worker)
-            assert _content(path) == direct
+            assert rrd_content(path) == direct
     assert not list(tmp_path.glob(".t*.tmp"))
 
 
@@ -150,7 +137,7 @@ def test_a_gone_worker_leaves_the_timeline_to_the_caller(analysis: Any, direct: 
     worker._proc.kill()
     worker._proc.join()
     path = write_timeline(analysis, tmp_path / "t.rrd", analysis.primitives, worker=worker)
-    assert _content(path) == direct
+    assert rrd_content(path) == direct
     worker.close()
     assert not worker.running
 
@@ -174,7 +161,7 @@ def test_a_worker_without_rerun_answers_with_its_failure(analysis: Any, direct: 
     with pytest.raises(tw.TimelineWorkerError, match="no rerun"):
         worker.play([])
     path = write_timeline(analysis, tmp_path / "t.rrd", analysis.primitives, worker=worker)
-    assert _content(path) == direct
+    assert rrd_content(path) == direct
     worker.close()
 
 
@@ -200,7 +187,7 @@ def test_write_run_with_the_worker_writes_the_same_timeline(analysis: Any, direc
     monkeypatch.setattr(timeline, "_send_tracked_humans", _recording_only(timeline._send_tracked_humans, no_rerun_here))
     with tw.TimelineWorker() as worker:
         write_run(analysis, tmp_path / "out", command="t", fork=True, timeline_worker=worker)
-    assert _content(tmp_path / "out" / "timeline.rrd") == direct
+    assert rrd_content(tmp_path / "out" / "timeline.rrd") == direct
 
 
 def test_a_child_dead_mid_tape_neither_hangs_nor_reuses_the_worker(analysis: Any, direct: dict[str, Any],
@@ -231,4 +218,4 @@ def test_a_child_dead_mid_tape_neither_hangs_nor_reuses_the_worker(analysis: Any
         write_run(analysis, tmp_path / "out", command="t", fork=True, timeline_worker=worker)
         assert parent not in used  # the parent's own timeline did not go through the worker
     monkeypatch.setattr(overlap.os, "write", real_write)
-    assert _content(tmp_path / "out" / "timeline.rrd") == direct
+    assert rrd_content(tmp_path / "out" / "timeline.rrd") == direct
