@@ -107,6 +107,17 @@ def recv_value(conn: Connection) -> Any:
     return pickle.loads(payload, buffers=buffers)
 
 
+def start_process(proc: Any) -> None:
+    """Start the (fork) process ``proc``: Python's buffered output flushed first (a child whose
+    start fails would flush it again), the heap frozen across the fork (:func:`frozen_heap`).
+    The caller holds interrupts back around it (:func:`dsec_replay.interrupts.deferred`)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    with frozen_heap():
+        proc.start()
+
+
 @contextlib.contextmanager
 def frozen_heap() -> Iterator[None]:
     """Fork inside: the objects alive now are moved out of the collector's reach (``gc.freeze``)
@@ -138,8 +149,7 @@ class Forked(Generic[T]):
                     ctx = multiprocessing.get_context("fork")
                     recv, send = ctx.Pipe(duplex=False)
                     proc = ctx.Process(target=_child, args=(fn, send, nice), daemon=True)
-                    with frozen_heap():
-                        proc.start()
+                    start_process(proc)
                 except (AssertionError, OSError, ValueError):  # daemonic parent, no processes: compute later, here
                     return
                 send.close()

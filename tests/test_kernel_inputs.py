@@ -40,8 +40,6 @@ def _recorded(synchronize: bool, yaw: bool, seed: int = 0) -> cf.RecordedInputs:
     return cf.RecordedInputs(
         t=t, t_list=t.tolist(), goal=goal, cmd=cmd, intent=intent,
         f_max=float(np.max(np.linalg.norm(intent, axis=1))) * 0.7,  # some pushes are clipped
-        intent_rows=intent.tolist() if synchronize else [], cmd_rows=cmd.tolist() if synchronize else [],
-        v_rec_rows=v_rec.tolist() if synchronize else [], ee_rows=ee.tolist() if synchronize else [],
         v_rec=v_rec, ee=ee, clock=ProgressClock(t, ee) if synchronize else None, yaw_idx=2 if yaw else None,
         bodies=[], duration_s=float(t[-1]) + 1.0, stop_after_contact_s=None,
         coords0=np.zeros(9), velocities0=np.zeros(9),

@@ -34,19 +34,14 @@ from dsec_replay.render.timeline import (
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402 (after the importorskip)
 
-FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 LABELS = {"recorded": "Recorded", "fi": "FI", "bec": "BEC", "dsec": "DSEC-Aware"}
 #: The quick start's timeline must stay below this (docs/timeline.md: "a few MB at most").
 QUICK_START_MAX_BYTES = 3_000_000
 
 
 @pytest.fixture(scope="module")
-def analysis() -> Any:
-    if not FIXTURE.exists():
-        pytest.skip(f"fixture {FIXTURE.name} missing")
-    from dsec_replay.analysis import AnalyzeOptions, analyze_recording
-
-    return analyze_recording(FIXTURE, AnalyzeOptions())
+def analysis(quickstart_analysis: Any) -> Any:
+    return quickstart_analysis  # (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

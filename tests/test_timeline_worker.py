@@ -20,7 +20,6 @@ from tests.rrd_content import rrd_content
 
 pytest.importorskip("rerun")
 
-FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "ee_hand_dsec_t000.bag"
 
 
 class _Module:
@@ -86,12 +85,8 @@ def test_played_calls_are_the_direct_calls() -> None:
 
 
 @pytest.fixture(scope="module")
-def analysis() -> Any:
-    if not FIXTURE.exists():
-        pytest.skip(f"fixture {FIXTURE.name} missing")
-    from dsec_replay.analysis import AnalyzeOptions, analyze_recording
-
-    return analyze_recording(FIXTURE, AnalyzeOptions())
+def analysis(quickstart_analysis: Any) -> Any:
+    return quickstart_analysis  # (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

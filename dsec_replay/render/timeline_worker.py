@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from dsec_replay import interrupts
-from dsec_replay.overlap import die_with_parent, frozen_heap, recv_value, send_value
+from dsec_replay.overlap import die_with_parent, recv_value, send_value, start_process
 
 
 class TimelineWorkerError(RuntimeError):
@@ -104,11 +104,7 @@ class TimelineWorker:
                 inbox, to_worker = ctx.Pipe(duplex=False)
                 from_worker, outbox = ctx.Pipe(duplex=False)
                 proc = ctx.Process(target=_serve, args=(inbox, outbox), daemon=True, name="dsec-replay-timeline")
-                for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice by the child
-                    with contextlib.suppress(Exception):
-                        stream.flush()
-                with frozen_heap():
-                    proc.start()
+                start_process(proc)
                 inbox.close()
                 outbox.close()
                 self._proc, self._to, self._from = proc, to_worker, from_worker

@@ -369,10 +369,7 @@ def recorded_inputs(
     return RecordedInputs(
         t=t, t_list=t_list, goal=goal, cmd=cmd, intent=intent,
         f_max=float(np.max(np.linalg.norm(intent, axis=1))) if len(intent) else 0.0,
-        # the operator's rows as Python floats only where a synchronized operator reads them per step
-        intent_rows=intent.tolist() if synchronize else [], cmd_rows=cmd.tolist() if synchronize else [],
-        v_rec_rows=np.asarray(v_rec, dtype=float).tolist() if synchronize else [],
-        ee_rows=ee.tolist() if synchronize else [], v_rec=np.asarray(v_rec, dtype=float), ee=ee,
+        v_rec=np.asarray(v_rec, dtype=float), ee=ee,
         clock=ProgressClock(t, ee) if synchronize else None,
         yaw_idx=model.coordinate_names.index("base_yaw") if "base_yaw" in model.coordinate_names else None,
         bodies=bodies,
@@ -393,12 +390,8 @@ class RecordedInputs:
     goal: FloatArray
     cmd: FloatArray
     intent: FloatArray
-    #: the operator's numbers as Python floats (the per-step callbacks' scalar math)
+    #: the largest recorded intent force (N): the operator's push is clipped to it
     f_max: float
-    intent_rows: list[list[float]]
-    cmd_rows: list[list[float]]
-    v_rec_rows: list[list[float]]
-    ee_rows: list[list[float]]
     #: the recorded tool's velocity (m/s) and position (m, world), (N, 3) each
     v_rec: FloatArray
     ee: FloatArray
@@ -423,7 +416,10 @@ def sim_inputs(rec: RecordedInputs) -> SimInputs:
         return series[i].copy()
 
     clock = rec.clock.fresh() if rec.clock is not None else None
-    f_max, intent_rows, cmd_rows, v_rec_rows, ee_rows = rec.f_max, rec.intent_rows, rec.cmd_rows, rec.v_rec_rows, rec.ee_rows
+    f_max = rec.f_max
+    # the operator's rows as Python floats, made on the first call of a synchronized operator
+    # (the compiled simulator reads the tables and never calls it: kernel_inputs)
+    rows: list[list[list[float]]] = []
 
     memo: list[object] = [None, None, None]  # (time, state, result) of the last call
 
@@ -444,6 +440,9 @@ def sim_inputs(rec: RecordedInputs) -> SimInputs:
             return at(intent, tt), at(cmd, tt)
         # scalar math on Python floats (this runs at every control step; numpy's scalars cost
         # ~0.1 us an operation): the same IEEE operations, the same numbers
+        if not rows:
+            rows.extend(np.asarray(x, dtype=float).tolist() for x in (intent, cmd, rec.v_rec, rec.ee))
+        intent_rows, cmd_rows, v_rec_rows, ee_rows = rows
         ev, ep = state.ee_vel_mps.tolist(), state.ee_pos_m.tolist()
         tau = clock.update(tt, ep)
         i = min(max(bisect.bisect_right(t_list, tau) - 1, 0), last_index)  # at(series, tau)
