@@ -32,6 +32,14 @@ from dsec_replay import interrupts
 T = TypeVar("T")
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity; the machine's count where there is none)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
 def die_with_parent() -> None:
     """Linux: this child is killed when its parent dies (a pool worker killed by the guard, the
     batch interrupted): no child computes on for nobody."""

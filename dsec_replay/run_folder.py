@@ -30,7 +30,7 @@ from dsec_replay.audit import AuditOptions, audit_analysis, canonical, dumps
 from dsec_replay.memory import trim_heap
 from dsec_replay.metrics.verdict import headline
 from dsec_replay.outputs import staged_folder
-from dsec_replay.overlap import Forked
+from dsec_replay.overlap import Forked, usable_cpus
 from dsec_replay.progress import StepClock
 
 if TYPE_CHECKING:
@@ -89,14 +89,8 @@ FORK_MIN_CPUS = 2
 
 def timeline_forked() -> bool:
     """Whether ``write_run`` writes the timeline in a forked child by default (see :data:`FORK_MIN_CPUS`)."""
-    return _usable_cpus() >= FORK_MIN_CPUS
+    return usable_cpus() >= FORK_MIN_CPUS
 
-
-def _usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _wait(timeline: Forked[Path], clock: StepClock) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -281,3 +282,50 @@ def test_one_draw_writes_the_bytes_savefig_writes(analysis: Analysis, tmp_path: 
         F.save_png(fig, tmp_path / meta.name, F.DPI)
         _close(fig)
         assert (tmp_path / meta.name).read_bytes() == (tmp_path / f"savefig_{meta.name}").read_bytes(), meta.name
+
+
+def _drawn_in(pids: Path, draw: Any) -> Any:
+    """``draw``, which notes the process that ran it in the file ``pids``."""
+
+    def noted(data: Any) -> Any:
+        with pids.open("a") as fh:
+            fh.write(f"{os.getpid()}\n")
+        return draw(data)
+
+    return noted
+
+
+def test_parallel_figures_are_the_same_files_with_one_drawn_in_a_child(
+    analysis: Analysis, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``parallel``: the internal-states figure is drawn in a forked child while the others are
+    drawn here; the figures, their order and their bytes are those of the serial drawing."""
+    serial = F.figures(analysis, tmp_path / "serial")
+    pids = tmp_path / "pids.txt"
+    monkeypatch.setattr(F, "internal_states_figure", _drawn_in(pids, F.internal_states_figure))
+    parallel = F.figures(analysis, tmp_path / "parallel", parallel=True)
+    assert parallel == serial
+    assert [f.name for f in parallel][-1] == "internal_states.png"
+    (drawer,) = {int(x) for x in pids.read_text().split()}
+    assert drawer != os.getpid()
+    for f in serial:
+        assert (tmp_path / "serial" / f.name).read_bytes() == (tmp_path / "parallel" / f.name).read_bytes(), f.name
+
+
+def test_parallel_figure_whose_child_fails_is_drawn_here(
+    analysis: Analysis, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A child that fails (here: its drawing raises) leaves the figure to this process: the same file."""
+    serial = F.figures(analysis, tmp_path / "serial")
+    here = os.getpid()
+    draw = F.internal_states_figure
+
+    def fails_in_a_child(data: Any) -> Any:
+        if os.getpid() != here:
+            raise RuntimeError("killed mid-drawing")
+        return draw(data)
+
+    monkeypatch.setattr(F, "internal_states_figure", fails_in_a_child)
+    assert F.figures(analysis, tmp_path / "parallel", parallel=True) == serial
+    name = "internal_states.png"
+    assert (tmp_path / "serial" / name).read_bytes() == (tmp_path / "parallel" / name).read_bytes()

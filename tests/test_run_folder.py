@@ -128,7 +128,7 @@ def test_the_default_forks_from_two_cpus(analysis: Any, tmp_path: Path, monkeypa
     import dsec_replay.run_folder as rf
     from dsec_replay.progress import StepClock
 
-    monkeypatch.setattr(rf, "_usable_cpus", lambda: cpus)
+    monkeypatch.setattr(rf, "usable_cpus", lambda: cpus)
     lines: list[str] = []
     write_run(analysis, tmp_path / "out", command="t", clock=StepClock(lines.append))
     (timeline,) = [line for line in lines if line.startswith("timeline")]

@@ -98,7 +98,7 @@ def test_the_worker_writes_the_direct_file(analysis: Any, direct: dict[str, Any]
                                            monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
     """Written by the worker (this process records, never calling rerun), twice in a row: the
     content of the file written directly."""
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 2)
     with tw.TimelineWorker() as worker:
         assert worker.running
         import dsec_replay.render.timeline as timeline
@@ -126,7 +126,7 @@ def _recording_only(fn: Any, fail: Any) -> Any:
 
 def test_a_gone_worker_leaves_the_timeline_to_the_caller(analysis: Any, direct: dict[str, Any], tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 2)
     worker = tw.TimelineWorker()
     assert worker._proc is not None
     worker._proc.kill()
@@ -149,7 +149,7 @@ def test_a_worker_without_rerun_answers_with_its_failure(analysis: Any, direct: 
             raise ImportError("no rerun in this test's worker")
         return real_import(name, *args, **kwargs)
 
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 2)
     monkeypatch.setattr(builtins, "__import__", failing)
     worker = tw.TimelineWorker()  # forked with the failing import
     monkeypatch.setattr(builtins, "__import__", real_import)
@@ -161,9 +161,9 @@ def test_a_worker_without_rerun_answers_with_its_failure(analysis: Any, direct: 
 
 
 def test_no_worker_on_one_cpu_or_when_disabled(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 1)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 1)
     assert not tw.TimelineWorker().running
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 2)
     assert not tw.TimelineWorker(enabled=False).running
     with pytest.raises(tw.TimelineWorkerError):
         tw.TimelineWorker(enabled=False).play([])
@@ -178,7 +178,7 @@ def test_write_run_with_the_worker_writes_the_same_timeline(analysis: Any, direc
     def no_rerun_here(*a: Any, **k: Any) -> None:
         raise AssertionError("the calls were made with rerun, not played by the worker")
 
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 2)
     monkeypatch.setattr(timeline, "_send_tracked_humans", _recording_only(timeline._send_tracked_humans, no_rerun_here))
     with tw.TimelineWorker() as worker:
         write_run(analysis, tmp_path / "out", command="t", fork=True, timeline_worker=worker)
@@ -204,7 +204,7 @@ def test_a_child_dead_mid_tape_neither_hangs_nor_reuses_the_worker(analysis: Any
             os._exit(0)
         return real_write(fd, data)
 
-    monkeypatch.setattr(tw, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(tw, "usable_cpus", lambda: 2)
     monkeypatch.setattr(overlap.os, "write", cut)
     with tw.TimelineWorker() as worker:
         used: list[Any] = []

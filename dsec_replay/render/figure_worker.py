@@ -25,8 +25,13 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from dsec_replay import interrupts
-from dsec_replay.overlap import frozen_heap
+from dsec_replay.overlap import frozen_heap, usable_cpus
 from dsec_replay.render.figure_data import FigureData
+
+#: CPUs from which the worker draws the internal-states figure in a forked twin while it draws
+#: the other three (:func:`dsec_replay.render.figures.figures`, ``parallel``): the end of
+#: ``analyze`` is this drawing while the tables are encoded (docs/performance.md, stop 14).
+PARALLEL_MIN_CPUS = 2
 
 
 def _warm() -> None:
@@ -47,7 +52,9 @@ def _warm() -> None:
 def _draw(data: FigureData, out: str) -> list[tuple[str, str, str]]:
     from dsec_replay.render.figures import figures
 
-    return [(f.name, f.title, f.caption) for f in figures(data, Path(out))]
+    # two drawing processes where two CPUs are (the worker and its forked twin, warm alike)
+    parallel = usable_cpus() >= PARALLEL_MIN_CPUS
+    return [(f.name, f.title, f.caption) for f in figures(data, Path(out), parallel=parallel)]
 
 
 def _ready() -> bool:

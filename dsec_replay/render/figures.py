@@ -19,7 +19,9 @@ and maximum so that peaks survive.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -28,6 +30,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from dsec_replay.metrics.names import DAMPING_UNIT, source_label
+from dsec_replay.overlap import Forked
 from dsec_replay.render.figure_data import FigureData, figure_data
 
 if TYPE_CHECKING:
@@ -52,22 +55,39 @@ class Figure:
     caption: str
 
 
-def figures(analysis: Analysis | FigureData, out: Path) -> list[Figure]:
-    """Draw every figure into the folder ``out``; returns them in display order."""
+def figures(analysis: Analysis | FigureData, out: Path, *, parallel: bool = False) -> list[Figure]:
+    """Draw every figure into the folder ``out``; returns them in display order.
+
+    ``parallel``: draw the internal-states figure (six axes: about half of the four figures'
+    drawing time) in a forked child while this process draws the other three
+    (:class:`dsec_replay.overlap.Forked`; where no child can run, or it fails, it is drawn here
+    after them). The files are the same either way (tests/test_figures.py)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     data = figure_data(analysis)
     out.mkdir(parents=True, exist_ok=True)
-    written: list[Figure] = []
-    for draw in (force_figure, energy_figure, ee_path_figure, internal_states_figure):
-        fig, meta = draw(data)
-        save_png(fig, out / meta.name, DPI)
-        plt.close(fig)
-        written.append(meta)
+    side = Forked(partial(_draw_one, internal_states_figure, data, out), enabled=parallel)
+    try:
+        written = [_draw_one(draw, data, out) for draw in (force_figure, energy_figure, ee_path_figure)]
+        written.append(side.result())
+    except BaseException:
+        side.cancel()  # before the caller removes the folder it draws into
+        raise
     return written
+
+
+def _draw_one(draw: Callable[[FigureData], tuple[MplFigure, Figure]], data: FigureData, out: Path) -> Figure:
+    """Draw one figure of ``data`` into ``out`` (its PNG written, the figure closed)."""
+    import matplotlib.pyplot as plt
+
+    fig, meta = draw(data)
+    try:
+        save_png(fig, out / meta.name, DPI)
+    finally:
+        plt.close(fig)
+    return meta
 
 
 def save_png(fig: MplFigure, path: Path, dpi: float) -> None:

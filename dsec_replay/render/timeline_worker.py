@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from dsec_replay import interrupts
-from dsec_replay.overlap import die_with_parent, recv_value, send_value, start_process
+from dsec_replay.overlap import die_with_parent, recv_value, send_value, start_process, usable_cpus
 
 
 class TimelineWorkerError(RuntimeError):
@@ -35,12 +35,6 @@ class TimelineWorkerError(RuntimeError):
 #: CPUs from which a worker is started (as the timeline's child, :data:`dsec_replay.run_folder.FORK_MIN_CPUS`).
 MIN_CPUS = 2
 
-
-def _usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on Linux
-        return os.cpu_count() or 1
 
 
 #: The worker's niceness increment: its imports use a core the analysis leaves idle at its start,
@@ -96,7 +90,7 @@ class TimelineWorker:
         self._proc: Any = None
         self._to: Connection | None = None
         self._from: Connection | None = None
-        if not enabled or not sys.platform.startswith("linux") or _usable_cpus() < MIN_CPUS:
+        if not enabled or not sys.platform.startswith("linux") or usable_cpus() < MIN_CPUS:
             return
         try:
             with interrupts.deferred():  # no interrupt inside the fork's hooks
