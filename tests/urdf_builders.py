@@ -47,3 +47,15 @@ def box_base(mass_kg: float, izz: float) -> str:
     """A single rigid body (a mobile base) with a given mass and yaw inertia."""
     inertia = f'ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="{izz}"'
     return f'<robot name="base">{_link("base_link", mass_kg, inertia=inertia)}</robot>'
+
+
+def pendulum(mass_kg: float, length_m: float) -> str:
+    """A point mass hanging ``length_m`` below a revolute joint about the horizontal y axis."""
+    return (
+        '<robot name="pendulum">'
+        + _link("root")
+        + _link("bob", mass_kg, com=f"0 0 {-length_m}")
+        + '<joint name="swing" type="revolute"><parent link="root"/><child link="bob"/>'
+        '<axis xyz="0 1 0"/><limit lower="-3.2" upper="3.2" effort="100" velocity="5"/></joint>'
+        "</robot>"
+    )

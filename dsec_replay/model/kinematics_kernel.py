@@ -250,73 +250,90 @@ def mass_matrices(
         out: (N, nv, nv) output.
     """
     n = rot.shape[0]
-    nj = parent.shape[0]
-    nv = jac.shape[2]
-    # per joint: m, h (3), I_o as xx, yy, zz, xy, xz, yz
-    comp = np.empty((nj, 10))
+    comp = np.empty((parent.shape[0], 10))
     for k in range(n):
-        rk = rot[k]
-        pk = pos[k]
-        jk = jac[k]
-        mk = out[k]
-        for a in range(nv):
-            for b in range(nv):
-                mk[a, b] = 0.0
-        comp[0, :] = 0.0
-        for j in range(1, nj):
-            m = body_mass[j]
-            r = rk[j]
-            c0 = pk[j, 0] + r[0, 0] * body_lever[j, 0] + r[0, 1] * body_lever[j, 1] + r[0, 2] * body_lever[j, 2]
-            c1 = pk[j, 1] + r[1, 0] * body_lever[j, 0] + r[1, 1] * body_lever[j, 1] + r[1, 2] * body_lever[j, 2]
-            c2 = pk[j, 2] + r[2, 0] * body_lever[j, 0] + r[2, 1] * body_lever[j, 1] + r[2, 2] * body_lever[j, 2]
-            ic = body_inertia[j]
-            # R I_c R^T: first T = R I_c, then T R^T (symmetric: six entries)
-            t00 = r[0, 0] * ic[0, 0] + r[0, 1] * ic[1, 0] + r[0, 2] * ic[2, 0]
-            t01 = r[0, 0] * ic[0, 1] + r[0, 1] * ic[1, 1] + r[0, 2] * ic[2, 1]
-            t02 = r[0, 0] * ic[0, 2] + r[0, 1] * ic[1, 2] + r[0, 2] * ic[2, 2]
-            t10 = r[1, 0] * ic[0, 0] + r[1, 1] * ic[1, 0] + r[1, 2] * ic[2, 0]
-            t11 = r[1, 0] * ic[0, 1] + r[1, 1] * ic[1, 1] + r[1, 2] * ic[2, 1]
-            t12 = r[1, 0] * ic[0, 2] + r[1, 1] * ic[1, 2] + r[1, 2] * ic[2, 2]
-            t20 = r[2, 0] * ic[0, 0] + r[2, 1] * ic[1, 0] + r[2, 2] * ic[2, 0]
-            t21 = r[2, 0] * ic[0, 1] + r[2, 1] * ic[1, 1] + r[2, 2] * ic[2, 1]
-            t22 = r[2, 0] * ic[0, 2] + r[2, 1] * ic[1, 2] + r[2, 2] * ic[2, 2]
-            cc = c0 * c0 + c1 * c1 + c2 * c2
-            comp[j, 0] = m
-            comp[j, 1] = m * c0
-            comp[j, 2] = m * c1
-            comp[j, 3] = m * c2
-            comp[j, 4] = t00 * r[0, 0] + t01 * r[0, 1] + t02 * r[0, 2] + m * (cc - c0 * c0)
-            comp[j, 5] = t10 * r[1, 0] + t11 * r[1, 1] + t12 * r[1, 2] + m * (cc - c1 * c1)
-            comp[j, 6] = t20 * r[2, 0] + t21 * r[2, 1] + t22 * r[2, 2] + m * (cc - c2 * c2)
-            comp[j, 7] = t00 * r[1, 0] + t01 * r[1, 1] + t02 * r[1, 2] - m * c0 * c1
-            comp[j, 8] = t00 * r[2, 0] + t01 * r[2, 1] + t02 * r[2, 2] - m * c0 * c2
-            comp[j, 9] = t10 * r[2, 0] + t11 * r[2, 1] + t12 * r[2, 2] - m * c1 * c2
-        for j in range(nj - 1, 0, -1):  # each subtree's bodies into its root's composite inertia
-            p = parent[j]
-            if p > 0:
-                for e in range(10):
-                    comp[p, e] += comp[j, e]
-        for j in range(1, nj):
-            m, h0, h1, h2 = comp[j, 0], comp[j, 1], comp[j, 2], comp[j, 3]
-            ixx, iyy, izz, ixy, ixz, iyz = comp[j, 4], comp[j, 5], comp[j, 6], comp[j, 7], comp[j, 8], comp[j, 9]
-            for a in range(idx_v[j], idx_v[j] + nv_joint[j]):
-                v0, v1, v2, w0, w1, w2 = jk[0, a], jk[1, a], jk[2, a], jk[3, a], jk[4, a], jk[5, a]
-                f0 = m * v0 + (w1 * h2 - w2 * h1)
-                f1 = m * v1 + (w2 * h0 - w0 * h2)
-                f2 = m * v2 + (w0 * h1 - w1 * h0)
-                g0 = (h1 * v2 - h2 * v1) + (ixx * w0 + ixy * w1 + ixz * w2)
-                g1 = (h2 * v0 - h0 * v2) + (ixy * w0 + iyy * w1 + iyz * w2)
-                g2 = (h0 * v1 - h1 * v0) + (ixz * w0 + iyz * w1 + izz * w2)
-                i = j
-                while i > 0:
-                    for b in range(idx_v[i], idx_v[i] + nv_joint[i]):
-                        if i == j and b > a:
-                            continue  # the other one of the pair writes it
-                        val = (jk[0, b] * f0 + jk[1, b] * f1 + jk[2, b] * f2) + (
-                            jk[3, b] * g0 + jk[4, b] * g1 + jk[5, b] * g2
-                        )
-                        mk[a, b] = val
-                        mk[b, a] = val
-                    i = parent[i]
-        for a in range(nv):
-            mk[a, a] += armature[a]
+        body_inertias(rot[k], pos[k], body_mass, body_lever, body_inertia, comp)
+        composite_inertias(comp, parent)
+        mass_from_composite(comp, jac[k], parent, idx_v, nv_joint, armature, out[k])
+
+
+@njit(cache=True)
+def body_inertias(rot: np.ndarray, pos: np.ndarray, body_mass: np.ndarray, body_lever: np.ndarray,
+                  body_inertia: np.ndarray, out: np.ndarray) -> None:  # fmt: skip
+    """Each joint's body of one sample as a spatial inertia about the world origin, (nj, 10) in
+    place: m, h = m c (3), I_o = I_c + m (|c|^2 1 - c c^T) as xx, yy, zz, xy, xz, yz (joint 0,
+    the universe, zero)."""
+    out[0, :] = 0.0
+    for j in range(1, rot.shape[0]):
+        m = body_mass[j]
+        r = rot[j]
+        c0 = pos[j, 0] + r[0, 0] * body_lever[j, 0] + r[0, 1] * body_lever[j, 1] + r[0, 2] * body_lever[j, 2]
+        c1 = pos[j, 1] + r[1, 0] * body_lever[j, 0] + r[1, 1] * body_lever[j, 1] + r[1, 2] * body_lever[j, 2]
+        c2 = pos[j, 2] + r[2, 0] * body_lever[j, 0] + r[2, 1] * body_lever[j, 1] + r[2, 2] * body_lever[j, 2]
+        ic = body_inertia[j]
+        # R I_c R^T: first T = R I_c, then T R^T (symmetric: six entries)
+        t00 = r[0, 0] * ic[0, 0] + r[0, 1] * ic[1, 0] + r[0, 2] * ic[2, 0]
+        t01 = r[0, 0] * ic[0, 1] + r[0, 1] * ic[1, 1] + r[0, 2] * ic[2, 1]
+        t02 = r[0, 0] * ic[0, 2] + r[0, 1] * ic[1, 2] + r[0, 2] * ic[2, 2]
+        t10 = r[1, 0] * ic[0, 0] + r[1, 1] * ic[1, 0] + r[1, 2] * ic[2, 0]
+        t11 = r[1, 0] * ic[0, 1] + r[1, 1] * ic[1, 1] + r[1, 2] * ic[2, 1]
+        t12 = r[1, 0] * ic[0, 2] + r[1, 1] * ic[1, 2] + r[1, 2] * ic[2, 2]
+        t20 = r[2, 0] * ic[0, 0] + r[2, 1] * ic[1, 0] + r[2, 2] * ic[2, 0]
+        t21 = r[2, 0] * ic[0, 1] + r[2, 1] * ic[1, 1] + r[2, 2] * ic[2, 1]
+        t22 = r[2, 0] * ic[0, 2] + r[2, 1] * ic[1, 2] + r[2, 2] * ic[2, 2]
+        cc = c0 * c0 + c1 * c1 + c2 * c2
+        out[j, 0] = m
+        out[j, 1] = m * c0
+        out[j, 2] = m * c1
+        out[j, 3] = m * c2
+        out[j, 4] = t00 * r[0, 0] + t01 * r[0, 1] + t02 * r[0, 2] + m * (cc - c0 * c0)
+        out[j, 5] = t10 * r[1, 0] + t11 * r[1, 1] + t12 * r[1, 2] + m * (cc - c1 * c1)
+        out[j, 6] = t20 * r[2, 0] + t21 * r[2, 1] + t22 * r[2, 2] + m * (cc - c2 * c2)
+        out[j, 7] = t00 * r[1, 0] + t01 * r[1, 1] + t02 * r[1, 2] - m * c0 * c1
+        out[j, 8] = t00 * r[2, 0] + t01 * r[2, 1] + t02 * r[2, 2] - m * c0 * c2
+        out[j, 9] = t10 * r[2, 0] + t11 * r[2, 1] + t12 * r[2, 2] - m * c1 * c2
+
+
+@njit(cache=True)
+def composite_inertias(comp: np.ndarray, parent: np.ndarray) -> None:
+    """Body inertias (nj, 10) -> each joint's composite inertia (its subtree's bodies), in place."""
+    for j in range(parent.shape[0] - 1, 0, -1):  # each subtree's bodies into its root's composite inertia
+        p = parent[j]
+        if p > 0:
+            for e in range(10):
+                comp[p, e] += comp[j, e]
+
+
+@njit(cache=True)
+def mass_from_composite(comp: np.ndarray, jk: np.ndarray, parent: np.ndarray, idx_v: np.ndarray,
+                        nv_joint: np.ndarray, armature: np.ndarray, mk: np.ndarray) -> None:  # fmt: skip
+    """M(q) (nv, nv) of one sample, in place, from its composite inertias and WORLD Jacobian
+    ``jk`` (6, nv), both triangles filled, the armature on the diagonal (see :func:`mass_matrices`)."""
+    nv = jk.shape[1]
+    for a in range(nv):
+        for b in range(nv):
+            mk[a, b] = 0.0
+    for j in range(1, parent.shape[0]):
+        m, h0, h1, h2 = comp[j, 0], comp[j, 1], comp[j, 2], comp[j, 3]
+        ixx, iyy, izz, ixy, ixz, iyz = comp[j, 4], comp[j, 5], comp[j, 6], comp[j, 7], comp[j, 8], comp[j, 9]
+        for a in range(idx_v[j], idx_v[j] + nv_joint[j]):
+            v0, v1, v2, w0, w1, w2 = jk[0, a], jk[1, a], jk[2, a], jk[3, a], jk[4, a], jk[5, a]
+            f0 = m * v0 + (w1 * h2 - w2 * h1)
+            f1 = m * v1 + (w2 * h0 - w0 * h2)
+            f2 = m * v2 + (w0 * h1 - w1 * h0)
+            g0 = (h1 * v2 - h2 * v1) + (ixx * w0 + ixy * w1 + ixz * w2)
+            g1 = (h2 * v0 - h0 * v2) + (ixy * w0 + iyy * w1 + iyz * w2)
+            g2 = (h0 * v1 - h1 * v0) + (ixz * w0 + iyz * w1 + izz * w2)
+            i = j
+            while i > 0:
+                for b in range(idx_v[i], idx_v[i] + nv_joint[i]):
+                    if i == j and b > a:
+                        continue  # the other one of the pair writes it
+                    val = (jk[0, b] * f0 + jk[1, b] * f1 + jk[2, b] * f2) + (
+                        jk[3, b] * g0 + jk[4, b] * g1 + jk[5, b] * g2
+                    )
+                    mk[a, b] = val
+                    mk[b, a] = val
+                i = parent[i]
+    for a in range(nv):
+        mk[a, a] += armature[a]

@@ -384,7 +384,7 @@ class RobotModel:
                 np.ascontiguousarray(coords), tree.parent, tree.jtype, tree.axis, tree.place_r, tree.place_t, tree.idx_v,
                 tree.q_plain, tree.v_plain, tree.q_cos, tree.q_sin, tree.v_trig, rot, pos, jac, qs,
             )  # fmt: skip
-            mass_matrices(rot, pos, jac, tree.parent, tree.idx_v, *self._body_inertias(), mass)
+            mass_matrices(rot, pos, jac, tree.parent, tree.idx_v, *self.body_inertias(), mass)
             return Kinematics(rot, pos, jac, mass)
         qs = self.to_pinocchio_q(coords)
         for i in range(n):
@@ -584,7 +584,7 @@ class RobotModel:
         mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), -1, -2)
         return Kinematics(rot, pos, jac, mass), bias, grav
 
-    def _body_inertias(self) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, FloatArray]:
+    def body_inertias(self) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, FloatArray]:
         """What :func:`~dsec_replay.model.kinematics_kernel.mass_matrices` takes of the model, read
         now (``set_armature`` changes the armature): DOFs per joint, each joint's body mass (kg),
         centre of mass (m) and inertia about it (kg m^2) in its joint frame, the armature (nv,)."""
@@ -639,9 +639,15 @@ class RobotModel:
                 return None
         return KinematicTree(parent, jtype, axis, place_r, place_t, idx_v, *self._q_layout)
 
+    @property
+    def gravity_mps2(self) -> FloatArray:
+        """The model's gravity (3,) in m/s^2, world frame (Pinocchio's ``model.gravity``)."""
+        return np.asarray(self._model.gravity.linear, dtype=float).copy()
+
     def mass_bias_gravity(self, q_pin: FloatArray, velocities: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Upper triangle of M(q) (the lower one is not filled), b(q, v) and g(q) for one state,
-        from a Pinocchio configuration (``to_pinocchio_q``); the compiled simulator's dynamics."""
+        from a Pinocchio configuration (``to_pinocchio_q``): Pinocchio's own, the reference of the
+        compiled simulator's dynamics (:mod:`dsec_replay.model.dynamics_kernel`)."""
         model, data = self._model, self._data
         return (
             pin.crba(model, data, q_pin),

@@ -1,9 +1,10 @@
 """The simulator's compiled path: one run, its control loop driving :mod:`dsec_replay.sim.kernel`.
 
-Per control step, Python does only what must stay Python: Pinocchio's mass matrix and bias
-torques (one call), the run's input callbacks (scripted paths, the operator's intent force and
+Per control step, Python does only what must stay Python: the run's input callbacks (scripted paths, the operator's intent force and
 base command, the goal, the completion predicate: user-supplied Python callables), contact
-events and stopping. Everything else is two compiled calls. A replay's inputs come as tables
+events and stopping. Everything else is two compiled calls: the start of the step (kinematics,
+the robot's dynamics M, b, g: :mod:`dsec_replay.model.dynamics_kernel`, Pinocchio's numbers to
+1e-12) and the step itself. A replay's inputs come as tables
 (``SimInputs.tables``): then they and the completion are a third compiled call
 (:mod:`dsec_replay.sim.kernel_inputs`) and no callback runs. The numbers are those of the
 plain-Python reference (:mod:`dsec_replay.sim.reference`), to rounding (tests/test_sim_kernel.py);
@@ -12,17 +13,28 @@ runs are independent, so a run's result never depends on the batch it is in.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 
 from dsec_replay.errors import PhysicsError
+from dsec_replay.model import dynamics_kernel
 from dsec_replay.model.robot import KinematicTree
-from dsec_replay.sim import kernel, kernel_inputs
+from dsec_replay.sim import kernel, kernel_inputs, kernel_loop
 from dsec_replay.sim import kernel_kinematics as kinematics
 from dsec_replay.sim import kernel_layout as K
-from dsec_replay.sim.constants import RunConstants
+from dsec_replay.sim.constants import Layout, RunConstants
 from dsec_replay.sim.contact import HuntCrossley
-from dsec_replay.sim.spec import CONTACT_COLUMNS, Path, SimInputs, SimResult, SimState
+from dsec_replay.sim.spec import CONTACT_COLUMNS, Body, Path, SimInputs, SimResult, SimState
+
+#: Whether a run that needs no Python per step (its inputs as tables, its paths on a grid, its
+#: completion from the tables, no smallest eigenvalue of M) runs its whole loop in one compiled
+#: call (:mod:`dsec_replay.sim.kernel_loop`); False: the Python loop below, the reference it is
+#: tested against (tests/test_kernel_loop.py).
+FUSED = True
+#: Event rows allocated per pair for the compiled loop (more are made as needed).
+EVENTS_PER_PAIR = 4
 
 
 class Packed:
@@ -122,6 +134,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     body_pos0 = np.array([b.path(0.0)[0] for b in bodies], dtype=float).reshape(nb, 3)
     for ia in np.flatnonzero(attached):
         body_pos0[ia] = np.where(attach_axes[ia], ee_p0 + attach_off[ia], body_pos0[ia])
+    nv_joint, link_mass, link_lever, link_inertia, armature = model.body_inertias()
     n_float, n_int = K.workspace_sizes(nv, n_pairs, len(lay.prims), nb, len(c.mon), lay.n_groups)
     fbuf = Packed(K.F_N, np.float64, {
         K.F_BASE_GAIN: c.base_gain, K.F_BASE_LIM: c.base_lim, K.F_LIMITS: sim.limits, K.F_FT_RF: sim.ft_frame[1],
@@ -140,6 +153,9 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         K.F_V_REL: np.zeros(n_pairs), K.F_WORK: np.zeros(n_float), K.F_TREE_AXIS: tree.axis,
         K.F_TREE_PLACE_R: tree.place_r, K.F_TREE_PLACE_T: tree.place_t, K.F_EE_RF: ee_rf, K.F_EE_TF: ee_tf,
         K.F_EE_MASK: sim.ee_mask, K.F_Q_PIN: np.zeros(model.nq), K.F_ATTACH_OFF: attach_off,
+        K.F_LINK_MASS: link_mass, K.F_LINK_LEVER: link_lever, K.F_LINK_INERTIA: link_inertia, K.F_ARMATURE: armature,
+        K.F_GRAVITY: model.gravity_mps2, K.F_DYN_WORK: np.zeros((nj, dynamics_kernel.WORK_COLUMNS)),
+        K.F_MASS: np.zeros((nv, nv)), K.F_BIAS: np.zeros(nv), K.F_GRAV: np.zeros(nv),
     })  # fmt: skip
     ibuf = Packed(K.I_N, np.int64, {
         K.I_ARM_IDX: c.arm_idx, K.I_BASE_IDX: c.base_idx, K.I_PRIM_JOINT: lay.prim_joint, K.I_PRIM_BOX: lay.is_box,
@@ -149,10 +165,11 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         K.I_RELEASED: np.zeros(nb), K.I_HITS: np.zeros(n_pairs), K.I_IWORK: np.zeros(n_int), K.I_TREE_PARENT: tree.parent,
         K.I_TREE_JTYPE: tree.jtype, K.I_TREE_IDX_V: tree.idx_v, K.I_Q_PLAIN: tree.q_plain, K.I_V_PLAIN: tree.v_plain,
         K.I_Q_COS: tree.q_cos, K.I_Q_SIN: tree.q_sin, K.I_V_TRIG: tree.v_trig, K.I_ATTACHED: attached,
-        K.I_ATTACH_AXES: attach_axes,
+        K.I_ATTACH_AXES: attach_axes, K.I_NV_JOINT: nv_joint,
     })  # fmt: skip
     # the views Python reads and writes between the compiled calls (the same memory)
-    q, v, q_pin = fbuf[K.F_Q], fbuf[K.F_V], fbuf[K.F_Q_PIN]
+    q, v = fbuf[K.F_Q], fbuf[K.F_V]
+    m_full, bias, grav = fbuf[K.F_MASS], fbuf[K.F_BIAS], fbuf[K.F_GRAV]  # the step's dynamics, written by prepare
     ee_p, ee_v = fbuf[K.F_EE_P], fbuf[K.F_EE_V]
     body_pos, body_vel = fbuf[K.F_BODY_POS], fbuf[K.F_BODY_VEL]
     path_pos, path_vel = fbuf[K.F_PATH_POS], fbuf[K.F_PATH_VEL]
@@ -170,7 +187,6 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     paths = [b.path for b in bodies]
     intent_force, ee_goal_base, base_cmd, done = inp.intent_force, inp.ee_goal_base, inp.base_cmd, inp.done
     decimate = cfg.decimate
-    mass_bias_gravity = model.mass_bias_gravity
     packed = (ci, cf, fbuf.flat, fbuf.offsets, fbuf.dims, ibuf.flat, ibuf.offsets, ibuf.dims)
     prepared = (ci, fbuf.flat, fbuf.offsets, fbuf.dims, ibuf.flat, ibuf.offsets, ibuf.dims)
     step_kernel = kernel.step
@@ -188,6 +204,20 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         tables_done = bool(tables.flags[kernel_inputs.G_HAS_DONE])
         evaluate_inputs = kernel_inputs.evaluate
     grid = path_grid(paths, n_steps, dt)
+    if FUSED and tables is not None and grid is not None and (done is None or tables_done) and not needs_lam_min:
+        # nothing of a step is Python: the whole loop in one compiled call (the same numbers)
+        status, n_logged, t_end, done_s, n_events, rows = kernel_loop.run_steps(
+            *packed, *table_args, inputs_out, grid[0], grid[1], n_steps, dt, decimate, has_base, log,
+            np.array([b.region is not None for b in bodies], dtype=np.bool_), float(inp.settle_s),
+            math.nan if inp.stop_after_contact_s is None else float(inp.stop_after_contact_s),
+            np.empty((EVENTS_PER_PAIR * n_pairs, kernel_loop.E_N)),
+        )  # fmt: skip
+        if status == kernel_loop.DIVERGED:
+            raise PhysicsError(_diverged(t_end))
+        events = [_event(lay, bodies, row) for row in rows[:n_events]]
+        done_at = None if math.isnan(done_s) else float(done_s)
+        contacts = pd.DataFrame(events, columns=list(CONTACT_COLUMNS))
+        return SimResult(log_frame(log[:n_logged], columns), contacts, [lay.names[i] for i in c.mon], done_at)
     for step in range(n_steps + 1):
         t = step * dt
         if grid is not None:
@@ -199,7 +229,6 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
                 path_pos[i] = pp
                 path_vel[i] = pv
         prepare(*prepared)
-        m_upper, bias, grav = mass_bias_gravity(q_pin, v)
         state: SimState | None = None
         if tables is not None:  # the inputs (and the completion) in compiled code
             complete = evaluate_inputs(*table_args, t, q, ee_p, ee_v, inputs_out)
@@ -210,9 +239,9 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             f_h = np.asarray(intent_force(t, state), dtype=float)
             goal = np.asarray(ee_goal_base(t), dtype=float)
             cmd = np.asarray(base_cmd(t, state), dtype=float) if has_base else zeros3
-        lam_min = float(np.linalg.eigvalsh(np.triu(m_upper) + np.triu(m_upper, 1).T)[0]) if needs_lam_min else 0.0
+        lam_min = float(np.linalg.eigvalsh(m_full)[0]) if needs_lam_min else 0.0
         logging = step % decimate == 0
-        vmax = step_kernel(*packed, m_upper, bias, grav, t, f_h, goal, cmd, lam_min, log[n_logged] if logging else log[0], logging)
+        vmax = step_kernel(*packed, m_full, bias, grav, t, f_h, goal, cmd, lam_min, log[n_logged] if logging else log[0], logging)
         if logging:
             n_logged += 1
         # ---- contact events and stopping
@@ -245,12 +274,26 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             inp.stop_after_contact_s is not None and first_contact is not None and t >= first_contact + inp.stop_after_contact_s
         )
         if not vmax <= 1e3:
-            msg = f"simulation diverged at t = {t:.3f} s (|v| > 1000): step too large for the contact stiffness"
-            raise PhysicsError(msg)
+            raise PhysicsError(_diverged(t))
         if stop:
             break
     contacts = pd.DataFrame(events, columns=list(CONTACT_COLUMNS))
     return SimResult(log_frame(log[:n_logged], columns), contacts, [lay.names[i] for i in c.mon], done_at)
+
+
+def _diverged(t: float) -> str:
+    return f"simulation diverged at t = {t:.3f} s (|v| > 1000): step too large for the contact stiffness"
+
+
+def _event(lay: Layout, bodies: list[Body], row: np.ndarray) -> dict[str, object]:
+    """A contact event (a row of ``SimResult.contacts``) from a row of ``kernel_loop.run_steps``."""
+    pi = int(row[kernel_loop.E_PAIR])
+    ib = int(lay.pair_body[pi])
+    return {
+        "pair": lay.names[pi], "primitive": lay.prims[lay.pair_prim[pi]].name, "body": bodies[ib].name,
+        "region": bodies[ib].region, "start_s": float(row[kernel_loop.E_START]), "end_s": float(row[kernel_loop.E_END]),
+        "peak_force_n": float(row[kernel_loop.E_PEAK]), "impact_speed_mps": float(row[kernel_loop.E_SPEED]),
+    }  # fmt: skip
 
 
 def _state(t: float, q: np.ndarray, v: np.ndarray, ee_p: np.ndarray, ee_v: np.ndarray, names: list[str],

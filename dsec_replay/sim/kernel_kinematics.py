@@ -1,8 +1,11 @@
-"""The start of a control step, compiled: forward kinematics and the placement of the bodies.
+"""The start of a control step, compiled: forward kinematics, the robot's dynamics and the
+placement of the bodies.
 
 The forward kinematics are :func:`dsec_replay.model.kinematics_kernel.kinematics` (shared with
-:meth:`dsec_replay.model.robot.RobotModel.kinematics`); this module adds the bodies' placement and
-the entry point on the packed buffers.
+:meth:`dsec_replay.model.robot.RobotModel.kinematics`), the dynamics (M, b, g)
+:func:`dsec_replay.model.dynamics_kernel.dynamics` (Pinocchio's ``crba``, ``nonLinearEffects``
+and ``computeGeneralizedGravity``, tested against them); this module adds the bodies' placement
+and the entry point on the packed buffers.
 """
 
 from __future__ import annotations
@@ -10,22 +13,32 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from dsec_replay.model.dynamics_kernel import dynamics
 from dsec_replay.model.kinematics_kernel import kinematics
 from dsec_replay.sim.kernel_layout import (
     CI_EE_JID,
+    F_ARMATURE,
     F_ATTACH_OFF,
+    F_BIAS,
     F_BODY_POS,
     F_BODY_VEL,
+    F_DYN_WORK,
     F_EE_MASK,
     F_EE_P,
     F_EE_R,
     F_EE_RF,
     F_EE_TF,
     F_EE_V,
+    F_GRAV,
+    F_GRAVITY,
     F_HOLD_POS,
     F_J_ANG,
     F_J_EE,
     F_JAC,
+    F_LINK_INERTIA,
+    F_LINK_LEVER,
+    F_LINK_MASS,
+    F_MASS,
     F_PATH_POS,
     F_PATH_VEL,
     F_POS,
@@ -39,6 +52,7 @@ from dsec_replay.sim.kernel_layout import (
     I_ATTACH_AXES,
     I_ATTACHED,
     I_KIN_RB,
+    I_NV_JOINT,
     I_Q_COS,
     I_Q_PLAIN,
     I_Q_SIN,
@@ -91,8 +105,8 @@ def place_bodies(
 
 @njit(cache=True)
 def prepare(ci: np.ndarray, fb: np.ndarray, fo: np.ndarray, fd: np.ndarray, ib: np.ndarray, io: np.ndarray, idim: np.ndarray) -> None:
-    """The start of a control step (:func:`kinematics`, then :func:`place_bodies`) on the packed
-    buffers (see :class:`dsec_replay.sim.compiled.Packed`)."""
+    """The start of a control step (:func:`kinematics`, :func:`dynamics` into the M, b and g slots,
+    then :func:`place_bodies`) on the packed buffers (see :class:`dsec_replay.sim.compiled.Packed`)."""
     kinematics(
         v1(fb, fo, F_Q), v1(ib, io, I_TREE_PARENT), v1(ib, io, I_TREE_JTYPE), v2(fb, fo, fd, F_TREE_AXIS),
         v3(fb, fo, fd, F_TREE_PLACE_R), v2(fb, fo, fd, F_TREE_PLACE_T), v1(ib, io, I_TREE_IDX_V), v1(ib, io, I_Q_PLAIN),
@@ -100,6 +114,12 @@ def prepare(ci: np.ndarray, fb: np.ndarray, fo: np.ndarray, fd: np.ndarray, ib: 
         v2(fb, fo, fd, F_EE_RF), v1(fb, fo, F_EE_TF), v1(fb, fo, F_EE_MASK), v1(fb, fo, F_V), v3(fb, fo, fd, F_ROT),
         v2(fb, fo, fd, F_POS), v2(fb, fo, fd, F_JAC), v1(fb, fo, F_Q_PIN), v2(fb, fo, fd, F_EE_R), v1(fb, fo, F_EE_P),
         v2(fb, fo, fd, F_J_EE), v2(fb, fo, fd, F_J_ANG), v1(fb, fo, F_EE_V),
+    )  # fmt: skip
+    dynamics(
+        v3(fb, fo, fd, F_ROT), v2(fb, fo, fd, F_POS), v2(fb, fo, fd, F_JAC), v1(fb, fo, F_V), v1(ib, io, I_TREE_PARENT),
+        v1(ib, io, I_TREE_IDX_V), v1(ib, io, I_NV_JOINT), v1(fb, fo, F_LINK_MASS), v2(fb, fo, fd, F_LINK_LEVER),
+        v3(fb, fo, fd, F_LINK_INERTIA), v1(fb, fo, F_ARMATURE), v1(fb, fo, F_GRAVITY), v2(fb, fo, fd, F_DYN_WORK),
+        v2(fb, fo, fd, F_MASS), v1(fb, fo, F_BIAS), v1(fb, fo, F_GRAV),
     )  # fmt: skip
     place_bodies(
         v2(fb, fo, fd, F_PATH_POS), v2(fb, fo, fd, F_PATH_VEL), v1(ib, io, I_KIN_RB), v1(ib, io, I_RELEASED),

@@ -82,7 +82,18 @@ F_EE_TF = 58
 F_EE_MASK = 59
 F_Q_PIN = 60
 F_ATTACH_OFF = 61
-F_N = 62
+# the robot's dynamics (dsec_replay/model/dynamics_kernel.py): each joint's body, the armature, the
+# gravity, scratch, and M(q), b(q, v), g(q) of the step
+F_LINK_MASS = 62
+F_LINK_LEVER = 63
+F_LINK_INERTIA = 64
+F_ARMATURE = 65
+F_GRAVITY = 66
+F_DYN_WORK = 67
+F_MASS = 68
+F_BIAS = 69
+F_GRAV = 70
+F_N = 71
 I_ARM_IDX = 0
 I_BASE_IDX = 1
 I_PRIM_JOINT = 2
@@ -110,7 +121,8 @@ I_Q_SIN = 23
 I_V_TRIG = 24
 I_ATTACHED = 25
 I_ATTACH_AXES = 26
-I_N = 27
+I_NV_JOINT = 27
+I_N = 28
 # controllers
 C_FI, C_BEC, C_DSEC = 0, 1, 2
 # contact laws per body
