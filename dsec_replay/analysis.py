@@ -91,6 +91,7 @@ from dsec_replay.run_inputs import (
 from dsec_replay.sim.counterfactual import is_guiding, replay, replay_inputs, simulator_settings
 from dsec_replay.sim.engine import ImpedanceParams
 from dsec_replay.sim.evaluate import summarize
+from dsec_replay.sim.spec import float_columns
 
 __all__ = [
     "Analysis",
@@ -459,7 +460,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                     cf_robot[bec_col] = cf_frame["d_bec"].to_numpy()
                     cf_robot["bec_bound_j"] = cf_frame["bec_bound_j"].to_numpy()
                 groups = pair_groups(pairs_cf)
-                forces = {p: cf_frame[f"fc~{p}"].to_numpy(dtype=float) for p in groups if f"fc~{p}" in cf_frame}
+                frame_cols = float_columns(cf_frame)
+                forces = {p: frame_cols[f"fc~{p}"] for p in groups if f"fc~{p}" in frame_cols}
                 evidence: Evidence = simulated_evidence(pairs_cf, forces, groups)
                 m = source_metrics(pairs_cf, cf_robot, evidence, body_model, t0_ns=t0, dt_s=dt_cf, bec_column=bec_col,
                                    groups=groups)  # fmt: skip

@@ -16,6 +16,7 @@ import pandas as pd
 
 from dsec_replay.io.runtable import RunTable
 from dsec_replay.recompute import label_codes
+from dsec_replay.sim.spec import float_columns
 
 #: Fields of the recorded controller state -> pairs.parquet columns (what the controller applied).
 RECORDED_STATE_FIELDS = {"damping_nspm": "d_dsec_nspm", "p_damp_w": "p_damp_w", "binding": "binding"}
@@ -114,9 +115,9 @@ def residual_stats(both: np.ndarray) -> dict[str, Any]:
 
 def sim_state(cf_frame: pd.DataFrame, pairs: list[str]) -> dict[str, dict[str, np.ndarray]]:
     out: dict[str, dict[str, np.ndarray]] = {}
+    frame_cols = float_columns(cf_frame)
     for p in pairs:
-        cols = {col: cf_frame[f"{pre}~{p}"].to_numpy(dtype=float) for pre, col in SIM_STATE_COLUMNS.items()
-                if f"{pre}~{p}" in cf_frame}  # fmt: skip
+        cols = {col: frame_cols[f"{pre}~{p}"] for pre, col in SIM_STATE_COLUMNS.items() if f"{pre}~{p}" in frame_cols}
         if cols:
             out[p] = cols
     return out

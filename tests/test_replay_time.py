@@ -63,6 +63,27 @@ def test_log_frame_is_the_frame_of_the_logged_rows() -> None:
     pd.testing.assert_frame_equal(log_frame(rows, columns), old.set_index("time_ns"), check_exact=True)
 
 
+def test_float_columns_are_the_frame_columns_without_a_series_each() -> None:
+    """``spec.float_columns``: each column's values as ``frame[name].to_numpy(dtype=float)`` gives
+    them; on a log frame (one float block) views of its memory; a frame of mixed dtypes gives its
+    numeric columns converted (booleans and integers to float) and leaves the text out."""
+    from dsec_replay.sim.spec import float_columns
+
+    rows = np.random.default_rng(1).normal(size=(30, 4))
+    rows[:, 0] = np.arange(30) * 1e-3
+    frame = log_frame(rows, ["time_ns", "E~a", "Ebar~a", "fc~a"])
+    cols = float_columns(frame)
+    assert list(cols) == list(frame.columns)
+    for name, values in cols.items():
+        np.testing.assert_array_equal(values, frame[name].to_numpy(dtype=float))
+        assert np.shares_memory(values, rows)
+    mixed = pd.DataFrame({"x": [1.5, 2.5], "flag": [True, False], "n": [3, 4], "name": ["u", "v"]})
+    cols = float_columns(mixed)
+    assert list(cols) == ["x", "flag", "n"]
+    np.testing.assert_array_equal(cols["flag"], [1.0, 0.0])
+    assert cols["n"].dtype == np.float64
+
+
 def _guidance() -> tuple[object, RobotModel, Target]:
     path = FIXTURES / "guidance_dsec_t000.mcap"
     if not path.exists():

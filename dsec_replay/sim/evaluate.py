@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsec_replay.sim.engine import SimResult
+from dsec_replay.sim.spec import float_columns
 
 
 @dataclass(frozen=True)
@@ -49,12 +50,13 @@ def summarize(result: SimResult) -> TrialSummary:
     worst = -np.inf
     over = 0
     ratio = 0.0
+    cols = float_columns(frame)
     for pair in result.pairs:
-        e = frame[f"E~{pair}"].to_numpy()
-        b = frame[f"Ebar~{pair}"].to_numpy()
-        feas = frame[f"feasible~{pair}"].to_numpy() > 0.5
+        e = cols[f"E~{pair}"]
+        b = cols[f"Ebar~{pair}"]
+        feas = cols[f"feasible~{pair}"] > 0.5
         # steps where DSEC-Aware may act on the pair (monitored, not excluded, closable)
-        ctl = frame[f"ctl~{pair}"].to_numpy() > 0.5 if f"ctl~{pair}" in frame else np.ones(e.size, dtype=bool)
+        ctl = cols[f"ctl~{pair}"] > 0.5 if f"ctl~{pair}" in cols else np.ones(e.size, dtype=bool)
         if ctl.any():
             ratio = max(ratio, float(np.max(e[ctl] / b[ctl])))
         if e.size < 2:
@@ -73,5 +75,5 @@ def summarize(result: SimResult) -> TrialSummary:
         max_energy_ratio=ratio,
         bound_excess_j=worst,
         steps_over_bound=over,
-        max_kinetic_energy_j=float(frame["kinetic_energy_j"].max()),
+        max_kinetic_energy_j=float(frame["kinetic_energy_j"].max()),  # (pandas' max: NaN skipped)
     )
