@@ -66,7 +66,12 @@ def write_parquet(tables: Iterable[pd.DataFrame], path: Path) -> None:
     # building its page, 4x the writing time for a larger file; the values read back are the same
     text = [f.name for f in arrow.schema
             if pa.types.is_string(f.type) or pa.types.is_large_string(f.type) or pa.types.is_dictionary(f.type)]
-    with pq.ParquetWriter(path, arrow.schema, compression="snappy", use_dictionary=text) as writer:  # fmt: skip
+    # min/max statistics for the columns a reader selects rows by (the time, the names): on every
+    # float column they were a quarter of the encoding time (0.61 -> 0.45 s for the guidance run's
+    # pairs); the values are the same
+    keyed = [name for name in arrow.schema.names if name == "time_ns" or name in text]
+    with pq.ParquetWriter(path, arrow.schema, compression="snappy", use_dictionary=text,
+                          write_statistics=keyed) as writer:  # fmt: skip
         writer.write_table(arrow)
         for frame in frames[1:]:
             arrow = pa.Table.from_pandas(frame, preserve_index=False)

@@ -60,6 +60,14 @@ def test_per_source_parquet_reads_back_as_the_concatenated_table(tmp_path: Path)
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "new.parquet"), pd.read_parquet(old))
     assert pq.read_schema(tmp_path / "new.parquet").equals(pq.read_schema(old), check_metadata=True)
     assert pq.ParquetFile(tmp_path / "new.parquet").num_row_groups == 3  # one per source (the empty one too)
+    # min/max statistics for the row-selecting columns (time, names), which a filtered read uses
+    meta = pq.ParquetFile(tmp_path / "new.parquet").metadata.row_group(2)
+    stats = {meta.column(i).path_in_schema: meta.column(i).statistics for i in range(meta.num_columns)}
+    assert (stats["time_ns"].min, stats["time_ns"].max) == (0, 1299 * 2_000_000)
+    assert stats["pair"].has_min_max and stats["source"].has_min_max
+    assert stats["distance_m"] is None or not stats["distance_m"].has_min_max
+    kept = pd.read_parquet(tmp_path / "new.parquet", filters=[("time_ns", ">=", 1200 * 2_000_000)])
+    assert len(kept) == 100 and set(kept["source"]) == {"dsec"}
 
 
 def test_analysis_keeps_one_table_per_source(analysis: Any) -> None:
