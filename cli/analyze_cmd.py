@@ -44,9 +44,11 @@ def analyze(
 ) -> None:
     """Recompute E_j, Ē_j, damping, impact force and Danger Index per critical pair, replay the run
     under fixed impedance, BEC and DSEC-Aware, and write tables, metrics and figures."""
+    import pandas  # noqa: F401  (the worker forked next inherits it, instead of importing it and pyarrow again)
+
     from dsec_replay.render.timeline_worker import TimelineWorker
 
-    # first, before the analysis imports its libraries: the timeline's worker imports rerun meanwhile
+    # first, before the analysis imports the rest of its libraries: the timeline's worker imports rerun meanwhile
     with TimelineWorker(enabled=not no_rerun and run.rerun) as timeline_worker:
         _analyze(paths, run, out, controllers, no_counterfactual, no_rerun, export, force, timeline_worker)
 
