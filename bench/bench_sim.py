@@ -10,6 +10,13 @@ bec, dsec), on the default model at the paper's 1 kHz control rate:
   (numba loads or compiles the kernel once per process), best of ``--repeat`` (3);
 * ``batch``: trials 0..N-1 (``--batch``) through ``Simulator.run_batch``; per-trial throughput.
 
+Then the counterfactual replays of ``analyze`` (``--replays``: the bundled guidance and ee_hand
+fixtures by default), each controller replayed from the recording as ``analyze`` does (the
+recorded inputs computed once, as tables): the whole control loop compiled
+(``sim/kernel_loop.py``, the default) against the Python loop around the compiled step
+(``compiled.FUSED = False``, its reference: the baseline, measured in the same run), best of
+``--repeat``; the two must give the same frames (checked on the way).
+
 Each figure is simulated s per wall s ("x real time") and per CPU s of the process (the machine
 here is shared: CPU time is what one core delivers; wall time includes waiting for it). The
 reference's deviation is checked on the way: the largest relative difference of a contact's peak
@@ -17,7 +24,7 @@ force (and of every logged column, relative to its range) between compiled and r
 the issue bounds at 1 %. Guidance-type runs are capped at ``--cap-s`` simulated seconds to keep the
 reference short (the throughput is that of the first seconds, contacts included).
 
-Usage: ``python bench/bench_sim.py [--batch 8] [--cap-s 4] [--scenarios ee_hand,guidance]``.
+Usage: ``python bench/bench_sim.py [--batch 8] [--cap-s 4] [--scenarios ee_hand,guidance] [--replays FILES]``.
 """
 
 from __future__ import annotations
@@ -79,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cap-s", type=float, default=4.0, help="cap on simulated time per run (s)")
     parser.add_argument("--repeat", type=int, default=3, help="compiled runs: best of this many")
     parser.add_argument("--scenarios", default=",".join(load_scenarios()), help="comma-separated scenarios")
+    parser.add_argument("--replays", default="guidance_dsec_t000.mcap,ee_hand_dsec_t000.bag",
+                        help="comma-separated recordings of fixtures/ to replay ('' for none)")  # fmt: skip
     args = parser.parse_args(argv)
     model, prims, body = RobotModel.default(), default_primitives(), load_body_model()
     law = LawParams()
@@ -114,7 +123,63 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Compiled vs reference (CPU): median {np.median(ratios):.0f}x, min {np.min(ratios):.0f}x; "
           f"slowest compiled case {slowest:.1f}x real time (CPU); largest peak-force deviation {worst:.1e} "
           f"({'within' if worst <= 0.01 else 'OUTSIDE'} the 1 % bound)")  # fmt: skip
+    names = [n for n in args.replays.split(",") if n]
+    if names:
+        _replays(names, args.repeat)
     return 0
+
+
+def _replays(names: list[str], repeat: int) -> None:
+    """The counterfactual replays of fixture recordings: the compiled loop against the Python loop."""
+    from pathlib import Path
+
+    from dsec_replay.io.profile import load_profile
+    from dsec_replay.io.readers import open_recording
+    from dsec_replay.io.runtable import build_run_table
+    from dsec_replay.metrics.completion import Target
+    from dsec_replay.sim import compiled
+    from dsec_replay.sim import counterfactual as cf
+
+    fixtures = Path(__file__).resolve().parents[1] / "fixtures"
+    model, prims, body = RobotModel.default(), default_primitives(), load_body_model()
+    print()
+    print("Counterfactual replays of recordings (as `analyze` runs them: recorded inputs as tables): simulated s per "
+          "CPU s, the whole loop compiled against the Python loop around the compiled step (its reference)")  # fmt: skip
+    print()
+    print("| Recording | Controller | sim s | Python loop x RT (CPU) | compiled loop x RT (CPU) | compiled / Python loop | same frames |")
+    print("|---|---|---|---|---|---|---|")
+    for name in names:
+        path = fixtures / name
+        if not path.exists():
+            print(f"| {name} | missing: `make fixtures` | | | | | |")
+            continue
+        rt = build_run_table(open_recording(path), load_profile("ridgeback-6dof"))
+        guidance = name.startswith("guidance")
+        rec = cf.recorded_inputs(rt, model, body, prims)
+        target = None
+        if guidance:
+            end = rec.ee[-1]  # type: ignore[index]  # the recorded tool's end
+            target = Target((float(end[0]), float(end[1]), float(end[2])), 0.05, None, "bench")
+        kwargs = {"target": target, "synchronize": guidance, "sustained": guidance}
+        inputs = cf.replay_inputs(rt, model, body, prims, **kwargs)  # type: ignore[arg-type]
+        for controller in CONTROLLERS:
+            times: dict[bool, float] = {}
+            frames = {}
+            for fused in (True, False):
+                compiled.FUSED = fused
+                cf.replay(rt, model, prims, body, [controller], recorded=inputs, **kwargs)  # type: ignore[arg-type]  # warm-up
+                best = np.inf
+                for _ in range(repeat):
+                    gc.collect()
+                    t0 = time.process_time()
+                    (res,) = cf.replay(rt, model, prims, body, [controller], recorded=inputs, **kwargs)  # type: ignore[arg-type]
+                    best = min(best, time.process_time() - t0)
+                times[fused], frames[fused] = best, res.frame
+            compiled.FUSED = True
+            sim_s = (int(frames[True].index[-1]) - int(frames[True].index[0])) * 1e-9
+            same = frames[True].equals(frames[False])
+            print(f"| {name} | {controller} | {sim_s:.2f} | {sim_s / times[False]:.1f} | {sim_s / times[True]:.1f} | "
+                  f"{times[False] / times[True]:.2f}x | {'yes' if same else 'NO'} |")  # fmt: skip
 
 
 if __name__ == "__main__":
