@@ -180,6 +180,9 @@ class Forked(Generic[T]):
                 status, value = recv_value(conn)
             except (EOFError, OSError):  # the child died before sending
                 status, value = "error", None
+            except Exception:  # its value cannot be read back (unpickled): computed here; the child
+                proc.kill()  # may block on a full pipe
+                status, value = "error", None
             except BaseException:  # interrupted while waiting: the child may block on a full pipe
                 proc.kill()
                 raise

@@ -355,6 +355,26 @@ def test_forked_values_cross_the_pipe_out_of_band() -> None:
     pd.testing.assert_frame_equal(again["frame"], frame, check_exact=True)
 
 
+class _Unloadable:
+    """A value that pickles but cannot be unpickled (its reconstruction raises)."""
+
+    def __reduce__(self) -> tuple[Any, tuple[()]]:
+        return (_refuse, ())
+
+
+def _refuse() -> None:
+    raise AttributeError("no such class here any more")
+
+
+def test_forked_value_that_cannot_be_read_back_is_computed_here() -> None:
+    """A child's value that fails to unpickle (not an EOF: the child sent it whole) is computed
+    in the parent, as a dead child's is; the child is stopped, not waited on mid-pipe."""
+    here = os.getpid()
+    job = Forked(lambda: ["big" * 100_000, _Unloadable()] if os.getpid() != here else "computed here")
+    assert job.result() == "computed here"
+    assert job.where == "parent"
+
+
 def _reference_pinned(touch: pd.DataFrame) -> bool:
     """The former loop: per instant, any two rows of different links with opposing directions."""
     for _, grp in touch.groupby("time_ns"):

@@ -66,7 +66,7 @@ def test_log_frame_is_the_frame_of_the_logged_rows() -> None:
 def test_float_columns_are_the_frame_columns_without_a_series_each() -> None:
     """``spec.float_columns``: each column's values as ``frame[name].to_numpy(dtype=float)`` gives
     them; on a log frame (one float block) views of its memory; a frame of mixed dtypes gives its
-    numeric columns converted (booleans and integers to float) and leaves the text out."""
+    columns converted (booleans, integers, numbers held as objects) and leaves the text out."""
     from dsec_replay.sim.spec import float_columns
 
     rows = np.random.default_rng(1).normal(size=(30, 4))
@@ -77,9 +77,11 @@ def test_float_columns_are_the_frame_columns_without_a_series_each() -> None:
     for name, values in cols.items():
         np.testing.assert_array_equal(values, frame[name].to_numpy(dtype=float))
         assert np.shares_memory(values, rows)
-    mixed = pd.DataFrame({"x": [1.5, 2.5], "flag": [True, False], "n": [3, 4], "name": ["u", "v"]})
+    mixed = pd.DataFrame({"x": [1.5, 2.5], "flag": [True, False], "n": [3, 4], "name": ["u", "v"],
+                          "boxed": pd.Series([1.0, 2.0], dtype=object)})  # fmt: skip
     cols = float_columns(mixed)
-    assert list(cols) == ["x", "flag", "n"]
+    assert list(cols) == ["x", "flag", "n", "boxed"]
+    np.testing.assert_array_equal(cols["boxed"], [1.0, 2.0])
     np.testing.assert_array_equal(cols["flag"], [1.0, 0.0])
     assert cols["n"].dtype == np.float64
 

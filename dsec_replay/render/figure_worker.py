@@ -49,11 +49,13 @@ def _warm() -> None:
     import dsec_replay.render.figures  # noqa: F401
 
 
-def _draw(data: FigureData, out: str) -> list[tuple[str, str, str]]:
+def _draw(data: FigureData, out: str, parallel: bool | None = None) -> list[tuple[str, str, str]]:
+    """Draw the figures; ``parallel`` None: in the worker, with its forked twin where it is forked
+    (Linux, as the worker itself) and two CPUs are; False: serially (the caller's process)."""
     from dsec_replay.render.figures import figures
 
-    # two drawing processes where two CPUs are (the worker and its forked twin, warm alike)
-    parallel = usable_cpus() >= PARALLEL_MIN_CPUS
+    if parallel is None:
+        parallel = sys.platform.startswith("linux") and usable_cpus() >= PARALLEL_MIN_CPUS
     return [(f.name, f.title, f.caption) for f in figures(data, Path(out), parallel=parallel)]
 
 
@@ -91,7 +93,7 @@ class FigureWorker:
             except RuntimeError:  # the pool broke (its process died): draw here
                 self._pool = None
         done: Future[list[tuple[str, str, str]]] = Future()
-        done.set_result(_draw(data, str(out)))
+        done.set_result(_draw(data, str(out), parallel=False))  # here: no fork of the analysis process
         return done
 
     def close(self) -> None:

@@ -6,9 +6,10 @@ compiled by numba, for one run, so that a control step costs microseconds instea
 ~1,400 numpy calls of the reference (the profile in docs/performance.md). The two are tested
 against each other (tests/test_sim_kernel.py): same formulas, equal to rounding.
 
-Per control step, :mod:`dsec_replay.sim.compiled` calls
-:func:`dsec_replay.sim.kernel_kinematics.prepare` (forward kinematics, the bodies' placement),
-Pinocchio (mass matrix, bias torques), the run's Python callbacks, then :func:`step`: everything
+Per control step, :mod:`dsec_replay.sim.compiled` (or, for a run without Python callbacks,
+:mod:`dsec_replay.sim.kernel_loop`) calls :func:`dsec_replay.sim.kernel_kinematics.prepare`
+(forward kinematics, the robot's dynamics M, b, g, the bodies' placement), the run's Python
+callbacks or compiled inputs, then :func:`step`: everything
 else of a control step (closest points, the control torque, the law (BEC or DSEC-Aware),
 actuator limits, impact force and Danger Index, the contact substeps with the bodies, the
 configuration update and the logged row). Scratch arrays come from one workspace per run
@@ -369,7 +370,8 @@ def _step_impl(
     active = iwork[2 * n_pairs : 3 * n_pairs]
     seen = iwork[3 * n_pairs : 3 * n_pairs + max(n_groups, 1)]
 
-    # ---- mass matrix (Pinocchio's crba fills the upper triangle) and its factor
+    # ---- mass matrix (its upper triangle read: the compiled dynamics fill both, Pinocchio's crba
+    # the upper one) and its factor
     for i in range(nv):
         for j in range(nv):
             m[i, j] = m_upper[i, j] if j >= i else m_upper[j, i]

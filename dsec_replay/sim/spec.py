@@ -224,12 +224,18 @@ def float_columns(frame: pd.DataFrame) -> dict[str, FloatArray]:
     name, as 1-D float arrays: the values ``frame[name].to_numpy(dtype=float)`` gives, without a pandas
     Series per column (~0.25 ms each: a replay's physics read ~400 of them). Views of the frame's
     memory where it is one float block (``compiled.log_frame``); a frame with columns of other
-    dtypes gives its numeric columns one by one, converted to float."""
+    dtypes gives each column converted to float one by one, leaving out those that cannot be
+    (text)."""
     if all(dtype == np.float64 for dtype in frame.dtypes):
         values = frame.to_numpy()
         return {str(name): values[:, i] for i, name in enumerate(frame.columns)}
-    return {str(name): frame[name].to_numpy(dtype=float) for name in frame.columns
-            if pd.api.types.is_numeric_dtype(frame[name].dtype)}  # fmt: skip
+    out: dict[str, FloatArray] = {}
+    for name in frame.columns:
+        try:
+            out[str(name)] = frame[name].to_numpy(dtype=float)
+        except (TypeError, ValueError):
+            continue
+    return out
 
 
 
