@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable
 from typing import Annotated, Any
 
 import typer
 
 from dsec_replay import __version__
-from dsec_replay.errors import EXIT_INTERNAL, DsecReplayError
+from dsec_replay.errors import EXIT_INTERNAL, EXIT_STDOUT_CLOSED, DsecReplayError
+from dsec_replay_cli.console import StdoutClosed, silence_stdout, stdout_is_devnull
 
 app = typer.Typer(
     name="dsec-replay",
@@ -93,8 +95,9 @@ def run(argv: list[str] | None = None) -> int:
     """Run the app without Typer's standalone handling; return the exit code.
 
     Library errors -> ``dsec-replay: error: ...`` and their exit code; usage errors of the
-    command line -> one line naming the command's ``--help`` (exit 2); anything else is a bug
-    (exit 1, one line). Signals are handled by :func:`dsec_replay_cli.entry.main`.
+    command line -> one line naming the command's ``--help`` (exit 2); standard output closed by
+    its reader -> exit 141, no line (``dsec_replay_cli.console``); anything else is a bug (exit 1,
+    one line). Signals are handled by :func:`dsec_replay_cli.entry.main`.
     """
     try:
         rv = app(args=argv, standalone_mode=False)
@@ -112,6 +115,16 @@ def run(argv: list[str] | None = None) -> int:
         return int(getattr(err, "exit_code", 2)) or 2
     except typer.Abort:
         raise KeyboardInterrupt from None
+    except (StdoutClosed, BrokenPipeError):  # the reader closed standard output (``| head``): quietly
+        silence_stdout()
+        return EXIT_STDOUT_CLOSED
+    except SystemExit as exc:
+        # Typer meeting a closed standard output itself (its Rich help: standard output pointed at
+        # /dev/null; its Click echo: the streams wrapped) exits 1, which is this tool's code for a bug
+        if exc.code == 1 and (type(sys.stdout).__name__ == "PacifyFlushWrapper" or stdout_is_devnull()):
+            silence_stdout()
+            return EXIT_STDOUT_CLOSED
+        raise
     except Exception as err:
         typer.echo(f"dsec-replay: internal error (a bug, please report it): {type(err).__name__}: "
                    f"{' '.join(str(err).split())}", err=True)  # fmt: skip

@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.errors import OutputExistsError, ViolationError
 from dsec_replay.options import AnalyzeOptions
+from dsec_replay_cli.console import Console
 from dsec_replay_cli.options import run_options
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.errors import UsageError
+from dsec_replay_cli.console import Console
 
 
 def demo(

@@ -14,6 +14,7 @@ import sys
 from types import FrameType
 
 from dsec_replay import interrupts
+from dsec_replay.errors import EXIT_STDOUT_CLOSED
 
 
 def _terminate(signum: int, frame: FrameType | None) -> None:
@@ -85,8 +86,8 @@ def _finish(code: int) -> None:
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except (OSError, ValueError):  # a closed pipe (``| head``): as Python's own exit, code 120
-            code = code or 120
+        except (OSError, ValueError):  # a closed pipe (``| head``): as a command that met it (app.run)
+            code = code or EXIT_STDOUT_CLOSED
     with contextlib.suppress(Exception):  # what native code wrote through C's stdio
         import ctypes
 

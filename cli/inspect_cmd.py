@@ -11,10 +11,10 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from dsec_replay.errors import EXIT_INPUT
+from dsec_replay_cli.console import Console
 from dsec_replay_cli.options import RecordingOptions, recording_options
 
 

@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from dsec_replay.options import AnalyzeOptions
+from dsec_replay_cli.console import Console
 from dsec_replay_cli.options import parse_controllers, run_options
 
 if TYPE_CHECKING:

@@ -74,6 +74,7 @@ class ViolationError(DsecReplayError):
 
 
 EXIT_INTERRUPTED = 130  # SIGINT (Ctrl-C): 128 + 2
+EXIT_STDOUT_CLOSED = 141  # standard output closed by its reader (`| head`): as a shell reports SIGPIPE, 128 + 13
 EXIT_TERMINATED = 143  # SIGTERM: 128 + 15
 
 

@@ -204,3 +204,20 @@ def test_under_a_profiler_the_interpreter_exits_as_usual(tmp_path: Path) -> None
         out = subprocess.run([sys.executable, "-c", code, mode], capture_output=True, text=True, timeout=120, cwd=ROOT)
         assert out.returncode == 0, out.stderr
         assert ("returned to the wrapper 0" in out.stdout) is returned, mode
+
+
+@pytest.mark.parametrize("args", [["inspect", "fixtures/guidance_dsec_t000.mcap"], ["--help"], ["inspect", "--help"],
+                                  ["demo"]], ids=["inspect", "help", "command-help", "demo"])  # fmt: skip
+def test_standard_output_closed_by_its_reader_ends_quietly_with_141(args: list[str]) -> None:
+    """``dsec-replay ... | head`` where the reader has gone before the first line: no traceback, no
+    error line, exit 141 (as a shell reports SIGPIPE), not 1 (a bug): the command's own Rich
+    tables, Typer's Rich help and Click's echo alike."""
+    if not (ROOT / args[-1]).exists() and args[-1].endswith(".mcap"):
+        pytest.skip("fixtures missing: run `make fixtures`")
+    proc = subprocess.Popen([sys.executable, "-m", "dsec_replay_cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})  # fmt: skip
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before anything is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == ""
