@@ -271,4 +271,9 @@ def test_an_interrupted_batch_drops_its_queue() -> None:
             raise KeyboardInterrupt
     assert time.monotonic() - t0 < 4.0  # not 8 x 2 s / 2 workers
     assert not [f for f in futures if f.done() and not f.cancelled() and f.exception() is None]  # none ran to its end
-    assert not [p for p in set(multiprocessing.active_children()) - others if p.is_alive()]  # the pool's workers gone
+    # the pool's workers gone (killed: on a loaded machine a killed process can take a moment to be
+    # reaped, which the assertion waits for, up to 5 s)
+    deadline = time.monotonic() + 5.0
+    while (alive := [p for p in set(multiprocessing.active_children()) - others if p.is_alive()]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not alive
