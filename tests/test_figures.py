@@ -329,3 +329,29 @@ def test_parallel_figure_whose_child_fails_is_drawn_here(
     assert F.figures(analysis, tmp_path / "parallel", parallel=True) == serial
     name = "internal_states.png"
     assert (tmp_path / "serial" / name).read_bytes() == (tmp_path / "parallel" / name).read_bytes()
+
+
+def test_figure_worker_dies_with_its_parent(tmp_path: Path) -> None:
+    """The worker (and so its twin) is killed when the command's process dies abruptly (no
+    worker drawing on for nobody): PR_SET_PDEATHSIG, as every other helper of ``analyze``."""
+    import subprocess
+    import sys
+
+    code = ("import os, sys\nfrom dsec_replay.render.figure_worker import FigureWorker\n"
+            "w = FigureWorker()\nw._pool.submit(int).result()\n"
+            "print(*w._pool._processes, flush=True)\nos._exit(0)\n")  # fmt: skip
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=120,
+                         env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})  # fmt: skip
+    (pid,) = (int(x) for x in out.stdout.split())
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        with open(f"/proc/{pid}/stat") as fh:  # a zombie waiting for its reaper is dead too
+            if fh.read().rsplit(")", 1)[1].split()[0] == "Z":
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"figure worker {pid} outlived its parent")

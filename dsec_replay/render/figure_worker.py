@@ -25,7 +25,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from dsec_replay import interrupts
-from dsec_replay.overlap import frozen_heap, usable_cpus
+from dsec_replay.overlap import die_with_parent, frozen_heap, usable_cpus
 from dsec_replay.render.figure_data import FigureData
 
 #: CPUs from which the worker draws the internal-states figure in a forked twin while it draws
@@ -40,6 +40,7 @@ def _warm() -> None:
     Ctrl-C reaches the whole process group: the parent handles it (one line, staging removed,
     the worker stopped), the worker ignores it rather than print a traceback of its own.
     """
+    die_with_parent()  # killed with the command, whatever ends it (its twin with it in turn)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import matplotlib
 
