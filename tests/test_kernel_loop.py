@@ -121,11 +121,6 @@ def test_compiled_dynamics_equal_pinocchio(name: str, model: RobotModel) -> None
         mass_matrices(rot[None], pos[None], jac[None], tree.parent, tree.idx_v, nv_joint, link_mass, lever, inertia,
                       armature, batch)  # fmt: skip
         np.testing.assert_array_equal(mass, batch[0])
-        b_only, g_only = np.empty(model.nv), np.empty(model.nv)
-        D.bias_gravity(rot, pos, jac, v, tree.parent, tree.idx_v, nv_joint, link_mass, lever, inertia, gravity,
-                       np.empty((nj, D.WORK_COLUMNS)), b_only, g_only)  # fmt: skip
-        np.testing.assert_array_equal(b_only, bias)
-        np.testing.assert_array_equal(g_only, grav)
 
 
 def test_compiled_dynamics_of_a_pendulum_are_the_closed_form() -> None:

@@ -17,11 +17,10 @@ this with the velocities (b = C(q, v) v + g(q)); the gravity torque g(q) is the 
 S_a . (Ic_j a_0) with Ic_j the composite inertia of j's subtree.
 
 Own code because a measurement asked for it: the three Pinocchio calls through its Python binding
-(``crba``, ``nonLinearEffects``, ``computeGeneralizedGravity``, ``RobotModel.mass_bias_gravity``)
-were 7 us of a guidance replay's ~41 us per 1 ms control step, and each step returned to Python
+(``crba``, ``nonLinearEffects``, ``computeGeneralizedGravity``) were 7 us of a guidance replay's ~41 us per 1 ms control step, and each step returned to Python
 for them (docs/performance.md, stop 14). Pinocchio is the reference it is tested against (1e-12
-relative on the default model, small URDFs and the public robot descriptions:
-tests/test_dynamics_kernel.py).
+relative on the default model, small URDFs and the public robot descriptions, and closed forms:
+tests/test_kernel_loop.py).
 """
 
 from __future__ import annotations
@@ -35,7 +34,7 @@ from dsec_replay.model.kinematics_kernel import (
     mass_from_composite,
 )
 
-#: Columns of the scratch array (nj, WORK_COLUMNS) :func:`dynamics` and :func:`bias_gravity` take.
+#: Columns of the scratch array (nj, WORK_COLUMNS) :func:`dynamics` takes.
 WORK_COLUMNS = 50
 
 
@@ -54,34 +53,25 @@ def _apply_inertia(ib: np.ndarray, u0: float, u1: float, u2: float, w0: float, w
 
 
 @njit(cache=True)
-def bias_gravity(rot: np.ndarray, pos: np.ndarray, jac: np.ndarray, v: np.ndarray, parent: np.ndarray,
-                 idx_v: np.ndarray, nv_joint: np.ndarray, body_mass: np.ndarray, body_lever: np.ndarray,
-                 body_inertia: np.ndarray, gravity: np.ndarray, work: np.ndarray, bias: np.ndarray,
-                 grav: np.ndarray) -> None:  # fmt: skip
-    """The bias torques b(q, v) = C(q, v) v + g(q) and the gravity torques g(q) (nv,) of one state,
-    in place (see the module docstring).
-
-    Args:
-        rot, pos, jac: (nj, 3, 3) / (nj, 3) / (6, nv) joint placements and stacked WORLD Jacobian
-            (``kinematics_kernel.kinematics``); v: (nv,) velocities in Pinocchio's convention.
-        parent, idx_v, nv_joint: (nj,) the tree (a parent's id below its children's).
-        body_mass, body_lever, body_inertia: each joint's body in its joint frame (kg, m, kg m^2).
-        gravity: (3,) the model's gravity (m/s^2, world frame).
-        work: (nj, :data:`WORK_COLUMNS`) scratch.
-        bias, grav: (nv,) outputs, N or N m per DOF.
-    """
-    body_inertias(rot, pos, body_mass, body_lever, body_inertia, work[:, 0:10])
-    _newton_euler(work, jac, v, parent, idx_v, nv_joint, gravity, bias, grav)
-
-
-@njit(cache=True)
 def dynamics(rot: np.ndarray, pos: np.ndarray, jac: np.ndarray, v: np.ndarray, parent: np.ndarray,
              idx_v: np.ndarray, nv_joint: np.ndarray, body_mass: np.ndarray, body_lever: np.ndarray,
              body_inertia: np.ndarray, armature: np.ndarray, gravity: np.ndarray, work: np.ndarray,
              mass: np.ndarray, bias: np.ndarray, grav: np.ndarray) -> None:  # fmt: skip
     """M(q) (nv, nv, both triangles, the armature on its diagonal: Pinocchio's ``crba``, the
-    numbers of ``kinematics_kernel.mass_matrices``), b(q, v) and g(q) (nv,) of one state, in
-    place, from one computation of the bodies' inertias (arguments as :func:`bias_gravity`)."""
+    numbers of ``kinematics_kernel.mass_matrices``), the bias torques b(q, v) = C(q, v) v + g(q)
+    and the gravity torques g(q) (nv,) of one state, in place, from one computation of the bodies'
+    inertias (see the module docstring).
+
+    Args:
+        rot, pos, jac: (nj, 3, 3) / (nj, 3) / (6, nv) joint placements and stacked WORLD Jacobian
+            (``kinematics_kernel.kinematics``); v: (nv,) velocities in Pinocchio's convention.
+        parent, idx_v, nv_joint: (nj,) the tree (a parent's id below its children's).
+        body_mass, body_lever, body_inertia: each joint's body in its joint frame (kg, m, kg m^2);
+            armature: (nv,) added to M's diagonal.
+        gravity: (3,) the model's gravity (m/s^2, world frame).
+        work: (nj, :data:`WORK_COLUMNS`) scratch.
+        mass, bias, grav: outputs (nv, nv) and (nv,): kg or kg m^2, N or N m per DOF.
+    """
     ib = work[:, 0:10]
     comp = work[:, 40:50]
     body_inertias(rot, pos, body_mass, body_lever, body_inertia, ib)
@@ -94,7 +84,7 @@ def dynamics(rot: np.ndarray, pos: np.ndarray, jac: np.ndarray, v: np.ndarray, p
 @njit(cache=True)
 def _newton_euler(work: np.ndarray, jac: np.ndarray, v: np.ndarray, parent: np.ndarray, idx_v: np.ndarray,
                   nv_joint: np.ndarray, gravity: np.ndarray, bias: np.ndarray, grav: np.ndarray) -> None:  # fmt: skip
-    """The two passes of :func:`bias_gravity` from the body inertias in ``work[:, 0:10]``."""
+    """The Newton-Euler passes of :func:`dynamics` (b and g) from the body inertias in ``work[:, 0:10]``."""
     nj = parent.shape[0]
     ib = work[:, 0:10]
     vel = work[:, 10:16]

@@ -644,17 +644,6 @@ class RobotModel:
         """The model's gravity (3,) in m/s^2, world frame (Pinocchio's ``model.gravity``)."""
         return np.asarray(self._model.gravity.linear, dtype=float).copy()
 
-    def mass_bias_gravity(self, q_pin: FloatArray, velocities: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Upper triangle of M(q) (the lower one is not filled), b(q, v) and g(q) for one state,
-        from a Pinocchio configuration (``to_pinocchio_q``): Pinocchio's own, the reference of the
-        compiled simulator's dynamics (:mod:`dsec_replay.model.dynamics_kernel`)."""
-        model, data = self._model, self._data
-        return (
-            pin.crba(model, data, q_pin),
-            pin.nonLinearEffects(model, data, q_pin, velocities),
-            pin.computeGeneralizedGravity(model, data, q_pin),
-        )
-
     def integrate_batch(self, coords: FloatArray, velocities: FloatArray, dt_s: float) -> FloatArray:
         """:meth:`integrate` for T states at once, with the planar base's SE(2) exponential in closed form."""
         coords = np.atleast_2d(np.asarray(coords, dtype=float))

@@ -214,10 +214,10 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         )  # fmt: skip
         if status == kernel_loop.DIVERGED:
             raise PhysicsError(_diverged(t_end))
-        events = [_event(lay, bodies, row) for row in rows[:n_events]]
+        events = [_event(lay, bodies, int(r[kernel_loop.E_PAIR]), float(r[kernel_loop.E_START]), float(r[kernel_loop.E_END]),
+                         float(r[kernel_loop.E_PEAK]), float(r[kernel_loop.E_SPEED])) for r in rows[:n_events]]  # fmt: skip
         done_at = None if math.isnan(done_s) else float(done_s)
-        contacts = pd.DataFrame(events, columns=list(CONTACT_COLUMNS))
-        return SimResult(log_frame(log[:n_logged], columns), contacts, [lay.names[i] for i in c.mon], done_at)
+        return _result(log, n_logged, columns, events, lay, c, done_at)
     for step in range(n_steps + 1):
         t = step * dt
         if grid is not None:
@@ -249,15 +249,10 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         for pi in hits[:n_hits].tolist() if n_hits else ():
             ev = open_events.get(pi)
             if ev is None:
-                ib = int(lay.pair_body[pi])
-                ev = {
-                    "pair": lay.names[pi], "primitive": lay.prims[lay.pair_prim[pi]].name,
-                    "body": bodies[ib].name, "region": bodies[ib].region, "start_s": t, "end_s": t + dt,
-                    "peak_force_n": 0.0, "impact_speed_mps": float(v_rel[pi]),
-                }  # fmt: skip
+                ev = _event(lay, bodies, pi, t, t + dt, 0.0, float(v_rel[pi]))
                 events.append(ev)
                 open_events[pi] = ev
-                if bodies[ib].region is not None and first_contact is None:
+                if ev["region"] is not None and first_contact is None:
                     first_contact = t
             ev["end_s"] = t + dt
             ev["peak_force_n"] = max(float(ev["peak_force_n"]), float(peak[pi]))  # type: ignore[arg-type]
@@ -277,6 +272,11 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
             raise PhysicsError(_diverged(t))
         if stop:
             break
+    return _result(log, n_logged, columns, events, lay, c, done_at)
+
+
+def _result(log: np.ndarray, n_logged: int, columns: list[str], events: list[dict[str, object]], lay: Layout,
+            c: RunConstants, done_at: float | None) -> SimResult:  # fmt: skip
     contacts = pd.DataFrame(events, columns=list(CONTACT_COLUMNS))
     return SimResult(log_frame(log[:n_logged], columns), contacts, [lay.names[i] for i in c.mon], done_at)
 
@@ -285,14 +285,14 @@ def _diverged(t: float) -> str:
     return f"simulation diverged at t = {t:.3f} s (|v| > 1000): step too large for the contact stiffness"
 
 
-def _event(lay: Layout, bodies: list[Body], row: np.ndarray) -> dict[str, object]:
-    """A contact event (a row of ``SimResult.contacts``) from a row of ``kernel_loop.run_steps``."""
-    pi = int(row[kernel_loop.E_PAIR])
+def _event(lay: Layout, bodies: list[Body], pi: int, start_s: float, end_s: float, peak_n: float,
+           speed_mps: float) -> dict[str, object]:  # fmt: skip
+    """A contact event of pair ``pi`` (a row of ``SimResult.contacts``)."""
     ib = int(lay.pair_body[pi])
     return {
         "pair": lay.names[pi], "primitive": lay.prims[lay.pair_prim[pi]].name, "body": bodies[ib].name,
-        "region": bodies[ib].region, "start_s": float(row[kernel_loop.E_START]), "end_s": float(row[kernel_loop.E_END]),
-        "peak_force_n": float(row[kernel_loop.E_PEAK]), "impact_speed_mps": float(row[kernel_loop.E_SPEED]),
+        "region": bodies[ib].region, "start_s": start_s, "end_s": end_s, "peak_force_n": peak_n,
+        "impact_speed_mps": speed_mps,
     }  # fmt: skip
 
 
