@@ -8,7 +8,11 @@ bec, dsec), on the default model at the paper's 1 kHz control rate:
   (the engine before the compiled step: the baseline, measured in the same run);
 * ``compiled``: trial 0 with the default compiled step (sim/kernel.py), after one warm-up run
   (numba loads or compiles the kernel once per process), best of ``--repeat`` (3);
-* ``batch``: trials 0..N-1 (``--batch``) through ``Simulator.run_batch``; per-trial throughput.
+* ``batch``: trials 0..N-1 (``--batch``) through ``Simulator.run_batch``; per-trial throughput;
+* ``callbacks``: trial 0 through the compiled step with the scenario's inputs and paths as plain
+  callables (``SimInputs.as_callbacks``): the Python loop around the compiled step calling them
+  per step, what every scripted run did before stop 15 tabulated them (the baseline of the
+  compiled loop, measured in the same run; the frames must be equal, checked on the way).
 
 Then the counterfactual replays of ``analyze`` (``--replays``: the bundled guidance and ee_hand
 fixtures by default), each controller replayed from the recording as ``analyze`` does (the
@@ -96,10 +100,12 @@ def main(argv: list[str] | None = None) -> int:
           f"batch = {args.batch} trials; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start)")  # fmt: skip
     print()
     print("| Scenario | Controller | sim s | reference x RT (wall / CPU) | compiled x RT (wall / CPU) | "
-          "compiled / reference (CPU) | batch x RT per trial (wall / CPU) | peak-force deviation | max column deviation |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+          "compiled / reference (CPU) | batch x RT per trial (wall / CPU) | callbacks x RT (CPU) | compiled / callbacks (CPU) | "
+          "peak-force deviation | max column deviation |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     worst = 0.0
     ratios: list[float] = []
+    callback_ratios: list[float] = []
     slowest = np.inf
     for scenario in args.scenarios.split(","):
         runs = _inputs(scenario, range(args.batch), args.cap_s)
@@ -110,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
             w_r, c_r, [res_r] = _timed(reference, runs[:1])
             w_c, c_c, [res_c] = _timed(compiled, runs[:1], args.repeat)
             w_b, c_b, many = _timed(compiled, runs, args.repeat)
+            _, c_p, [res_p] = _timed(compiled, [runs[0].as_callbacks()], args.repeat)
+            if not res_p.frame.equals(res_c.frame):
+                raise SystemExit(f"{scenario}/{controller}: the compiled loop's frame differs from the callbacks'")
+            callback_ratios.append(c_p / c_c)
             sim_s = len(res_c.frame) * 1e-3
             sim_b = sum(len(r.frame) for r in many) * 1e-3
             peak, col = _deviation(res_c, res_r)
@@ -118,11 +128,12 @@ def main(argv: list[str] | None = None) -> int:
             slowest = min(slowest, sim_s / c_c)
             print(f"| {scenario} | {controller} | {sim_s:.2f} | {sim_s / w_r:.2f} / {sim_s / c_r:.2f} | "
                   f"{sim_s / w_c:.1f} / {sim_s / c_c:.1f} | {c_r / c_c:.0f}x | {sim_b / w_b:.1f} / {sim_b / c_b:.1f} | "
-                  f"{peak:.1e} | {col:.1e} |")  # fmt: skip
+                  f"{sim_s / c_p:.1f} | {c_p / c_c:.2f}x | {peak:.1e} | {col:.1e} |")  # fmt: skip
     print()
     print(f"Compiled vs reference (CPU): median {np.median(ratios):.0f}x, min {np.min(ratios):.0f}x; "
           f"slowest compiled case {slowest:.1f}x real time (CPU); largest peak-force deviation {worst:.1e} "
-          f"({'within' if worst <= 0.01 else 'OUTSIDE'} the 1 % bound)")  # fmt: skip
+          f"({'within' if worst <= 0.01 else 'OUTSIDE'} the 1 % bound); compiled loop vs callbacks per step (CPU): "
+          f"median {np.median(callback_ratios):.2f}x, min {np.min(callback_ratios):.2f}x")  # fmt: skip
     names = [n for n in args.replays.split(",") if n]
     if names:
         _replays(names, args.repeat)

@@ -24,6 +24,7 @@ from dsec_replay.sim.replay_time import ProgressClock
 from dsec_replay.sim.spec import SimState
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+NO_BODIES = np.zeros((0, 3))
 
 
 def _recorded(synchronize: bool, yaw: bool, seed: int = 0) -> cf.RecordedInputs:
@@ -70,7 +71,8 @@ def test_compiled_inputs_are_the_callbacks_bit_for_bit(synchronize: bool, yaw: b
         goal_ref = inp.ee_goal_base(tt)
         cmd_ref = inp.base_cmd(tt, sim_state)
         t_ = inp.tables
-        assert not ki.evaluate(t_.t_s, t_.series, t_.progress_m, t_.params, t_.flags, state, tt, q, ee_p, ee_v, out)
+        assert not ki.evaluate(t_.t_s, t_.series, t_.progress_m, t_.params, t_.flags, state, tt, q, ee_p, ee_v,
+                               NO_BODIES, NO_BODIES, out)  # fmt: skip
         np.testing.assert_array_equal(out[ki.O_FORCE : ki.O_FORCE + 3], f_ref)
         np.testing.assert_array_equal(out[ki.O_CMD : ki.O_CMD + 3], cmd_ref)
         np.testing.assert_array_equal(out[ki.O_GOAL : ki.O_GOAL + 3], goal_ref)
@@ -88,7 +90,7 @@ def test_compiled_completion_is_the_callback() -> None:
     center = rec.ee[-1]
     target = Target((float(center[0]), float(center[1]), float(center[2])), 0.05, None, "test")
     inp = cf._inputs(rec, model, target, "ee_link")
-    assert inp.tables is not None and inp.tables.flags[ki.G_HAS_DONE] == 1 and inp.done is not None
+    assert inp.tables is not None and inp.tables.flags[ki.G_DONE] == ki.DONE_EE_BALL and inp.done is not None
     rng = np.random.default_rng(2)
     state, out = np.zeros(ki.C_N), np.zeros(ki.O_N)
     seen = set()
@@ -99,7 +101,8 @@ def test_compiled_completion_is_the_callback() -> None:
         ee_v *= rng.uniform(0.5, 1.5) * DONE_SPEED_MPS / np.linalg.norm(ee_v)
         q = np.zeros(9)
         t_ = inp.tables
-        got = ki.evaluate(t_.t_s, t_.series, t_.progress_m, t_.params, t_.flags, state, k * 1e-3, q, ee_p, ee_v, out)
+        got = ki.evaluate(t_.t_s, t_.series, t_.progress_m, t_.params, t_.flags, state, k * 1e-3, q, ee_p, ee_v, NO_BODIES,
+                          NO_BODIES, out)  # fmt: skip
         ref = inp.done(k * 1e-3, SimState(k * 1e-3, q, q, ee_p.copy(), ee_v.copy(), {}, {}))
         assert got == ref
         seen.add(ref)
@@ -111,7 +114,7 @@ def test_a_target_on_another_link_keeps_the_callback() -> None:
     rec = _recorded(True, False)
     target = Target((0.0, 0.0, 0.0), 0.05, "arm_link_3", "test")
     inp = cf._inputs(rec, RobotModel.default(), target, "ee_link")
-    assert inp.tables is not None and inp.tables.flags[ki.G_HAS_DONE] == 0 and inp.done is not None
+    assert inp.tables is not None and inp.tables.flags[ki.G_DONE] == ki.DONE_NONE and inp.done is not None
 
 
 @pytest.mark.parametrize("name", ["guidance_dsec_t000.mcap", "ee_hand_dsec_t000.bag"])

@@ -1,14 +1,17 @@
 """The simulator's compiled path: one run, its control loop driving :mod:`dsec_replay.sim.kernel`.
 
-Per control step, Python does only what must stay Python: the run's input callbacks (scripted paths, the operator's intent force and
-base command, the goal, the completion predicate: user-supplied Python callables), contact
-events and stopping. Everything else is two compiled calls: the start of the step (kinematics,
-the robot's dynamics M, b, g: :mod:`dsec_replay.model.dynamics_kernel`, Pinocchio's numbers to
-1e-12) and the step itself. A replay's inputs come as tables
-(``SimInputs.tables``): then they and the completion are a third compiled call
-(:mod:`dsec_replay.sim.kernel_inputs`) and no callback runs. The numbers are those of the
-plain-Python reference (:mod:`dsec_replay.sim.reference`), to rounding (tests/test_sim_kernel.py);
-runs are independent, so a run's result never depends on the batch it is in.
+A run's bodies' paths are sampled on its control grid before the loop (:func:`path_grid`). Its
+inputs come as tables (``SimInputs.tables``: a replay's recorded inputs, the guidance scenario's
+operator) or as functions of time alone tabulated on the grid (:func:`time_tables`); then the
+inputs and the completion are compiled (:mod:`dsec_replay.sim.kernel_inputs`) and the whole loop
+is one compiled call (:mod:`dsec_replay.sim.kernel_loop`). Otherwise, per control step, Python
+calls the input callbacks (the operator's intent force and base command, the goal, the completion
+predicate: user-supplied Python callables) and handles contact events and stopping, around two
+compiled calls: the start of the step (kinematics, the robot's dynamics M, b, g:
+:mod:`dsec_replay.model.dynamics_kernel`, Pinocchio's numbers to 1e-12) and the step itself. The
+numbers are those of the plain-Python reference (:mod:`dsec_replay.sim.reference`), to rounding
+(tests/test_sim_kernel.py); runs are independent, so a run's result never depends on the batch it
+is in.
 """
 
 from __future__ import annotations
@@ -26,7 +29,15 @@ from dsec_replay.sim import kernel_kinematics as kinematics
 from dsec_replay.sim import kernel_layout as K
 from dsec_replay.sim.constants import Layout, RunConstants
 from dsec_replay.sim.contact import HuntCrossley
-from dsec_replay.sim.spec import CONTACT_COLUMNS, Body, Path, SimInputs, SimResult, SimState
+from dsec_replay.sim.spec import (
+    CONTACT_COLUMNS,
+    Body,
+    Path,
+    SimInputs,
+    SimResult,
+    SimState,
+    TimeFunction,
+)
 
 #: Whether a run that needs no Python per step (its inputs as tables, its paths on a grid, its
 #: completion from the tables, no smallest eigenvalue of M) runs its whole loop in one compiled
@@ -192,7 +203,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     step_kernel = kernel.step
     prepare = kinematics.prepare
 
-    tables = inp.tables
+    tables = inp.tables if inp.tables is not None else time_tables(inp, n_steps, dt)
     complete, tables_done = False, False
     if tables is not None:
         table_args = (tables.t_s, tables.series, tables.progress_m, tables.params, tables.flags, np.zeros(kernel_inputs.C_N))
@@ -201,10 +212,10 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         f_h = inputs_out[kernel_inputs.O_FORCE : kernel_inputs.O_FORCE + 3]
         goal = inputs_out[kernel_inputs.O_GOAL : kernel_inputs.O_GOAL + 3]
         cmd = inputs_out[kernel_inputs.O_CMD : kernel_inputs.O_CMD + 3] if has_base else zeros3
-        tables_done = bool(tables.flags[kernel_inputs.G_HAS_DONE])
+        tables_done = bool(tables.flags[kernel_inputs.G_DONE] != kernel_inputs.DONE_NONE)
         evaluate_inputs = kernel_inputs.evaluate
     grid = path_grid(paths, n_steps, dt)
-    if FUSED and tables is not None and grid is not None and (done is None or tables_done) and not needs_lam_min:
+    if FUSED and tables is not None and (done is None or tables_done) and not needs_lam_min:
         # nothing of a step is Python: the whole loop in one compiled call (the same numbers)
         status, n_logged, t_end, done_s, n_events, rows = kernel_loop.run_steps(
             *packed, *table_args, inputs_out, grid[0], grid[1], n_steps, dt, decimate, has_base, log,
@@ -220,18 +231,12 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         return _result(log, n_logged, columns, events, lay, c, done_at)
     for step in range(n_steps + 1):
         t = step * dt
-        if grid is not None:
-            path_pos[:] = grid[0][step]
-            path_vel[:] = grid[1][step]
-        else:
-            for i, path in enumerate(paths):
-                pp, pv = path(t)
-                path_pos[i] = pp
-                path_vel[i] = pv
+        path_pos[:] = grid[0][step]
+        path_vel[:] = grid[1][step]
         prepare(*prepared)
         state: SimState | None = None
         if tables is not None:  # the inputs (and the completion) in compiled code
-            complete = evaluate_inputs(*table_args, t, q, ee_p, ee_v, inputs_out)
+            complete = evaluate_inputs(*table_args, t, q, ee_p, ee_v, body_pos, body_vel, inputs_out)
             if done is not None and not tables_done and done_at is None:  # a completion the tables lack
                 state = _state(t, q, v, ee_p, ee_v, names_b, body_pos, body_vel)
         else:
@@ -304,17 +309,38 @@ def _state(t: float, q: np.ndarray, v: np.ndarray, ee_p: np.ndarray, ee_v: np.nd
                     dict(zip(names, bv, strict=True)))  # fmt: skip
 
 
-def path_grid(paths: list[Path], n_steps: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+def path_grid(paths: list[Path], n_steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Every body's path position and velocity (n_steps + 1, nb, 3) at the control steps' times
-    ``step * dt``, when every path can be sampled on a grid at once (a ``sample(times)`` method,
-    as :class:`dsec_replay.sim.replay_time.TrackPath`: the same numbers as its per-step
-    calls); else None (the paths are called per step)."""
-    samplers = [getattr(p, "sample", None) for p in paths]
-    if not samplers or any(f is None for f in samplers):
-        return None
+    ``step * dt`` (a path is a function of time alone): sampled at once where the path can (a
+    ``sample(times)`` method, as :class:`dsec_replay.sim.replay_time.TrackPath`: the same numbers
+    as its per-step calls), else called at each time."""
     times = np.arange(n_steps + 1) * dt  # step * dt, as the loop's t
-    samples = [f(times) for f in samplers]  # type: ignore[misc]
+    if not paths:
+        return np.zeros((n_steps + 1, 0, 3)), np.zeros((n_steps + 1, 0, 3))
+    samples = [_sampled(p, times) for p in paths]
     return np.stack([p for p, _ in samples], axis=1), np.stack([v for _, v in samples], axis=1)
+
+
+def _sampled(path: Path, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    sample = getattr(path, "sample", None)
+    if sample is not None:
+        return sample(times)  # type: ignore[no-any-return]
+    pos, vel = np.empty((len(times), 3)), np.empty((len(times), 3))
+    for k, t in enumerate(times.tolist()):
+        pos[k], vel[k] = path(t)
+    return pos, vel
+
+
+def time_tables(inp: SimInputs, n_steps: int, dt: float) -> kernel_inputs.InputTables | None:
+    """The run's inputs as tables on its control grid when they depend on time alone (each a
+    :class:`~dsec_replay.sim.spec.TimeFunction`) and it has no completion predicate; else None
+    (the callbacks are called per step)."""
+    fns = (inp.ee_goal_base, inp.base_cmd, inp.intent_force)
+    if inp.done is not None or not all(isinstance(f, TimeFunction) for f in fns):
+        return None
+    times = np.arange(n_steps + 1, dtype=np.float64) * dt  # step * dt, as the loop's t: each step its own row
+    goal, cmd, intent = (f.sample(times) for f in fns)  # type: ignore[union-attr]
+    return kernel_inputs.open_loop_tables(times, goal, cmd, intent)
 
 
 def log_frame(rows: np.ndarray, columns: list[str]) -> pd.DataFrame:

@@ -11,6 +11,12 @@ tables and :func:`evaluate` computes them from the tables: the same IEEE operati
 order as the callbacks (the lookups are ``bisect``'s), so a replay's numbers are the callbacks'
 bit for bit (tests/test_kernel_inputs.py). The task's completion (the end-effector inside the
 target ball and slower than the completion speed) is evaluated here too.
+
+The simulator's scripted scenarios (:mod:`dsec_replay.sim.scenarios`) use the same tables: inputs
+of time alone (a collision's base command) sampled on the control grid (:func:`open_loop_tables`),
+and the guidance scenario's scripted operator, who reacts to the pushed body and the tool
+(:func:`speed_tracking_tables`, ``MODE_SPEED_TRACKING``), with its completion (the body at its
+target). Their callbacks stay the reference, bit for bit (tests/test_kernel_inputs.py).
 """
 
 from __future__ import annotations
@@ -28,9 +34,15 @@ FloatArray = NDArray[np.float64]
 S_GOAL, S_CMD, S_INTENT, S_V_REC, S_EE, S_N = 0, 3, 6, 9, 12, 15
 # InputTables.params
 P_ORIGIN, P_AXIS, P_F_MAX, P_GAIN, P_PATH_S, P_ADMITTANCE, P_CLOCK_GAIN, P_MAX_RATE, P_LEAD = 0, 3, 6, 7, 8, 9, 10, 11, 12
-P_DONE_CENTER, P_DONE_RADIUS, P_DONE_SPEED, P_N = 13, 16, 17, 18
-# InputTables.flags
-G_SYNCHRONIZED, G_YAW_IDX, G_HAS_DONE, G_N = 0, 1, 2, 3
+P_DONE_CENTER, P_DONE_RADIUS, P_DONE_SPEED, P_TARGET_X, P_V_PREF, P_SLOW_M, P_N = 13, 16, 17, 18, 19, 20, 21
+# InputTables.flags: the operator (G_MODE), the base's yaw coordinate (-1: none), the completion
+# test (G_DONE) and the body the speed-tracking operator pushes (G_BODY)
+G_MODE, G_YAW_IDX, G_DONE, G_BODY, G_N = 0, 1, 2, 3, 4
+# G_MODE: recorded inputs replayed open loop, a synchronized recorded operator, a scripted operator
+# pushing a body to a target at a preferred speed (the ``guidance`` scenario)
+MODE_OPEN, MODE_SYNCHRONIZED, MODE_SPEED_TRACKING = 0, 1, 2
+# G_DONE: none, the end-effector in a ball and slow, the pushed body at its target (on x) and slow
+DONE_NONE, DONE_EE_BALL, DONE_BODY_AT_TARGET = 0, 1, 2
 # the state array evaluate() advances (one per run): the clock's tau (s) and last update time (s)
 C_TAU, C_LAST_T, C_N = 0, 1, 2
 # the output array: intent force (N, world), base command (base frame), goal (m, base frame)
@@ -59,7 +71,7 @@ class InputTables:
         params[P_DONE_CENTER : P_DONE_CENTER + 3] = center_m
         params[P_DONE_RADIUS], params[P_DONE_SPEED] = radius_m, speed_mps
         flags = self.flags.copy()
-        flags[G_HAS_DONE] = 1
+        flags[G_DONE] = DONE_EE_BALL
         return InputTables(self.t_s, self.series, self.progress_m, params, flags)
 
 
@@ -88,9 +100,36 @@ def input_tables(
         params[P_ORIGIN : P_ORIGIN + 3], params[P_AXIS : P_AXIS + 3] = origin, axis
         params[[P_F_MAX, P_GAIN, P_PATH_S, P_ADMITTANCE]] = f_max, gain, path_s, admittance
         params[[P_CLOCK_GAIN, P_MAX_RATE, P_LEAD]] = gain_per_s, max_rate, lead
-        flags[G_SYNCHRONIZED] = 1
+        flags[G_MODE] = MODE_SYNCHRONIZED
     return InputTables(np.ascontiguousarray(t_s, dtype=float), series, np.ascontiguousarray(progress, dtype=float),
                        params, flags)  # fmt: skip
+
+
+def speed_tracking_tables(
+    goal: FloatArray, *, body: int, target_x_m: float, v_pref_mps: float, slow_m: float, f_max_n: float,
+    gain_nspm: float, admittance_nspm: float, yaw_idx: int, tolerance_m: float, done_speed_mps: float,
+) -> InputTables:  # fmt: skip
+    """Tables of a scripted operator who pushes body ``body`` (by the tool, on world x) towards
+    ``target_x_m``: the speed wanted is ``v_pref_mps``, slowing down linearly over the last
+    ``slow_m``; the force tracks it with ``gain_nspm`` within ``f_max_n``; the base follows the
+    force through ``admittance_nspm`` (its yaw the coordinate ``yaw_idx``); the task is complete
+    when the body is within ``tolerance_m`` of the target (on x) and slower than ``done_speed_mps``.
+    The impedance goal ``goal`` (m, base frame) is constant."""
+    series = np.zeros((1, S_N))
+    series[0, S_GOAL : S_GOAL + 3] = goal
+    params = np.zeros(P_N)
+    params[[P_TARGET_X, P_V_PREF, P_SLOW_M, P_F_MAX, P_GAIN, P_ADMITTANCE]] = (
+        target_x_m, v_pref_mps, slow_m, f_max_n, gain_nspm, admittance_nspm)  # fmt: skip
+    params[P_DONE_RADIUS], params[P_DONE_SPEED] = tolerance_m, done_speed_mps
+    flags = np.zeros(G_N, dtype=np.int64)
+    flags[[G_MODE, G_YAW_IDX, G_DONE, G_BODY]] = MODE_SPEED_TRACKING, yaw_idx, DONE_BODY_AT_TARGET, body
+    return InputTables(np.zeros(1), series, np.zeros(0), params, flags)
+
+
+def open_loop_tables(t_s: FloatArray, goal: FloatArray, cmd: FloatArray, intent: FloatArray) -> InputTables:
+    """Tables of inputs that depend on time alone, sampled at ``t_s`` (the control steps' times:
+    each step reads its own row)."""
+    return input_tables(t_s, goal, cmd, intent, yaw_idx=None)
 
 
 @njit(cache=True)
@@ -128,17 +167,37 @@ def _row(t_s: np.ndarray, tt: float) -> int:
 @njit(cache=True)
 def evaluate(
     t_s: np.ndarray, series: np.ndarray, progress: np.ndarray, params: np.ndarray, flags: np.ndarray,
-    state: np.ndarray, t: float, q: np.ndarray, ee_p: np.ndarray, ee_v: np.ndarray, out: np.ndarray,
+    state: np.ndarray, t: float, q: np.ndarray, ee_p: np.ndarray, ee_v: np.ndarray, body_pos: np.ndarray,
+    body_vel: np.ndarray, out: np.ndarray,
 ) -> bool:  # fmt: skip
     """The inputs at replay time ``t`` (s) for the replayed tool at ``ee_p`` (m) moving at
-    ``ee_v`` (m/s) with coordinates ``q``, into ``out``; advances the clock in ``state``; returns
+    ``ee_v`` (m/s) with coordinates ``q`` and the bodies at ``body_pos`` (m) moving at
+    ``body_vel`` (m/s, (n_bodies, 3)), into ``out``; advances the clock in ``state``; returns
     whether the task is complete (always False without a completion test)."""
-    if flags[G_SYNCHRONIZED] == 0:
+    mode = flags[G_MODE]
+    if mode == MODE_OPEN:
         i = _row(t_s, t)
         for k in range(3):
             out[O_FORCE + k] = series[i, S_INTENT + k]
             out[O_CMD + k] = series[i, S_CMD + k]
             out[O_GOAL + k] = series[i, S_GOAL + k]
+    elif mode == MODE_SPEED_TRACKING:
+        # the scripted operator (sim.scenarios' guidance callbacks, the same operations): the
+        # speed wanted from the pushed body's distance to the target, a force on x tracking it
+        # with the tool's speed, the base's admittance to that force in the base frame
+        remaining = params[P_TARGET_X] - body_pos[flags[G_BODY], 0]
+        v_pref = params[P_V_PREF]
+        wanted = max(0.0, min(v_pref, v_pref * remaining / params[P_SLOW_M]))
+        f_max = params[P_F_MAX]
+        f = min(max(params[P_GAIN] * (wanted - ee_v[0]), -f_max), f_max)
+        out[O_FORCE], out[O_FORCE + 1], out[O_FORCE + 2] = f, 0.0, 0.0
+        yaw = q[flags[G_YAW_IDX]]
+        adm = params[P_ADMITTANCE]
+        out[O_CMD] = (math.cos(yaw) * f + math.sin(yaw) * 0.0) / adm
+        out[O_CMD + 1] = (-math.sin(yaw) * f + math.cos(yaw) * 0.0) / adm
+        out[O_CMD + 2] = 0.0
+        for k in range(3):
+            out[O_GOAL + k] = series[0, S_GOAL + k]
     else:
         # the operator's clock (ProgressClock.update / target_s)
         dt = t - state[C_LAST_T]
@@ -179,8 +238,14 @@ def evaluate(
         g = _row(t_s, tau)
         for k in range(3):
             out[O_GOAL + k] = series[g, S_GOAL + k]
-    if flags[G_HAS_DONE] == 0:
+    done = flags[G_DONE]
+    if done == DONE_NONE:
         return False
+    if done == DONE_BODY_AT_TARGET:
+        b = flags[G_BODY]
+        vx, vy, vz = body_vel[b, 0], body_vel[b, 1], body_vel[b, 2]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        return abs(params[P_TARGET_X] - body_pos[b, 0]) < params[P_DONE_RADIUS] and speed < params[P_DONE_SPEED]
     speed = math.sqrt(ee_v[0] * ee_v[0] + ee_v[1] * ee_v[1] + ee_v[2] * ee_v[2])
     if speed >= params[P_DONE_SPEED]:
         return False

@@ -1,8 +1,9 @@
 """A whole run's control loop in one compiled call, for a run that needs no Python per step.
 
-A replay's inputs come as tables (``SimInputs.tables``, :mod:`dsec_replay.sim.kernel_inputs`),
-its bodies' paths on a grid (:func:`dsec_replay.sim.compiled.path_grid`) and its completion from
-the tables: then nothing of a control step is Python and :func:`run_steps` loops over them,
+A replay's inputs come as tables (``SimInputs.tables``, :mod:`dsec_replay.sim.kernel_inputs`;
+a scripted scenario's too: inputs of time alone tabulated on the control grid, the guidance
+scenario's scripted operator), its bodies' paths on a grid (:func:`dsec_replay.sim.compiled.path_grid`)
+and its completion from the tables: then nothing of a control step is Python and :func:`run_steps` loops over them,
 calling per step what :func:`dsec_replay.sim.compiled.run_one`'s Python loop calls (the bodies'
 path targets, :func:`~dsec_replay.sim.kernel_kinematics.prepare`,
 :func:`~dsec_replay.sim.kernel_inputs.evaluate`, :func:`~dsec_replay.sim.kernel.step`) in the
@@ -26,6 +27,8 @@ from dsec_replay.sim.kernel_inputs import evaluate
 from dsec_replay.sim.kernel_kinematics import prepare
 from dsec_replay.sim.kernel_layout import (
     F_BIAS,
+    F_BODY_POS,
+    F_BODY_VEL,
     F_EE_P,
     F_EE_V,
     F_GRAV,
@@ -77,6 +80,8 @@ def run_steps(
     q = v1(fb, fo, F_Q)
     ee_p = v1(fb, fo, F_EE_P)
     ee_v = v1(fb, fo, F_EE_V)
+    body_pos = v2(fb, fo, fd, F_BODY_POS)
+    body_vel = v2(fb, fo, fd, F_BODY_VEL)
     mass = v2(fb, fo, fd, F_MASS)
     bias = v1(fb, fo, F_BIAS)
     grav = v1(fb, fo, F_GRAV)
@@ -100,7 +105,7 @@ def run_steps(
         path_pos[:, :] = grid_pos[step]
         path_vel[:, :] = grid_vel[step]
         prepare(ci, fb, fo, fd, ib, io, idim)
-        complete = evaluate(t_s, series, progress, params, flags, clock, t, q, ee_p, ee_v, inputs_out)
+        complete = evaluate(t_s, series, progress, params, flags, clock, t, q, ee_p, ee_v, body_pos, body_vel, inputs_out)
         logging = step % decimate == 0
         row = log[n_logged] if logging else log[0]
         vmax = step_kernel(ci, cf, fb, fo, fd, ib, io, idim, mass, bias, grav, t, f_h, goal, cmd, 0.0, row, logging)

@@ -4,6 +4,12 @@ A scenario fixes the task (arm posture, end-effector goal, base command or the o
 guidance), the bodies (human parts from the ISO/TS 15066 body model, objects) and the ranges its
 parameters are drawn from. :func:`build_inputs` draws one trial: the generator is seeded by
 ``(seed, trial)``, so trials are different from each other and reproducible.
+
+The inputs are Python callbacks (the reference the plain-Python engine calls) in a form the
+compiled simulator runs without calling them per step: a collision's inputs depend on time alone
+(:class:`~dsec_replay.sim.spec.TimeFunction`, tabulated on the control grid) and the guidance
+operator's reaction comes as tables too (:func:`~dsec_replay.sim.kernel_inputs.speed_tracking_tables`:
+the callbacks' operations, compiled; tests/test_kernel_inputs.py holds them bit for bit).
 """
 
 from __future__ import annotations
@@ -22,11 +28,15 @@ from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.sim.contact import LinearSpring
 from dsec_replay.sim.engine import Body, SimInputs, SimState
+from dsec_replay.sim.kernel_inputs import speed_tracking_tables
+from dsec_replay.sim.spec import TimeFunction
 
 FloatArray = NDArray[np.float64]
 
 #: Scenarios whose peak impact force is compared in Table II.
 COLLISION_SCENARIOS = ("ee_hand", "elbow_body", "platform_foot", "unexpected_obstacle")
+#: The base's yaw among the default model's coordinates (base_x, base_y, base_yaw, arm...).
+YAW_COORDINATE = 2
 
 
 @dataclass(frozen=True)
@@ -85,6 +95,47 @@ def _initial_ee_base(model: RobotModel, coords: FloatArray, ee_link: str = "ee_l
     return t[0].copy()  # the base starts at the origin with yaw 0: world = base frame
 
 
+@dataclass(frozen=True, eq=False)
+class StaticPath:
+    """A body's path that stays at ``final_m`` (m, world)."""
+
+    final_m: FloatArray
+
+    def __call__(self, t: float) -> tuple[FloatArray, FloatArray]:
+        return self.final_m.copy(), np.zeros(3)
+
+    def sample(self, times_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Positions and velocities (len(times_s), 3): the calls' numbers."""
+        n = len(times_s)
+        return np.tile(self.final_m, (n, 1)), np.zeros((n, 3))
+
+
+@dataclass(frozen=True, eq=False)
+class AppearingPath:
+    """A body's path that arrives at ``final_m`` from ``final_m + offset_m`` between ``appear_s``
+    and ``appear_s + span_s`` (smoothstep), then stays."""
+
+    final_m: FloatArray
+    appear_s: float
+    offset_m: FloatArray
+    span_s: float
+
+    def __call__(self, t: float) -> tuple[FloatArray, FloatArray]:
+        span = self.span_s
+        s = min(max((t - self.appear_s) / span, 0.0), 1.0)
+        smooth = 3 * s * s - 2 * s**3
+        dsmooth = (6 * s - 6 * s * s) / span if 0.0 < s < 1.0 else 0.0
+        return self.final_m + self.offset_m * (1.0 - smooth), -self.offset_m * dsmooth
+
+    def sample(self, times_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Positions and velocities (len(times_s), 3): the calls' operations elementwise."""
+        span = self.span_s
+        s = np.minimum(np.maximum((times_s - self.appear_s) / span, 0.0), 1.0)
+        smooth = 3 * s * s - 2 * s**3
+        dsmooth = np.where((s > 0.0) & (s < 1.0), (6 * s - 6 * s * s) / span, 0.0)
+        return self.final_m + self.offset_m * (1.0 - smooth)[:, None], -self.offset_m * dsmooth[:, None]
+
+
 def _body(spec: dict[str, Any], draw: _Draw, body_model: BodyModel) -> Body:
     name = str(spec["name"])
     region_id = spec.get("region")
@@ -100,24 +151,11 @@ def _body(spec: dict[str, Any], draw: _Draw, body_model: BodyModel) -> Body:
     pos_spec = spec.get("position_m", [[0.0, 0.0]] * 3)
     final = np.asarray(draw.value(f"{name}.position_m", pos_spec), dtype=float)
     appear = spec.get("appear_s")
+    path: StaticPath | AppearingPath = StaticPath(final)
     if appear is not None:
         t_app = float(draw.value(f"{name}.appear_s", appear))
-        offset = np.asarray(spec["appear_from_m"], dtype=float)
-        span = float(spec.get("appear_duration_s", 0.25))
-
-        def path(t: float, final: FloatArray = final, t_app: float = t_app, offset: FloatArray = offset,
-                 span: float = span) -> tuple[FloatArray, FloatArray]:  # fmt: skip
-            s = min(max((t - t_app) / span, 0.0), 1.0)
-            smooth = 3 * s * s - 2 * s**3
-            dsmooth = (6 * s - 6 * s * s) / span if 0.0 < s < 1.0 else 0.0
-            return final + offset * (1.0 - smooth), -offset * dsmooth
-    else:
-
-        def path(  # type: ignore[misc]  # the other variant only adds defaulted parameters
-            t: float, final: FloatArray = final
-        ) -> tuple[FloatArray, FloatArray]:
-            return final.copy(), np.zeros(3)
-
+        path = AppearingPath(final, t_app, np.asarray(spec["appear_from_m"], dtype=float),
+                             float(spec.get("appear_duration_s", 0.25)))  # fmt: skip
     return Body(
         name=name,
         radius_m=float(spec["radius_m"]),
@@ -148,11 +186,9 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
     bodies = [_body(b, draw, body_model) for b in spec.get("body", [])]
     duration = float(spec["duration_s"])
 
-    def ee_goal_base(t: float) -> FloatArray:
-        return goal
-
+    ee_goal_base = TimeFunction.constant(goal)
     if scenario == "guidance":
-        return _guidance(spec, draw, coords0, ee_goal_base, bodies, duration, trial, seed)
+        return _guidance(spec, draw, coords0, goal, bodies, duration, trial, seed)
 
     speed = float(draw.value("base_speed_mps", spec["base_speed_mps"]))
     lateral = bool(spec.get("lateral", False))
@@ -161,9 +197,17 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
 
     moving = bool(spec.get("start_moving", False))
 
-    def base_cmd(t: float, state: SimState) -> FloatArray:
+    axis = 1 if lateral else 0
+
+    def base_cmd(t: float) -> FloatArray:
         level = speed * (1.0 if moving else min(t / ramp, 1.0)) * (1.0 if t < stop else 0.0)
         return np.array([0.0, level, 0.0]) if lateral else np.array([level, 0.0, 0.0])
+
+    def base_cmds(times: FloatArray) -> FloatArray:  # base_cmd's operations elementwise
+        level = speed * (1.0 if moving else np.minimum(times / ramp, 1.0)) * np.where(times < stop, 1.0, 0.0)
+        out = np.zeros((len(times), 3))
+        out[:, axis] = level
+        return out
 
     v0 = np.zeros(model.nv)
     if moving:
@@ -173,8 +217,8 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
         duration_s=duration,
         coords0=coords0,
         ee_goal_base=ee_goal_base,
-        base_cmd=base_cmd,
-        intent_force=lambda t, s: np.zeros(3),
+        base_cmd=TimeFunction(base_cmd, base_cmds),
+        intent_force=TimeFunction.constant(np.zeros(3)),
         bodies=bodies,
         velocities0=v0,
         stop_after_contact_s=None if stop_after is None else float(stop_after),
@@ -186,7 +230,7 @@ def _guidance(
     spec: dict[str, Any],
     draw: _Draw,
     coords0: FloatArray,
-    ee_goal_base: Any,
+    goal_base: FloatArray,
     bodies: list[Body],
     duration: float,
     trial: int,
@@ -201,11 +245,12 @@ def _guidance(
     dummy = next(b for b in bodies if b.name == "dummy")
     start_x = float(dummy.path(0.0)[0][0])
     target_x = start_x + distance
+    slow_m = 0.6  # the operator slows down over the last 0.6 m (a comfortable stop, not a crash stop)
+    done_speed = 0.05  # m/s: the dummy at rest
 
     def wanted_speed(state: SimState) -> float:
         remaining = target_x - float(state.body_pos_m["dummy"][0])
-        # the operator slows down over the last 0.6 m (a comfortable stop, not a crash stop)
-        return max(0.0, min(v_pref, v_pref * remaining / 0.6))
+        return max(0.0, min(v_pref, v_pref * remaining / slow_m))
 
     def intent_force(t: float, state: SimState) -> FloatArray:
         v_ee = float(state.ee_vel_mps[0])
@@ -214,23 +259,29 @@ def _guidance(
 
     def base_cmd(t: float, state: SimState) -> FloatArray:
         f = intent_force(t, state)
-        yaw = float(state.coords[2])
+        yaw = float(state.coords[YAW_COORDINATE])
         fx = math.cos(yaw) * f[0] + math.sin(yaw) * f[1]
         fy = -math.sin(yaw) * f[0] + math.cos(yaw) * f[1]
         return np.array([fx / adm, fy / adm, 0.0])
 
     def done(t: float, state: SimState) -> bool:
         x = float(state.body_pos_m["dummy"][0])
-        speed = float(np.linalg.norm(state.body_vel_mps["dummy"]))
-        return abs(target_x - x) < tol and speed < 0.05
+        vx, vy, vz = (float(c) for c in state.body_vel_mps["dummy"])
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        return abs(target_x - x) < tol and speed < done_speed
 
     inputs = SimInputs(
         duration_s=duration,
         coords0=coords0,
-        ee_goal_base=ee_goal_base,
+        ee_goal_base=TimeFunction.constant(goal_base),
         base_cmd=base_cmd,
         intent_force=intent_force,
         bodies=bodies,
         done=done,
+        tables=speed_tracking_tables(
+            goal_base, body=bodies.index(dummy), target_x_m=target_x, v_pref_mps=v_pref, slow_m=slow_m,
+            f_max_n=f_max, gain_nspm=gain, admittance_nspm=adm, yaw_idx=YAW_COORDINATE, tolerance_m=tol,
+            done_speed_mps=done_speed,
+        ),
     )
     return Trial("guidance", trial, seed, inputs, draw.drawn, task_distance_m=distance)

@@ -6,7 +6,7 @@ The simulator itself is :mod:`dsec_replay.sim.engine`; its physics is described 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -132,6 +132,48 @@ class SimInputs:
     velocities0: FloatArray | None = None
     stop_after_contact_s: float | None = None
     tables: InputTables | None = None
+
+    def as_callbacks(self) -> SimInputs:
+        """The same run with its inputs and bodies' paths as plain callables (no tables, no
+        samplers): the compiled simulator's Python loop calls them at every step, the form every
+        run took before the inputs were tabulated (the reference of the tables, and the
+        benchmark's baseline)."""
+        def path_of(p: Path) -> Path:
+            return lambda t: p(t)
+
+        goal, cmd, intent = self.ee_goal_base, self.base_cmd, self.intent_force
+        return replace(
+            self, tables=None, bodies=[replace(b, path=path_of(b.path)) for b in self.bodies],
+            ee_goal_base=lambda t: goal(t), base_cmd=lambda t, s: cmd(t, s), intent_force=lambda t, s: intent(t, s),
+        )  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class TimeFunction:
+    """An input of time alone, s -> (3,): the goal, base command or intent force of a run whose
+    inputs do not react to its state. Callable as every input callback (``(t)`` or
+    ``(t, state)``, the state unused); :meth:`sample` evaluates it on many times at once, so the
+    compiled simulator tabulates it on its control grid (``kernel_inputs.open_loop_tables``) and
+    calls no Python per step."""
+
+    fn: Callable[[float], FloatArray]
+    #: the same function on an array of times (the calls' numbers); None: called per time
+    vectorized: Callable[[FloatArray], FloatArray] | None = None
+
+    @staticmethod
+    def constant(value: FloatArray) -> TimeFunction:
+        """The function that is ``value`` (3,) at every time."""
+        fixed = np.array(value, dtype=float)
+        return TimeFunction(lambda t: fixed.copy(), lambda times: np.tile(fixed, (len(times), 1)))
+
+    def __call__(self, t: float, state: SimState | None = None) -> FloatArray:
+        return np.asarray(self.fn(t), dtype=float)
+
+    def sample(self, times_s: FloatArray) -> FloatArray:
+        """The values (len(times_s), 3) at every time: the calls' numbers."""
+        if self.vectorized is not None:
+            return np.asarray(self.vectorized(times_s), dtype=float).reshape(len(times_s), 3)
+        return np.array([self(t) for t in times_s.tolist()], dtype=float).reshape(len(times_s), 3)
 
 
 @dataclass
