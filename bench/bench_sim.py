@@ -11,8 +11,9 @@ bec, dsec), on the default model at the paper's 1 kHz control rate:
 * ``batch``: trials 0..N-1 (``--batch``) through ``Simulator.run_batch``; per-trial throughput;
 * ``callbacks``: trial 0 through the compiled step with the scenario's inputs and paths as plain
   callables (``SimInputs.as_callbacks``): the Python loop around the compiled step calling them
-  per step, what every scripted run did before stop 15 tabulated them (the baseline of the
-  compiled loop, measured in the same run; the frames must be equal, checked on the way).
+  per step, what every scripted run did before stop 15 tabulated them, with one more Python call
+  per path and step (a lambda around the path object): the baseline of the compiled loop,
+  measured in the same run; the frames must be equal, checked on the way.
 
 Then the counterfactual replays of ``analyze`` (``--replays``: the bundled guidance and ee_hand
 fixtures by default), each controller replayed from the recording as ``analyze`` does (the

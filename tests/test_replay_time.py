@@ -51,7 +51,8 @@ def test_path_grid_only_for_paths_that_sample() -> None:
     assert grid is not None and grid[0].shape == (101, 2, 3)
     assert grid[0][37, 1].tolist() == path(37 * 1e-3)[0].tolist()
     assert path_grid([path, lambda tt: path(tt)], 100, 1e-3) is None
-    assert path_grid([], 100, 1e-3) is None
+    empty = path_grid([], 100, 1e-3)  # a run without bodies: an empty grid
+    assert empty is not None and empty[0].shape == (101, 0, 3)
 
 
 def test_log_frame_is_the_frame_of_the_logged_rows() -> None:

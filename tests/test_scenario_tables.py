@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from dsec_replay.errors import PhysicsError, UsageError
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import load_body_model
@@ -21,7 +22,14 @@ from dsec_replay.sim import compiled, kernel_loop
 from dsec_replay.sim import kernel_inputs as ki
 from dsec_replay.sim.engine import SimConfig, SimInputs, Simulator
 from dsec_replay.sim.runner import region_table
-from dsec_replay.sim.scenarios import AppearingPath, StaticPath, build_inputs, load_scenarios
+from dsec_replay.sim.scenarios import (
+    AppearingPath,
+    StaticPath,
+    _body,
+    _Draw,
+    build_inputs,
+    load_scenarios,
+)
 from dsec_replay.sim.spec import SimState, TimeFunction
 
 
@@ -34,10 +42,11 @@ def test_guidance_operator_tables_are_the_callbacks_bit_for_bit() -> None:
     force clipped or not; the base turned) and around the completion's edges: force, base
     command, goal and completion equal the callbacks'."""
     inp = _guidance()
-    tables = inp.tables
-    assert tables is not None and inp.done is not None
-    assert tables.flags[ki.G_MODE] == ki.MODE_SPEED_TRACKING and tables.flags[ki.G_DONE] == ki.DONE_BODY_AT_TARGET
     names = [b.name for b in inp.bodies]
+    tables = compiled.run_tables(inp, names, 10, 1e-3)  # the pushed body resolved by its name
+    assert tables is not None and inp.done is not None and tables.pushed_body == "dummy"
+    assert tables.flags[ki.G_MODE] == ki.MODE_SPEED_TRACKING and tables.flags[ki.G_DONE] == ki.DONE_BODY_AT_TARGET
+    assert tables.flags[ki.G_BODY] == names.index("dummy")
     dummy = names.index("dummy")
     target_x = float(tables.params[ki.P_TARGET_X])
     tol = float(tables.params[ki.P_DONE_RADIUS])
@@ -93,20 +102,67 @@ def test_paths_and_inputs_of_time_sample_as_they_are_called() -> None:
                 np.testing.assert_array_equal(sampled[k], fn(t))
 
 
-def test_path_grid_calls_a_plain_path_per_time() -> None:
-    """A user's path without a sampler is called at each control step's time."""
-    calls: list[float] = []
+def test_plain_paths_and_replaced_callbacks_keep_the_python_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run whose paths cannot be sampled, or whose callbacks were replaced after its tables were
+    made, runs its callbacks in the Python loop (the tables would not be its inputs any more)."""
+    calls = _counted(monkeypatch)
+    inp = dataclasses.replace(_guidance(trial=1), duration_s=0.3)
+    sim = _simulator("dsec")
+    plain = [dataclasses.replace(b, path=lambda t, p=b.path: p(t)) for b in inp.bodies]
+    assert compiled.path_grid([b.path for b in plain], 10, 1e-3) is None
+    sim.run(dataclasses.replace(inp, bodies=plain))
+    assert calls == []
 
-    def path(t: float) -> tuple[np.ndarray, np.ndarray]:
-        calls.append(t)
-        return np.array([t, 2 * t, 0.5]), np.array([1.0, 2.0, 0.0])
+    def stronger(t: float, state: SimState) -> np.ndarray:
+        return 2.0 * inp.intent_force(t, state)
 
-    pos, vel = compiled.path_grid([path, StaticPath(np.ones(3))], 10, 1e-3)
-    assert pos.shape == (11, 2, 3) and calls == [k * 1e-3 for k in range(11)]
-    np.testing.assert_array_equal(pos[:, 0, 1], [2 * k * 1e-3 for k in range(11)])
-    np.testing.assert_array_equal(vel[:, 1], np.zeros((11, 3)))
-    empty = compiled.path_grid([], 10, 1e-3)
-    assert empty[0].shape == (11, 0, 3)
+    replaced = dataclasses.replace(inp, intent_force=stronger)
+    got = sim.run(replaced)
+    assert calls == []  # the tables mirror the old callbacks: not used
+    reference = sim.run(dataclasses.replace(replaced.as_callbacks(), intent_force=stronger))
+    pd.testing.assert_frame_equal(got.frame, reference.frame, check_exact=True)
+    assert not got.frame["intent_fx_n"].equals(sim.run(inp).frame["intent_fx_n"])
+
+
+def test_the_pushed_body_is_found_by_name() -> None:
+    """The operator's tables name the dummy: the bodies in another order give the same run; a run
+    without it is refused in one line."""
+    inp = dataclasses.replace(_guidance(trial=1), duration_s=0.5)
+    sim = _simulator("dsec")
+    reordered = sim.run(dataclasses.replace(inp, bodies=list(reversed(inp.bodies))))
+    reference = sim.run(dataclasses.replace(inp, bodies=list(reversed(inp.bodies))).as_callbacks())
+    pd.testing.assert_frame_equal(reordered.frame, reference.frame, check_exact=True)
+    others = [b for b in inp.bodies if b.name != "dummy"]
+    with pytest.raises(PhysicsError, match="pushes body 'dummy'"):
+        sim.run(dataclasses.replace(inp, bodies=others))
+
+
+def test_a_base_without_yaw_takes_the_force_as_it_is() -> None:
+    """yaw index -1 (a model without base_yaw): the base command is the force over the admittance."""
+    tables = ki.speed_tracking_tables(np.zeros(3), body="d", target_x_m=2.0, v_pref_mps=0.5, slow_m=0.6, f_max_n=40.0,
+                                      gain_nspm=120.0, admittance_nspm=60.0, yaw_idx=-1, tolerance_m=0.05,
+                                      done_speed_mps=0.05)  # fmt: skip
+    flags = tables.flags.copy()
+    flags[ki.G_BODY] = 0
+    out = np.zeros(ki.O_N)
+    q = np.full(9, 0.7)  # q[-1] = 0.7 must not be read as a yaw
+    ki.evaluate(tables.t_s, tables.series, tables.progress_m, tables.params, flags, np.zeros(ki.C_N), 0.0, q,
+                np.zeros(3), np.array([0.1, 0.0, 0.0]), np.zeros((1, 3)), np.zeros((1, 3)), out)  # fmt: skip
+    f = min(max(120.0 * (0.5 - 0.1), -40.0), 40.0)
+    np.testing.assert_array_equal(out[ki.O_CMD : ki.O_CMD + 3], [f / 60.0, 0.0, 0.0])
+
+
+def test_inputs_of_time_of_the_wrong_shape_are_refused() -> None:
+    """A vectorized input that returns (3, n) instead of (n, 3) is an error, not scrambled rows."""
+    fn = TimeFunction(lambda t: np.array([t, 0.0, 0.0]), lambda ts: np.stack([ts, 0 * ts, 0 * ts]))
+    with pytest.raises(PhysicsError, match="shape"):
+        fn.sample(np.arange(10) * 1e-3)
+
+
+def test_an_appearance_takes_time() -> None:
+    spec = {"name": "hand", "radius_m": 0.04, "appear_s": 0.5, "appear_from_m": [0.0, 0.0, 0.3], "appear_duration_s": 0.0}
+    with pytest.raises(UsageError, match="appear_duration_s"):
+        _body(spec, _Draw(0, 0), load_body_model())
 
 
 def _simulator(controller: str) -> Simulator:

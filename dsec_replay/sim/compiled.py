@@ -1,7 +1,7 @@
 """The simulator's compiled path: one run, its control loop driving :mod:`dsec_replay.sim.kernel`.
 
-A run's bodies' paths are sampled on its control grid before the loop (:func:`path_grid`). Its
-inputs come as tables (``SimInputs.tables``: a replay's recorded inputs, the guidance scenario's
+A run's bodies' paths are sampled on its control grid before the loop where they can be
+(:func:`path_grid`). Its inputs come as tables (``SimInputs.tables``: a replay's recorded inputs, the guidance scenario's
 operator) or as functions of time alone tabulated on the grid (:func:`time_tables`); then the
 inputs and the completion are compiled (:mod:`dsec_replay.sim.kernel_inputs`) and the whole loop
 is one compiled call (:mod:`dsec_replay.sim.kernel_loop`). Otherwise, per control step, Python
@@ -17,6 +17,7 @@ is in.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -203,7 +204,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     step_kernel = kernel.step
     prepare = kinematics.prepare
 
-    tables = inp.tables if inp.tables is not None else time_tables(inp, n_steps, dt)
+    tables = run_tables(inp, names_b, n_steps, dt)
     complete, tables_done = False, False
     if tables is not None:
         table_args = (tables.t_s, tables.series, tables.progress_m, tables.params, tables.flags, np.zeros(kernel_inputs.C_N))
@@ -215,7 +216,7 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         tables_done = bool(tables.flags[kernel_inputs.G_DONE] != kernel_inputs.DONE_NONE)
         evaluate_inputs = kernel_inputs.evaluate
     grid = path_grid(paths, n_steps, dt)
-    if FUSED and tables is not None and (done is None or tables_done) and not needs_lam_min:
+    if FUSED and tables is not None and grid is not None and (done is None or tables_done) and not needs_lam_min:
         # nothing of a step is Python: the whole loop in one compiled call (the same numbers)
         status, n_logged, t_end, done_s, n_events, rows = kernel_loop.run_steps(
             *packed, *table_args, inputs_out, grid[0], grid[1], n_steps, dt, decimate, has_base, log,
@@ -231,8 +232,14 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
         return _result(log, n_logged, columns, events, lay, c, done_at)
     for step in range(n_steps + 1):
         t = step * dt
-        path_pos[:] = grid[0][step]
-        path_vel[:] = grid[1][step]
+        if grid is not None:
+            path_pos[:] = grid[0][step]
+            path_vel[:] = grid[1][step]
+        else:
+            for i, path in enumerate(paths):
+                pp, pv = path(t)
+                path_pos[i] = pp
+                path_vel[i] = pv
         prepare(*prepared)
         state: SimState | None = None
         if tables is not None:  # the inputs (and the completion) in compiled code
@@ -309,34 +316,55 @@ def _state(t: float, q: np.ndarray, v: np.ndarray, ee_p: np.ndarray, ee_v: np.nd
                     dict(zip(names, bv, strict=True)))  # fmt: skip
 
 
-def path_grid(paths: list[Path], n_steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def path_grid(paths: list[Path], n_steps: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
     """Every body's path position and velocity (n_steps + 1, nb, 3) at the control steps' times
-    ``step * dt`` (a path is a function of time alone): sampled at once where the path can (a
-    ``sample(times)`` method, as :class:`dsec_replay.sim.replay_time.TrackPath`: the same numbers
-    as its per-step calls), else called at each time."""
+    ``step * dt``, when every path can be sampled on a grid at once (a ``sample(times)`` method,
+    as :class:`dsec_replay.sim.replay_time.TrackPath` and the scenarios' paths: the same numbers
+    as its per-step calls; a run without bodies has an empty grid); else None (the paths are
+    called per step, up to the run's end). The grid holds 48 bytes per step and body (a 600 s
+    run with 10 bodies: 288 MB)."""
+    samplers = [getattr(p, "sample", None) for p in paths]
+    if any(f is None for f in samplers):
+        return None
     times = np.arange(n_steps + 1) * dt  # step * dt, as the loop's t
-    if not paths:
-        return np.zeros((n_steps + 1, 0, 3)), np.zeros((n_steps + 1, 0, 3))
-    samples = [_sampled(p, times) for p in paths]
-    return np.stack([p for p, _ in samples], axis=1), np.stack([v for _, v in samples], axis=1)
-
-
-def _sampled(path: Path, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    sample = getattr(path, "sample", None)
-    if sample is not None:
-        return sample(times)  # type: ignore[no-any-return]
-    pos, vel = np.empty((len(times), 3)), np.empty((len(times), 3))
-    for k, t in enumerate(times.tolist()):
-        pos[k], vel[k] = path(t)
+    pos, vel = np.empty((n_steps + 1, len(paths), 3)), np.empty((n_steps + 1, len(paths), 3))
+    for i, sample in enumerate(samplers):
+        pos[:, i], vel[:, i] = sample(times)  # type: ignore[misc]
     return pos, vel
+
+
+def run_tables(inp: SimInputs, names: list[str], n_steps: int, dt: float) -> kernel_inputs.InputTables | None:
+    """The tables a run's inputs are evaluated from in compiled code, or None (its callbacks run).
+
+    The run's own tables, unless its callbacks are not the ones the tables stand for (replaced
+    since: ``InputTables.mirrors``); the pushed body of a scripted operator found by its name
+    among the run's bodies; else its inputs of time alone on its control grid (:func:`time_tables`).
+
+    Raises:
+        PhysicsError: the tables' operator pushes a body the run does not have.
+    """
+    tables = inp.tables
+    if tables is not None and not tables.mirrored_by(inp.ee_goal_base, inp.base_cmd, inp.intent_force, inp.done):
+        tables = None
+    if tables is None:
+        return time_tables(inp, n_steps, dt)
+    if tables.pushed_body is not None:
+        if tables.pushed_body not in names:
+            msg = (f"the scripted operator pushes body {tables.pushed_body!r}, which the run does not have "
+                   f"(its bodies: {', '.join(names) or 'none'})")  # fmt: skip
+            raise PhysicsError(msg)
+        flags = tables.flags.copy()
+        flags[kernel_inputs.G_BODY] = names.index(tables.pushed_body)
+        tables = replace(tables, flags=flags)
+    return tables
 
 
 def time_tables(inp: SimInputs, n_steps: int, dt: float) -> kernel_inputs.InputTables | None:
     """The run's inputs as tables on its control grid when they depend on time alone (each a
-    :class:`~dsec_replay.sim.spec.TimeFunction`) and it has no completion predicate; else None
-    (the callbacks are called per step)."""
+    :class:`~dsec_replay.sim.spec.TimeFunction`); else None (the callbacks are called per step).
+    A completion predicate stays a callback (the Python loop calls it)."""
     fns = (inp.ee_goal_base, inp.base_cmd, inp.intent_force)
-    if inp.done is not None or not all(isinstance(f, TimeFunction) for f in fns):
+    if not all(isinstance(f, TimeFunction) for f in fns):
         return None
     times = np.arange(n_steps + 1, dtype=np.float64) * dt  # step * dt, as the loop's t: each step its own row
     goal, cmd, intent = (f.sample(times) for f in fns)  # type: ignore[union-attr]

@@ -486,6 +486,7 @@ def sim_inputs(rec: RecordedInputs) -> SimInputs:
         operator=(rec.v_rec, rec.ee, f_max, OPERATOR_GAIN_NSPM, OPERATOR_PATH_S, OPERATOR_ADMITTANCE_NSPM)
         if synchronized else None,
     )  # fmt: skip
+    tables = replace(tables, mirrors=(ee_goal, base_cmd, intent_force, None))
     return SimInputs(
         duration_s=rec.duration_s,
         stop_after_contact_s=rec.stop_after_contact_s,
@@ -601,7 +602,8 @@ def _inputs(recorded: RecordedInputs, model: RobotModel, target: Target | None, 
     inputs = sim_inputs(recorded)
     if target is not None:
         tables = inputs.tables
+        done = _done(model, target, ee_link)
         if tables is not None and (target.link or ee_link) == ee_link:  # the completion in the tables too
-            tables = tables.with_done(np.asarray(target.xyz_m, dtype=float), target.radius_m, DONE_SPEED_MPS)
-        inputs = replace(inputs, done=_done(model, target, ee_link), tables=tables)
+            tables = tables.with_done(np.asarray(target.xyz_m, dtype=float), target.radius_m, DONE_SPEED_MPS, done)
+        inputs = replace(inputs, done=done, tables=tables)
     return inputs

@@ -16,13 +16,13 @@ The simulator's scripted scenarios (:mod:`dsec_replay.sim.scenarios`) use the sa
 of time alone (a collision's base command) sampled on the control grid (:func:`open_loop_tables`),
 and the guidance scenario's scripted operator, who reacts to the pushed body and the tool
 (:func:`speed_tracking_tables`, ``MODE_SPEED_TRACKING``), with its completion (the body at its
-target). Their callbacks stay the reference, bit for bit (tests/test_kernel_inputs.py).
+target). Their callbacks stay the reference, bit for bit (tests/test_scenario_tables.py).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -34,6 +34,7 @@ FloatArray = NDArray[np.float64]
 S_GOAL, S_CMD, S_INTENT, S_V_REC, S_EE, S_N = 0, 3, 6, 9, 12, 15
 # InputTables.params
 P_ORIGIN, P_AXIS, P_F_MAX, P_GAIN, P_PATH_S, P_ADMITTANCE, P_CLOCK_GAIN, P_MAX_RATE, P_LEAD = 0, 3, 6, 7, 8, 9, 10, 11, 12
+# (P_DONE_RADIUS: the ball's radius (m) for DONE_EE_BALL, the tolerance on x (m) for DONE_BODY_AT_TARGET)
 P_DONE_CENTER, P_DONE_RADIUS, P_DONE_SPEED, P_TARGET_X, P_V_PREF, P_SLOW_M, P_N = 13, 16, 17, 18, 19, 20, 21
 # InputTables.flags: the operator (G_MODE), the base's yaw coordinate (-1: none), the completion
 # test (G_DONE) and the body the speed-tracking operator pushes (G_BODY)
@@ -51,28 +52,47 @@ O_FORCE, O_CMD, O_GOAL, O_N = 0, 3, 6, 9
 
 @dataclass(frozen=True)
 class InputTables:
-    """The inputs of one replay as tables (read-only; each run keeps its own clock state).
+    """The inputs of one run as tables (read-only; each run keeps its own clock state).
 
-    ``t_s`` (N,): the recording's times (s from its first row); ``series`` (N, 15): goal (m, base
-    frame), base command, recorded intent force (N, world), and for a synchronized operator the
-    recorded tool's velocity (m/s) and position (m); ``progress_m`` (N,): the recorded tool's
-    progress (synchronized; else empty); ``params``/``flags``: the constants (see the ``P_*`` /
-    ``G_*`` indices), the completion ball among them."""
+    ``t_s`` (N,): the input's times (s: a recording's from its first row, or the control grid);
+    ``series`` (N, 15): goal (m, base frame), base command, intent force (N, world), and for a
+    synchronized operator the recorded tool's velocity (m/s) and position (m); ``progress_m``
+    (N,): the recorded tool's progress (synchronized; else empty); ``params``/``flags``: the
+    constants (see the ``P_*`` / ``G_*`` indices), the completion test's among them.
+
+    ``mirrors``: the callbacks these tables stand for (goal, base command, intent force,
+    completion; empty: not recorded). A run whose callbacks are not these very objects (replaced
+    with ``dataclasses.replace``) does not use the tables: its callbacks run
+    (:func:`dsec_replay.sim.compiled.run_tables`). ``pushed_body``: the name of the body the
+    speed-tracking operator pushes (its index in ``flags`` is resolved against the run's bodies)."""
 
     t_s: FloatArray
     series: FloatArray
     progress_m: FloatArray
     params: FloatArray
     flags: NDArray[np.int64]
+    mirrors: tuple[object, ...] = ()
+    pushed_body: str | None = None
 
-    def with_done(self, center_m: FloatArray, radius_m: float, speed_mps: float) -> InputTables:
-        """These tables with the completion test of the end-effector (ball and speed)."""
+    def with_done(self, center_m: FloatArray, radius_m: float, speed_mps: float, done: object) -> InputTables:
+        """These tables with the completion test of the end-effector (ball and speed), which the
+        callback ``done`` computes too."""
         params = self.params.copy()
         params[P_DONE_CENTER : P_DONE_CENTER + 3] = center_m
         params[P_DONE_RADIUS], params[P_DONE_SPEED] = radius_m, speed_mps
         flags = self.flags.copy()
         flags[G_DONE] = DONE_EE_BALL
-        return InputTables(self.t_s, self.series, self.progress_m, params, flags)
+        mirrors = (*self.mirrors[:3], done) if self.mirrors else ()
+        return replace(self, params=params, flags=flags, mirrors=mirrors)
+
+    def mirrored_by(self, goal: object, cmd: object, intent: object, done: object) -> bool:
+        """Whether these tables stand for these callbacks (always, when the tables do not say)."""
+        if not self.mirrors:
+            return True
+        ref_goal, ref_cmd, ref_intent, ref_done = self.mirrors
+        has_done = self.flags[G_DONE] != DONE_NONE
+        return (goal is ref_goal and cmd is ref_cmd and intent is ref_intent
+                and (done is ref_done or (not has_done and ref_done is None)))  # fmt: skip
 
 
 def input_tables(
@@ -106,15 +126,17 @@ def input_tables(
 
 
 def speed_tracking_tables(
-    goal: FloatArray, *, body: int, target_x_m: float, v_pref_mps: float, slow_m: float, f_max_n: float,
+    goal: FloatArray, *, body: str, target_x_m: float, v_pref_mps: float, slow_m: float, f_max_n: float,
     gain_nspm: float, admittance_nspm: float, yaw_idx: int, tolerance_m: float, done_speed_mps: float,
+    mirrors: tuple[object, ...] = (),
 ) -> InputTables:  # fmt: skip
-    """Tables of a scripted operator who pushes body ``body`` (by the tool, on world x) towards
-    ``target_x_m``: the speed wanted is ``v_pref_mps``, slowing down linearly over the last
-    ``slow_m``; the force tracks it with ``gain_nspm`` within ``f_max_n``; the base follows the
-    force through ``admittance_nspm`` (its yaw the coordinate ``yaw_idx``); the task is complete
-    when the body is within ``tolerance_m`` of the target (on x) and slower than ``done_speed_mps``.
-    The impedance goal ``goal`` (m, base frame) is constant."""
+    """Tables of a scripted operator who pushes the body named ``body`` (by the tool, on world x)
+    towards ``target_x_m``: the speed wanted is ``v_pref_mps``, slowing down linearly over the
+    last ``slow_m``; the force tracks it with ``gain_nspm`` within ``f_max_n``; the base follows
+    the force through ``admittance_nspm`` (its yaw the coordinate ``yaw_idx``, -1: a base without
+    yaw, the force taken as it is); the task is complete when the body is within ``tolerance_m``
+    of the target (on x) and slower than ``done_speed_mps``. The impedance goal ``goal`` (m, base
+    frame) is constant; ``mirrors``: the callbacks computing the same (:class:`InputTables`)."""
     series = np.zeros((1, S_N))
     series[0, S_GOAL : S_GOAL + 3] = goal
     params = np.zeros(P_N)
@@ -122,8 +144,8 @@ def speed_tracking_tables(
         target_x_m, v_pref_mps, slow_m, f_max_n, gain_nspm, admittance_nspm)  # fmt: skip
     params[P_DONE_RADIUS], params[P_DONE_SPEED] = tolerance_m, done_speed_mps
     flags = np.zeros(G_N, dtype=np.int64)
-    flags[[G_MODE, G_YAW_IDX, G_DONE, G_BODY]] = MODE_SPEED_TRACKING, yaw_idx, DONE_BODY_AT_TARGET, body
-    return InputTables(np.zeros(1), series, np.zeros(0), params, flags)
+    flags[[G_MODE, G_YAW_IDX, G_DONE, G_BODY]] = MODE_SPEED_TRACKING, yaw_idx, DONE_BODY_AT_TARGET, -1
+    return InputTables(np.zeros(1), series, np.zeros(0), params, flags, mirrors, body)
 
 
 def open_loop_tables(t_s: FloatArray, goal: FloatArray, cmd: FloatArray, intent: FloatArray) -> InputTables:
@@ -191,7 +213,7 @@ def evaluate(
         f_max = params[P_F_MAX]
         f = min(max(params[P_GAIN] * (wanted - ee_v[0]), -f_max), f_max)
         out[O_FORCE], out[O_FORCE + 1], out[O_FORCE + 2] = f, 0.0, 0.0
-        yaw = q[flags[G_YAW_IDX]]
+        yaw = q[flags[G_YAW_IDX]] if flags[G_YAW_IDX] >= 0 else 0.0
         adm = params[P_ADMITTANCE]
         out[O_CMD] = (math.cos(yaw) * f + math.sin(yaw) * 0.0) / adm
         out[O_CMD + 1] = (-math.sin(yaw) * f + math.cos(yaw) * 0.0) / adm

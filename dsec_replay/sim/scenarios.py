@@ -9,7 +9,7 @@ The inputs are Python callbacks (the reference the plain-Python engine calls) in
 compiled simulator runs without calling them per step: a collision's inputs depend on time alone
 (:class:`~dsec_replay.sim.spec.TimeFunction`, tabulated on the control grid) and the guidance
 operator's reaction comes as tables too (:func:`~dsec_replay.sim.kernel_inputs.speed_tracking_tables`:
-the callbacks' operations, compiled; tests/test_kernel_inputs.py holds them bit for bit).
+the callbacks' operations, compiled; tests/test_scenario_tables.py holds them bit for bit).
 """
 
 from __future__ import annotations
@@ -35,8 +35,6 @@ FloatArray = NDArray[np.float64]
 
 #: Scenarios whose peak impact force is compared in Table II.
 COLLISION_SCENARIOS = ("ee_hand", "elbow_body", "platform_foot", "unexpected_obstacle")
-#: The base's yaw among the default model's coordinates (base_x, base_y, base_yaw, arm...).
-YAW_COORDINATE = 2
 
 
 @dataclass(frozen=True)
@@ -123,7 +121,7 @@ class AppearingPath:
     def __call__(self, t: float) -> tuple[FloatArray, FloatArray]:
         span = self.span_s
         s = min(max((t - self.appear_s) / span, 0.0), 1.0)
-        smooth = 3 * s * s - 2 * s**3
+        smooth = 3 * s * s - 2 * (s * s * s)  # products, not pow: the same bits as numpy's elementwise
         dsmooth = (6 * s - 6 * s * s) / span if 0.0 < s < 1.0 else 0.0
         return self.final_m + self.offset_m * (1.0 - smooth), -self.offset_m * dsmooth
 
@@ -131,7 +129,7 @@ class AppearingPath:
         """Positions and velocities (len(times_s), 3): the calls' operations elementwise."""
         span = self.span_s
         s = np.minimum(np.maximum((times_s - self.appear_s) / span, 0.0), 1.0)
-        smooth = 3 * s * s - 2 * s**3
+        smooth = 3 * s * s - 2 * (s * s * s)
         dsmooth = np.where((s > 0.0) & (s < 1.0), (6 * s - 6 * s * s) / span, 0.0)
         return self.final_m + self.offset_m * (1.0 - smooth)[:, None], -self.offset_m * dsmooth[:, None]
 
@@ -154,8 +152,11 @@ def _body(spec: dict[str, Any], draw: _Draw, body_model: BodyModel) -> Body:
     path: StaticPath | AppearingPath = StaticPath(final)
     if appear is not None:
         t_app = float(draw.value(f"{name}.appear_s", appear))
-        path = AppearingPath(final, t_app, np.asarray(spec["appear_from_m"], dtype=float),
-                             float(spec.get("appear_duration_s", 0.25)))  # fmt: skip
+        span = float(spec.get("appear_duration_s", 0.25))
+        if not span > 0.0:
+            msg = f"body {name!r}: appear_duration_s must be > 0 s (got {span}); a body that appears at once has no appear_s"
+            raise UsageError(msg)
+        path = AppearingPath(final, t_app, np.asarray(spec["appear_from_m"], dtype=float), span)
     return Body(
         name=name,
         radius_m=float(spec["radius_m"]),
@@ -188,7 +189,9 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
 
     ee_goal_base = TimeFunction.constant(goal)
     if scenario == "guidance":
-        return _guidance(spec, draw, coords0, goal, bodies, duration, trial, seed)
+        names = model.coordinate_names
+        yaw_idx = names.index("base_yaw") if "base_yaw" in names else -1
+        return _guidance(spec, draw, coords0, goal, bodies, duration, trial, seed, yaw_idx)
 
     speed = float(draw.value("base_speed_mps", spec["base_speed_mps"]))
     lateral = bool(spec.get("lateral", False))
@@ -235,6 +238,7 @@ def _guidance(
     duration: float,
     trial: int,
     seed: int,
+    yaw_idx: int,
 ) -> Trial:
     distance = float(draw.value("target_distance_m", spec["target_distance_m"]))
     v_pref = float(draw.value("preferred_speed_mps", spec["preferred_speed_mps"]))
@@ -259,7 +263,7 @@ def _guidance(
 
     def base_cmd(t: float, state: SimState) -> FloatArray:
         f = intent_force(t, state)
-        yaw = float(state.coords[YAW_COORDINATE])
+        yaw = float(state.coords[yaw_idx]) if yaw_idx >= 0 else 0.0
         fx = math.cos(yaw) * f[0] + math.sin(yaw) * f[1]
         fy = -math.sin(yaw) * f[0] + math.cos(yaw) * f[1]
         return np.array([fx / adm, fy / adm, 0.0])
@@ -267,21 +271,24 @@ def _guidance(
     def done(t: float, state: SimState) -> bool:
         x = float(state.body_pos_m["dummy"][0])
         vx, vy, vz = (float(c) for c in state.body_vel_mps["dummy"])
+        # the speed as the compiled completion computes it (until stop 15 np.linalg.norm, whose BLAS
+        # dot may round the last bit otherwise: the completion could move by one step at 0.05 m/s)
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         return abs(target_x - x) < tol and speed < done_speed
 
+    ee_goal_base = TimeFunction.constant(goal_base)
     inputs = SimInputs(
         duration_s=duration,
         coords0=coords0,
-        ee_goal_base=TimeFunction.constant(goal_base),
+        ee_goal_base=ee_goal_base,
         base_cmd=base_cmd,
         intent_force=intent_force,
         bodies=bodies,
         done=done,
         tables=speed_tracking_tables(
-            goal_base, body=bodies.index(dummy), target_x_m=target_x, v_pref_mps=v_pref, slow_m=slow_m,
-            f_max_n=f_max, gain_nspm=gain, admittance_nspm=adm, yaw_idx=YAW_COORDINATE, tolerance_m=tol,
-            done_speed_mps=done_speed,
+            goal_base, body=dummy.name, target_x_m=target_x, v_pref_mps=v_pref, slow_m=slow_m, f_max_n=f_max,
+            gain_nspm=gain, admittance_nspm=adm, yaw_idx=yaw_idx, tolerance_m=tol, done_speed_mps=done_speed,
+            mirrors=(ee_goal_base, base_cmd, intent_force, done),
         ),
     )
     return Trial("guidance", trial, seed, inputs, draw.drawn, task_distance_m=distance)

@@ -141,10 +141,17 @@ class SimInputs:
         def path_of(p: Path) -> Path:
             return lambda t: p(t)
 
-        goal, cmd, intent = self.ee_goal_base, self.base_cmd, self.intent_force
+        def of_state(f: Callable[[float, SimState], FloatArray]) -> Callable[[float, SimState], FloatArray]:
+            if isinstance(f, TimeFunction):  # its function itself, as a callback of time
+                fn = f.fn
+                return lambda t, s: fn(t)
+            return lambda t, s: f(t, s)
+
+        goal = self.ee_goal_base
+        goal_fn = goal.fn if isinstance(goal, TimeFunction) else goal
         return replace(
             self, tables=None, bodies=[replace(b, path=path_of(b.path)) for b in self.bodies],
-            ee_goal_base=lambda t: goal(t), base_cmd=lambda t, s: cmd(t, s), intent_force=lambda t, s: intent(t, s),
+            ee_goal_base=lambda t: goal_fn(t), base_cmd=of_state(self.base_cmd), intent_force=of_state(self.intent_force),
         )  # fmt: skip
 
 
@@ -171,9 +178,15 @@ class TimeFunction:
 
     def sample(self, times_s: FloatArray) -> FloatArray:
         """The values (len(times_s), 3) at every time: the calls' numbers."""
+        n = len(times_s)
         if self.vectorized is not None:
-            return np.asarray(self.vectorized(times_s), dtype=float).reshape(len(times_s), 3)
-        return np.array([self(t) for t in times_s.tolist()], dtype=float).reshape(len(times_s), 3)
+            values = np.asarray(self.vectorized(times_s), dtype=float)
+        else:
+            values = np.array([self(t) for t in times_s.tolist()], dtype=float)
+        if values.shape != (n, 3):
+            msg = f"an input of time gave values of shape {values.shape} for {n} times (expected ({n}, 3))"
+            raise PhysicsError(msg)
+        return values
 
 
 @dataclass
