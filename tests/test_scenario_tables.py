@@ -7,7 +7,6 @@ for bit."""
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -18,7 +17,7 @@ from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.physics.params import LawParams
-from dsec_replay.sim import compiled, kernel_loop
+from dsec_replay.sim import compiled
 from dsec_replay.sim import kernel_inputs as ki
 from dsec_replay.sim.engine import SimConfig, SimInputs, Simulator
 from dsec_replay.sim.runner import region_table
@@ -31,6 +30,7 @@ from dsec_replay.sim.scenarios import (
     load_scenarios,
 )
 from dsec_replay.sim.spec import SimState, TimeFunction
+from tests.test_kernel_loop import _counted
 
 
 def _guidance(trial: int = 0) -> SimInputs:
@@ -169,18 +169,6 @@ def _simulator(controller: str) -> Simulator:
     model, body = RobotModel.default(), load_body_model()
     table = region_table(body, LawParams(), model.total_mass_kg)
     return Simulator(model, default_primitives(), SimConfig(controller=controller), table)  # type: ignore[arg-type]
-
-
-def _counted(monkeypatch: pytest.MonkeyPatch) -> list[int]:
-    calls: list[int] = []
-    run = kernel_loop.run_steps
-
-    def counted(*args: Any) -> Any:
-        calls.append(1)
-        return run(*args)
-
-    monkeypatch.setattr(kernel_loop, "run_steps", counted)
-    return calls
 
 
 @pytest.mark.parametrize("scenario", list(load_scenarios()))
