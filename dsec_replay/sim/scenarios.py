@@ -187,7 +187,6 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
     bodies = [_body(b, draw, body_model) for b in spec.get("body", [])]
     duration = float(spec["duration_s"])
 
-    ee_goal_base = TimeFunction.constant(goal)
     if scenario == "guidance":
         names = model.coordinate_names
         yaw_idx = names.index("base_yaw") if "base_yaw" in names else -1
@@ -219,7 +218,7 @@ def build_inputs(scenario: str, model: RobotModel, body_model: BodyModel, *, tri
     inputs = SimInputs(
         duration_s=duration,
         coords0=coords0,
-        ee_goal_base=ee_goal_base,
+        ee_goal_base=TimeFunction.constant(goal),
         base_cmd=TimeFunction(base_cmd, base_cmds),
         intent_force=TimeFunction.constant(np.zeros(3)),
         bodies=bodies,
