@@ -15,6 +15,9 @@ Python, numpy, pinocchio versions, date, load):
   simulator) are split from the rest by the command's own step budget, and ``--compare-with
   TREE`` runs the same commands with another checkout's code (e.g. the main tree) in the same
   run, side by side;
+* ``first-run``: the first ``analyze`` after an install (an empty ``NUMBA_CACHE_DIR``: every
+  kernel compiled) on the quick start, twice per tree, alternating with the ``--compare-with``
+  tree where given; wall and CPU s, and whether the command said it was compiling;
 * ``extract`` / ``memory`` / ``batch``: ``bench/bench_extract.py`` (msg/s vs AnyReader,
   rosbags-dataframe, rerun's reader per format), ``bench/bench_memory.py`` (peak RSS against
   file size) and ``bench/bench_batch.py`` (``report --jobs 1, 2, N`` and ``--executor dask`` on
@@ -49,7 +52,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "bench"
-SECTIONS = ("sim", "analyze", "extract", "memory", "batch")
+SECTIONS = ("sim", "analyze", "first-run", "extract", "memory", "batch")
 #: Optional benchmark scripts of other sections: section -> (file, what it measures).
 EXTERNAL = {
     "extract": ("bench_extract.py", "extraction msg/s vs AnyReader, rosbags-dataframe and rerun's reader per format"),
@@ -322,6 +325,34 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
     section_recompute(args, trees, cases)
 
 
+def section_first_run(args: argparse.Namespace, tmp: Path) -> None:
+    """The first ``analyze`` after an install: the kernels compiled into an empty numba cache."""
+    trees: list[tuple[str, Path | None]] = [("this tree", None)]
+    if args.compare_with:
+        trees.insert(0, (f"baseline {Path(args.compare_with).name}", Path(args.compare_with).resolve()))
+    print("## The first run after an install (quick start, an empty numba cache)\n")
+    print("Every kernel compiled (`NUMBA_CACHE_DIR` a new empty folder per run), then the run itself; "
+          "the trees alternate. Lower is faster; the ratio is the baseline's median over this tree's.\n")
+    print("| code | run | wall s | CPU s | said it compiles |")
+    print("|---|---|---|---|---|")
+    walls: dict[str, list[float]] = {label: [] for label, _ in trees}
+    for trial in range(1 if args.quick else 2):
+        for label, tree in trees:
+            cache = Path(tempfile.mkdtemp(prefix="numba-", dir=tmp))
+            env = {**_env(tree), "NUMBA_CACHE_DIR": str(cache)}
+            cmd = [sys.executable, "-m", "dsec_replay_cli", "analyze", str(QUICK_START), "--out", str(tmp / "first"),
+                   "--force"]  # fmt: skip
+            proc = run(cmd, env=env, cwd=tree)
+            said = "first run after an install" in proc.stderr
+            walls[label].append(proc.wall_s)
+            print(f"| {label} | {trial + 1} | {proc.wall_s:.1f} | {proc.cpu_s:.1f} | {'yes' if said else 'no'} |"
+                  + ("" if proc.code == 0 else f" exit {proc.code} |"))  # fmt: skip
+            sys.stdout.flush()
+    if len(trees) == 2:
+        (base, base_w), (this, this_w) = ((k, sorted(v)[len(v) // 2]) for k, v in walls.items())
+        print(f"\n{base} / {this}, wall: {base_w / this_w:.2f}x")
+
+
 #: The recompute alone (the per-sample physics of the recorded run), in a child of the given tree.
 RECOMPUTE_SNIPPET = """
 import sys, time
@@ -404,6 +435,8 @@ def main(argv: list[str] | None = None) -> int:
             section_sim(args)
         elif args.section == "analyze":
             section_analyze(args, args.tmp)
+        elif args.section == "first-run":
+            section_first_run(args, args.tmp)
         else:
             section_external(args.section, args)
         return 0

@@ -41,6 +41,7 @@ import pandas as pd
 
 from dsec_replay import __version__
 from dsec_replay import sensitivity as sens
+from dsec_replay.compile_once import FIRST_RUN_NOTE, first_run
 from dsec_replay.controller_state import RECORDED_STATE_FIELDS, recorded_state, residuals, sim_state
 from dsec_replay.critical_points import HumanTrack
 from dsec_replay.errors import InputError, UsageError
@@ -385,6 +386,9 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     run = load_run(path, options, read=read)
     trim_heap()  # the reading's freed chunks and payloads (dsec_replay/memory.py)
     clock.step("load", f"{len(run.run_table.frame)} samples")
+    compiling = first_run(simulating=False)  # then said once, before the first kernel runs
+    if compiling:
+        clock.note(FIRST_RUN_NOTE)
     paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
     recording, rt, model, model_source = run.recording, run.run_table, run.model, run.model_source
     primitives, prim_source, body_model = run.primitives, run.primitives_source, run.body_model
@@ -415,6 +419,8 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
     notes: list[str] = []
     cf_reason = _counterfactual_blocker(model, primitives, rt) if options.counterfactual else None
     replaying = options.counterfactual and cf_reason is None
+    if replaying and not compiling and first_run(simulating=True):
+        clock.note(FIRST_RUN_NOTE)
     # the sensitivity needs the recorded source only: its six shifts in two halves, each in a forked
     # child, during the replays and the recorded run's physics (two smaller jobs end together with
     # the rest: one child with all six was the last process running on a 120 s recording, 8 s after

@@ -57,6 +57,10 @@ def test_main_job_runs_in_a_fresh_clone(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "dsec-replay analyze" in proc.stdout
+    if "NUMBA_CACHE_DIR" not in env:  # a fresh clone compiles its kernels, and says so first
+        from dsec_replay.compile_once import FIRST_RUN_NOTE
+
+        assert FIRST_RUN_NOTE in proc.stdout + proc.stderr
     out = clone / "reports" / "ee_hand_dsec_t000"
     for name in ("pairs.parquet", "robot.parquet", "metrics.json", "report.md", "figures/force.png", "audit.md"):
         assert (out / name).is_file(), name

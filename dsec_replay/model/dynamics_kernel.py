@@ -75,7 +75,9 @@ def dynamics(rot: np.ndarray, pos: np.ndarray, jac: np.ndarray, v: np.ndarray, p
     ib = work[:, 0:10]
     comp = work[:, 40:50]
     body_inertias(rot, pos, body_mass, body_lever, body_inertia, ib)
-    comp[:, :] = ib
+    for j in range(ib.shape[0]):  # (loops, not a slice assignment: numba compiles seconds of shape-error formatting for those)
+        for e in range(10):
+            comp[j, e] = ib[j, e]
     composite_inertias(comp, parent)
     mass_from_composite(comp, jac, parent, idx_v, nv_joint, armature, mass)
     _newton_euler(work, jac, v, parent, idx_v, nv_joint, gravity, bias, grav)

@@ -22,6 +22,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
+from dsec_replay.compile_once import ensure_compiled
 from dsec_replay.errors import PhysicsError
 from dsec_replay.model import dynamics_kernel
 from dsec_replay.model.robot import KinematicTree
@@ -218,12 +219,14 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     grid = path_grid(paths, n_steps, dt)
     if FUSED and tables is not None and grid is not None and (done is None or tables_done) and not needs_lam_min:
         # nothing of a step is Python: the whole loop in one compiled call (the same numbers)
-        status, n_logged, t_end, done_s, n_events, rows = kernel_loop.run_steps(
+        loop_args = (
             *packed, *table_args, inputs_out, grid[0], grid[1], n_steps, dt, decimate, has_base, log,
             np.array([b.region is not None for b in bodies], dtype=np.bool_), float(inp.settle_s),
             math.nan if inp.stop_after_contact_s is None else float(inp.stop_after_contact_s),
             np.empty((EVENTS_PER_PAIR * n_pairs, kernel_loop.E_N)),
         )  # fmt: skip
+        ensure_compiled(kernel_loop.run_steps, loop_args)  # one process at a time after an install
+        status, n_logged, t_end, done_s, n_events, rows = kernel_loop.run_steps(*loop_args)
         if status == kernel_loop.DIVERGED:
             raise PhysicsError(_diverged(t_end))
         events = [_event(lay, bodies, int(r[kernel_loop.E_PAIR]), float(r[kernel_loop.E_START]), float(r[kernel_loop.E_END]),

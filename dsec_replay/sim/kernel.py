@@ -377,9 +377,12 @@ def _step_impl(
             m[i, j] = m_upper[i, j] if j >= i else m_upper[j, i]
     _cholesky(m, low)
 
-    snap_pos[:, :] = body_pos
-    q_log[:] = q
-    v_log[:] = v
+    for i in range(snap_pos.shape[0]):
+        for k in range(3):
+            snap_pos[i, k] = body_pos[i, k]
+    for i in range(nv):
+        q_log[i] = q[i]
+        v_log[i] = v[i]
 
     # ---- nominal control torque
     yaw = q[iw] if has_base else 0.0
@@ -426,7 +429,8 @@ def _step_impl(
         tau[i] = min(max(base_gain[k] * (cmd[k] - v[i]), -base_lim[k]), base_lim[k])
 
     # ---- the wrist sensor's force (last step's contacts beyond it + intent force)
-    f_ft[:] = f_h
+    for k in range(3):
+        f_ft[k] = f_h[k]
     for i in range(n_pairs):
         w_i = last_force[i] * sensed[i]
         if w_i != 0.0:
@@ -776,7 +780,8 @@ def _step_impl(
     for ih in range(n_hits):
         b = pair_body[hits[ih]]
         if until_contact[b] != 0 and released[b] == 0:
-            hold_pos[b] = body_pos[b]
+            for k in range(3):
+                hold_pos[b, k] = body_pos[b, k]
             released[b] = 1
             kin_rb[b] = 0
     vmax = 0.0

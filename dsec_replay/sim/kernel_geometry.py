@@ -107,4 +107,6 @@ def closest_points(
             for k in range(3):
                 rp[i, k] += rad_p * dirs[i, k]
             dist[i] = core - rad_p - rad
-    fallback[:, :] = dirs
+    for i in range(dirs.shape[0]):
+        for k in range(3):
+            fallback[i, k] = dirs[i, k]

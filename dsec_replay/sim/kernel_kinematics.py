@@ -88,11 +88,13 @@ def place_bodies(
     along their follow axes (``path_pos``/``path_vel`` become the coupling targets)."""
     for b in range(body_pos.shape[0]):
         if kin_rb[b]:
-            body_pos[b] = path_pos[b]
-            body_vel[b] = path_vel[b]
+            for k in range(3):
+                body_pos[b, k] = path_pos[b, k]
+                body_vel[b, k] = path_vel[b, k]
         if released[b]:
-            path_pos[b] = hold_pos[b]
-            path_vel[b] = 0.0
+            for k in range(3):
+                path_pos[b, k] = hold_pos[b, k]
+                path_vel[b, k] = 0.0
         if attached[b]:
             for k in range(3):
                 if attach_axes[b, k]:

@@ -6,6 +6,10 @@ numba's dispatch costs about 0.1 us per argument and call, and a step has ~80 ar
 ``F_*`` / ``I_*`` slots name them, :func:`v1` / :func:`v2` / :func:`v3` view a slot. Integer and
 float settings travel in two small arrays (``ci``, ``cf``) whose slots are the ``CI_*`` / ``CF_*``
 constants.
+
+The kernels copy arrays with loops, not slice assignments (``a[:, :] = b``): for those numba
+compiles its shape-mismatch error message, string formatting included, ~12 of the 66 s the first
+compile of the replay took (stop 16, docs/performance.md).
 """
 
 from __future__ import annotations

@@ -102,8 +102,10 @@ def run_steps(
     t = 0.0
     for step in range(n_steps + 1):
         t = step * dt
-        path_pos[:, :] = grid_pos[step]
-        path_vel[:, :] = grid_vel[step]
+        for i in range(path_pos.shape[0]):
+            for k in range(3):
+                path_pos[i, k] = grid_pos[step, i, k]
+                path_vel[i, k] = grid_vel[step, i, k]
         prepare(ci, fb, fo, fd, ib, io, idim)
         complete = evaluate(t_s, series, progress, params, flags, clock, t, q, ee_p, ee_v, body_pos, body_vel, inputs_out)
         logging = step % decimate == 0
@@ -119,7 +121,9 @@ def run_steps(
             if e < 0:
                 if n_events == events.shape[0]:
                     grown = np.empty((2 * events.shape[0] + 8, E_N))
-                    grown[:n_events] = events[:n_events]
+                    for r in range(n_events):
+                        for c in range(E_N):
+                            grown[r, c] = events[r, c]
                     events = grown
                 e = n_events
                 n_events += 1
