@@ -23,9 +23,10 @@ demo: $(STAMP)
 	$(VENV)/bin/dsec-replay analyze $(DEMO_RECORDING) --out reports/ee_hand_dsec_t000 --force
 
 # ruff and mypy first (their versions pinned in pyproject.toml's test extra), then the suite on
-# every CPU this process may use, up to 4 (pytest-xdist; 12.9 -> 8.2 min on 2 cores);
+# every CPU this process may use, up to 4 (pytest-xdist; 12.9 -> 8.2 min on 2 cores; one CPU: -n 0,
+# no worker);
 # `make test PYTEST_ARGS=` runs it in one process.
-TEST_WORKERS ?= $(shell $(PYTHON) -c "import os; print(min(4, len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count() or 1))")
+TEST_WORKERS ?= $(shell $(PYTHON) -c "import os; n = min(4, len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count() or 1); print(n if n > 1 else 0)")
 PYTEST_ARGS ?= -n $(TEST_WORKERS)
 test: $(STAMP)
 	$(VENV)/bin/ruff check dsec_replay cli tests bench

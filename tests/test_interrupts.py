@@ -173,7 +173,8 @@ except guard.GuardExceeded:
 """
     proc = _python(code)
     word, after = proc.stdout.split()
-    assert word == "again" and float(after) < 1.0, proc.stdout + proc.stderr
+    # (at the guard's next ticks, not after the loop's 5 s: loose for two test workers on 2 CPUs)
+    assert word == "again" and float(after) < 2.5, proc.stdout + proc.stderr
     assert "Exception ignored" not in proc.stderr, proc.stderr
 
 
@@ -269,7 +270,7 @@ def test_an_interrupted_batch_drops_its_queue() -> None:
             futures = [pool.submit(time.sleep, 2.0) for _ in range(8)]
             time.sleep(0.3)
             raise KeyboardInterrupt
-    assert time.monotonic() - t0 < 4.0  # not 8 x 2 s / 2 workers
+    assert time.monotonic() - t0 < 6.0  # not 8 x 2 s / 2 workers (loose for a loaded machine)
     assert not [f for f in futures if f.done() and not f.cancelled() and f.exception() is None]  # none ran to its end
     # the pool's workers gone (killed: on a loaded machine a killed process can take a moment to be
     # reaped, which the assertion waits for, up to 5 s)

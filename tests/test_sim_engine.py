@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from dsec_replay.errors import PhysicsError
 from dsec_replay.model.primitives import Primitive, Sphere
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.energy import BoundParams
@@ -61,3 +62,16 @@ def test_hunt_crossley_calibrated_peak() -> None:
     hc = HuntCrossley.from_linear(k, mu, v0)
     got = _free_mass_run(m_r, m_h, k, v0, hc)
     assert got == pytest.approx(v0 * math.sqrt(k * mu), rel=0.01)
+
+
+def test_an_initial_state_of_the_wrong_length_is_refused() -> None:
+    """The compiled kernels copy the state by index (unchecked): a state with one value too many or
+    too few is refused in one line, not read past its end."""
+    model = RobotModel.from_urdf_string(FREE_MASS_URDF.format(m=10.0))
+    sim = Simulator(model, [Primitive("puck", "base_link", Sphere(0.1))], SimConfig(controller="fi", impedance=LIMP),
+                    lambda region: (BoundParams(1.0, 0.1, 1.0), 40e3, 2.0))  # fmt: skip
+    for q0, v0 in ((np.zeros(model.nv + 1), None), (np.zeros(model.nv), np.zeros(model.nv - 1))):
+        inputs = SimInputs(duration_s=0.01, coords0=q0, velocities0=v0, ee_goal_base=lambda t: np.zeros(3),
+                           base_cmd=lambda t, s: np.zeros(3), intent_force=lambda t, s: np.zeros(3), bodies=[])  # fmt: skip
+        with pytest.raises(PhysicsError, match=r"the initial state has .* give one value per degree of freedom"):
+            sim.run(inputs)

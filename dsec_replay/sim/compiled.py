@@ -129,6 +129,10 @@ def run_one(c: RunConstants, tree: KinematicTree, inp: SimInputs) -> SimResult:
     ci[K.CI_N_GROUPS] = lay.n_groups
     q0 = np.asarray(inp.coords0, dtype=float).copy()
     v0 = np.zeros(nv) if inp.velocities0 is None else np.asarray(inp.velocities0, dtype=float).copy()
+    if q0.shape != (nv,) or v0.shape != (nv,):  # (the kernels copy them by index, unchecked)
+        msg = (f"the initial state has {q0.size} coordinates and {v0.size} velocities; the model has {nv} "
+               f"degrees of freedom ({', '.join(names)}): give one value per degree of freedom")  # fmt: skip
+        raise PhysicsError(msg)
     rot, pos, jac = np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((6, nv))
     ee_r, ee_p0, j_ee, j_ang, ee_v0 = np.empty((3, 3)), np.empty(3), np.empty((3, nv)), np.empty((3, nv)), np.empty(3)
     kinematics.kinematics(
