@@ -65,16 +65,14 @@ def _legend_clear_of_data(fig: Any, ax: Any) -> None:
     assert inter_w <= 1.0 or inter_h <= 1.0, (lb, ab)
 
 
-def test_every_figure_written_non_empty_and_fast(analysis: Analysis, tmp_path: Path) -> None:
-    t = time.perf_counter()
+def test_every_figure_written_non_empty(analysis: Analysis, tmp_path: Path) -> None:
+    # (how fast they are drawn is benchmarked, not asserted: docs/performance.md)
     written = F.figures(analysis, tmp_path)
-    elapsed = time.perf_counter() - t
     assert [f.name for f in written] == NAMES
     for f in written:
         data = (tmp_path / f.name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and 10_000 < len(data) < 1_000_000, f.name
         assert f.title and f.caption.count(". ") + 1 <= 4 and "Read:" in f.caption, f
-    assert elapsed < 10.0  # ~1 s on the quick start; loose for a busy shared machine
 
 
 def test_force_figure_draws_the_hand_limits_from_the_iso_table(analysis: Analysis) -> None:
