@@ -42,6 +42,7 @@ import os
 import platform
 import re
 import shlex
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -349,7 +350,7 @@ def section_first_run(args: argparse.Namespace, tmp: Path) -> None:
                   + ("" if proc.code == 0 else f" exit {proc.code} |"))  # fmt: skip
             sys.stdout.flush()
     if len(trees) == 2:
-        (base, base_w), (this, this_w) = ((k, sorted(v)[len(v) // 2]) for k, v in walls.items())
+        (base, base_w), (this, this_w) = ((k, statistics.median(v)) for k, v in walls.items())
         print(f"\n{base} / {this}, wall: {base_w / this_w:.2f}x")
 
 
