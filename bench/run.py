@@ -18,6 +18,9 @@ Python, numpy, pinocchio versions, date, load):
 * ``first-run``: the first ``analyze`` after an install (an empty ``NUMBA_CACHE_DIR``: every
   kernel compiled) on the quick start, twice per tree, alternating with the ``--compare-with``
   tree where given; wall and CPU s, and whether the command said it was compiling;
+* ``meshes``: ``bench/bench_meshes.py``: closest points between the Panda's collision meshes
+  (convex hulls, coal) and a human sphere or capsule, microseconds per query against the
+  per-sample reference in the same run (bit-for-bit equality checked);
 * ``extract`` / ``memory`` / ``batch``: ``bench/bench_extract.py`` (msg/s vs AnyReader,
   rosbags-dataframe, rerun's reader per format), ``bench/bench_memory.py`` (peak RSS against
   file size) and ``bench/bench_batch.py`` (``report --jobs 1, 2, N`` and ``--executor dask`` on
@@ -53,12 +56,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "bench"
-SECTIONS = ("sim", "analyze", "first-run", "extract", "memory", "batch")
+SECTIONS = ("sim", "analyze", "first-run", "meshes", "extract", "memory", "batch")
 #: Optional benchmark scripts of other sections: section -> (file, what it measures).
 EXTERNAL = {
     "extract": ("bench_extract.py", "extraction msg/s vs AnyReader, rosbags-dataframe and rerun's reader per format"),
     "memory": ("bench_memory.py", "peak RSS of analyze against file size"),
     "batch": ("bench_batch.py", "report --jobs 1, 2, N and --executor dask on a LocalCluster"),
+    "meshes": ("bench_meshes.py", "closest points between collision meshes and a human part, against the per-sample reference"),
 }
 QUICK_START = ROOT / "fixtures" / "ee_hand_dsec_t000.bag"
 GUIDANCE = ROOT / "fixtures" / "guidance_dsec_t000.mcap"

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from dsec_replay.critical_points import HumanTrack
-from dsec_replay.estimate import estimate_contact_forces
+from dsec_replay.estimate import estimate_contact_forces, observe
 from dsec_replay.loading import LoadedRun
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.contacts import recorded_evidence
@@ -67,12 +67,13 @@ def shift_headlines(
     shifts: dict[str, Any] = {}
     wrench = wrench_force(frame)
     t0 = int(frame.index[0])
+    observed = observe(model, frame, q, v)  # the robot's residual: every shift's (the robot does not move)
     for label, axis in axes:
         off = delta * np.asarray(axis, dtype=float)
         moved = {n: HumanTrack(h.part, h.a_m + off, None if h.b_m is None else h.b_m + off) for n, h in humans.items()}
         rec = recompute(model, frame.index.to_numpy(), q, v, run.primitives, moved, run.body_model, law, source="recorded",
                         kin=kin)  # fmt: skip
-        est = estimate_contact_forces(model, frame, q, v, rec.pairs)
+        est = estimate_contact_forces(model, frame, q, v, rec.pairs, observed)
         groups = pair_groups(rec.pairs)
         ev = without_guiding(recorded_evidence(rec.pairs, wrench, sensed_links(model, rt), est.force_n, groups),
                               rec.pairs, guiding)  # fmt: skip
@@ -82,6 +83,7 @@ def shift_headlines(
         # only the headline is kept: the shift's tables go before the next shift's are built (held
         # until the name is rebound, two pairs tables were alive at once: +90 MB on a 30 s run)
         del rec, est, groups, ev, m
+    del observed
     return shifts
 
 

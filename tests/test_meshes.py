@@ -16,7 +16,8 @@ import pinocchio as pin
 import pytest
 
 from dsec_replay.errors import ModelError
-from dsec_replay.model.meshes import closest_points_batch, load_collision_geometry
+from dsec_replay.model.mesh_reference import closest_points_reference, direction_one
+from dsec_replay.model.meshes import _directions, closest_points_batch, load_collision_geometry
 from dsec_replay.model.robot import RobotModel
 
 DATA = Path(__file__).parent / "data" / "meshes"
@@ -272,6 +273,76 @@ def test_penetration_is_negative_with_coal_normal() -> None:
     np.testing.assert_allclose(
         got.human_point_m - got.robot_point_m, got.distance_m[:, None] * got.direction, atol=1e-6
     )
+
+
+# ------------------------------------------- (f) the batch against its per-sample reference
+def _assert_same_points(got, ref) -> None:
+    for name in ("robot_point_m", "human_point_m", "distance_m", "direction", "degenerate"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+
+
+def _human_samples(rng: np.random.Generator, n: int, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Human ends: scattered around the robot, every 4th sphere centre at ``inside`` (penetration),
+    every 5th capsule of zero length (a sphere)."""
+    a = rng.uniform([-0.6, -0.6, -0.1], [0.6, 0.6, 1.1], size=(n, 3))
+    a[::4] = inside[::4]
+    b = a + rng.normal(size=(n, 3)) * 0.15
+    b[::5] = a[::5]
+    return a, b
+
+
+def test_batch_is_the_per_sample_reference_bit_for_bit() -> None:
+    urdf = DATA / "tiny_link4.urdf"
+    model = RobotModel.from_urdf_file(urdf, base="fixed")
+    geom = load_collision_geometry(model, urdf)
+    rng = np.random.default_rng(11)
+    n = 400
+    coords = rng.uniform(-3.0, 3.0, size=(n, 1))
+    _, trans = geom.object_placement(coords, 0)
+    a, b = _human_samples(rng, n, trans)
+    for cap in (None, b):
+        got = closest_points_batch(geom, coords, 0, a, cap, 0.03)
+        ref = closest_points_reference(geom, coords, 0, a, cap, 0.03)
+        assert (got.distance_m < 0.0).any() and (got.distance_m > 0.0).any()
+        _assert_same_points(got, ref)
+
+
+@needs_panda
+@pytest.mark.shared_data
+def test_panda_batch_is_the_per_sample_reference_bit_for_bit(panda) -> None:
+    model, geom = panda
+    rng = np.random.default_rng(12)
+    n = 150
+    kin = model.kinematics(_random_coords(model, rng, n))
+    for k, _obj in enumerate(geom.objects):
+        _, trans = geom.object_placement(kin, k)
+        a, b = _human_samples(rng, n, trans)
+        for cap in (None, b):
+            _assert_same_points(closest_points_batch(geom, kin, k, a, cap, 0.04),
+                                closest_points_reference(geom, kin, k, a, cap, 0.04))  # fmt: skip
+
+
+def test_directions_follow_the_per_sample_rule() -> None:
+    """Every branch of the direction rule, batch against one sample at a time: apart; inside
+    with coal's unit normal; inside with a NaN or short normal (the signed difference); coincident
+    points (the fallback, degenerate)."""
+    p1 = np.array([[0.0, 0.0, 0.0]] * 6)
+    p2 = np.array([[0.3, 0.4, 0.0], [0.0, 0.0, -0.01], [0.0, 0.0, -0.01], [0.0, 0.0, 0.01], [0.0, 0.0, 0.0],
+                   [0.0, 0.0, 0.0]])  # fmt: skip
+    dist = np.array([0.5, -0.01, -0.01, 0.0, 0.0, 0.0])
+    normal = np.array([[0.6, 0.8, 0.0], [0.0, 1.0, 0.0], [np.nan, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0],
+                       [0.0, 0.0, 1.0]])  # fmt: skip
+    fallback = np.tile([0.0, 1.0, 0.0], (6, 1))
+    got, degenerate = _directions(dist, p1, p2, normal, fallback)
+    for i in range(6):
+        want, want_degenerate = direction_one(float(dist[i]), p1[i], p2[i], normal[i], fallback[i])
+        np.testing.assert_array_equal(got[i], want, err_msg=f"sample {i}")
+        assert degenerate[i] == want_degenerate, i
+    # the branches taken: apart, normal, signed difference (twice), fallback, normal at coincidence
+    np.testing.assert_array_equal(got[:5], [[0.6, 0.8, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0],
+                                            [0.0, 1.0, 0.0]])  # fmt: skip
+    assert degenerate.tolist() == [False, False, False, False, True, False]
+    assert np.isfinite(got).all()
 
 
 # ------------------------------------------------------------ (e) warnings and errors

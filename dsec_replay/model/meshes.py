@@ -441,6 +441,28 @@ def _points(name: str, value: Any, n: int | None) -> FloatArray:
     return arr
 
 
+def _directions(
+    dist: FloatArray, robot_pt: FloatArray, human_pt: FloatArray, normal: FloatArray, fallback: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Per sample the unit direction from the robot towards the human, and where none is defined:
+    apart, the closest points' difference; else coal's normal where it is a unit vector
+    (penetration); else the difference, signed by the distance; else ``fallback`` (degenerate)."""
+    gap = human_pt - robot_pt
+    gap_norm = np.linalg.norm(gap, axis=1)  # the same sums as the norm of each row alone
+    normal_ok = np.asarray(np.isfinite(normal).all(axis=1), dtype=bool)
+    safe_normal = np.where(normal_ok[:, None], normal, 0.0)
+    normal_norm = np.linalg.norm(safe_normal, axis=1)
+    apart = (dist > COINCIDENT_TOLERANCE_M) & (gap_norm > COINCIDENT_TOLERANCE_M)
+    by_normal = ~apart & (normal_norm > 0.5)
+    by_gap = ~apart & ~by_normal & (gap_norm > COINCIDENT_TOLERANCE_M)
+    unit_gap = gap / np.where(gap_norm > 0.0, gap_norm, 1.0)[:, None]
+    unit_normal = safe_normal / np.where(normal_norm > 0.0, normal_norm, 1.0)[:, None]
+    direction = np.where(apart[:, None], unit_gap, fallback)
+    direction = np.where(by_normal[:, None], unit_normal, direction)
+    direction = np.where(by_gap[:, None], unit_gap * np.where(dist >= 0.0, 1.0, -1.0)[:, None], direction)
+    return direction, ~(apart | by_normal | by_gap)
+
+
 def closest_points_batch(
     geometry: CollisionGeometry,
     kinematics_or_coords: Kinematics | FloatArray,
@@ -496,8 +518,7 @@ def closest_points_batch(
     robot_pt = np.empty((n, 3))
     human_pt = np.empty((n, 3))
     dist = np.empty(n)
-    direction = np.empty((n, 3))
-    degenerate = np.zeros(n, dtype=bool)
+    normal = np.empty((n, 3))
     if hb is None:
         seg_len = np.zeros(n)
         seg_rot = np.broadcast_to(np.eye(3), (n, 3, 3))
@@ -514,38 +535,33 @@ def closest_points_batch(
     capsule = coal.Capsule(radius, 1.0)
     request = geometry.request
     shape = obj.shape
+    half = (0.5 * seg_len).tolist()
+    capsules = (seg_len > _POINT_SEGMENT_M).tolist()
+    # the loop only calls coal and keeps what it returns, in objects made once (a transform set
+    # in place, a result cleared: the same numbers as new ones); the checks and the directions
+    # are computed on the whole batch below (per-sample numpy calls on 3-vectors and the new
+    # objects were ~70 % of the time: docs/meshes.md, "Speed")
+    robot_tf = coal.Transform3s()
+    human_tf = coal.Transform3s()
+    result = coal.DistanceResult()
     for i in range(n):
-        if seg_len[i] > _POINT_SEGMENT_M:
-            capsule.halfLength = 0.5 * float(seg_len[i])
+        if capsules[i]:
+            capsule.halfLength = half[i]
             human_shape = capsule
         else:
             human_shape = sphere
-        t2 = coal.Transform3s(seg_rot[i], centre[i])
-        result = coal.DistanceResult()
-        d = coal.distance(
-            shape, coal.Transform3s(rot[i], trans[i]), human_shape, t2, request, result
-        )
-        p1 = np.asarray(result.getNearestPoint1(), dtype=float)
-        p2 = np.asarray(result.getNearestPoint2(), dtype=float)
-        if not (math.isfinite(d) and np.all(np.isfinite(p1)) and np.all(np.isfinite(p2))):
-            msg = f"coal returned a non-finite distance for {obj.name} at sample {i}"
-            raise ModelError(msg)
-        gap = p2 - p1
-        gap_norm = float(np.linalg.norm(gap))
-        normal = np.asarray(result.normal, dtype=float)
-        normal_norm = float(np.linalg.norm(normal)) if np.all(np.isfinite(normal)) else 0.0
-        if d > COINCIDENT_TOLERANCE_M and gap_norm > COINCIDENT_TOLERANCE_M:
-            direction[i] = gap / gap_norm
-        elif normal_norm > 0.5:
-            direction[i] = normal / normal_norm
-        elif gap_norm > COINCIDENT_TOLERANCE_M:
-            direction[i] = gap / gap_norm * (1.0 if d >= 0.0 else -1.0)
-        else:
-            direction[i] = fallback[i]
-            degenerate[i] = True
-        robot_pt[i] = p1
-        human_pt[i] = p2
-        dist[i] = d
+        robot_tf.setTransform(rot[i], trans[i])
+        human_tf.setTransform(seg_rot[i], centre[i])
+        result.clear()
+        dist[i] = coal.distance(shape, robot_tf, human_shape, human_tf, request, result)
+        robot_pt[i] = result.getNearestPoint1()
+        human_pt[i] = result.getNearestPoint2()
+        normal[i] = result.normal
+    finite = np.isfinite(dist) & np.isfinite(robot_pt).all(axis=1) & np.isfinite(human_pt).all(axis=1)
+    if not finite.all():
+        msg = f"coal returned a non-finite distance for {obj.name} at sample {int(np.argmin(finite))}"
+        raise ModelError(msg)
+    direction, degenerate = _directions(dist, robot_pt, human_pt, normal, fallback)
     return ClosestPoints(
         robot_point_m=robot_pt,
         human_point_m=human_pt,
