@@ -47,7 +47,14 @@ from dsec_replay.critical_points import HumanTrack
 from dsec_replay.errors import InputError, UsageError
 from dsec_replay.estimate import Estimate, estimate_contact_forces
 from dsec_replay.io.runtable import RunTable
-from dsec_replay.loading import LoadedRun, ReadTable, input_sha256, load_run, read_run_table
+from dsec_replay.loading import (
+    LoadedRun,
+    ReadTable,
+    input_sha256,
+    load_run,
+    read_run_table,
+    run_warnings,
+)
 from dsec_replay.memory import trim_heap
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.metrics.completion import (
@@ -579,7 +586,7 @@ def analyze_recording(path: Path | Sequence[Path], options: AnalyzeOptions, *, c
                            "gain_per_s": estimate.gain_per_s},
         "run_info": rt.header.get("run_info"),
         "task": task,
-        "warnings": list(rt.header.get("warnings", [])),
+        "warnings": run_warnings(rt, options, model),
         "notes": notes,
         "sources": sources,
         "sensitivity": sensitivity,

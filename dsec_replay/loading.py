@@ -19,7 +19,13 @@ from typing import Any
 from dsec_replay.errors import InputError, ModelError, UsageError
 from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
-from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.io.runtable import (
+    ABSENT_PARTS,
+    NO_BASE_POSE,
+    RunTable,
+    absent_parts_warning,
+    build_run_table,
+)
 from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import RobotModel
@@ -75,6 +81,24 @@ def load_run(path: Path | Sequence[Path], options: AnalyzeOptions, *, read: Read
     if options.primitives is None and scan_urdf_collisions(model.urdf_text).skipped_meshes:
         primitives, prim_source, geometry = with_meshes(model, options, list(primitives), prim_source, rt)
     return LoadedRun(recording, rt, model, model_source, list(primitives), prim_source, load_body_model(), geometry)
+
+
+def run_warnings(rt: RunTable, options: AnalyzeOptions, model: RobotModel) -> list[str]:
+    """The run table's warnings that still hold for this run (metrics.json ``warnings``): the
+    parts ``--human`` places are not listed as without data (the table is read before the run's
+    options are applied: the batch caches it for any of them), and a fixed base needs no base
+    pose."""
+    given = set(options.humans)
+    humans = rt.header.get("humans") or {}
+    absent = [name for name, info in humans.items() if not info.get("present") and name not in given]
+    out: list[str] = []
+    for warning in rt.header.get("warnings", []):
+        if warning.startswith(ABSENT_PARTS):
+            if absent:
+                out.append(absent_parts_warning(absent))
+        elif not (warning.startswith(NO_BASE_POSE) and model.base == "fixed"):
+            out.append(warning)
+    return out
 
 
 def input_sha256(path: Path) -> str:

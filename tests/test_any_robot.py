@@ -40,6 +40,10 @@ def test_panda_run_uses_every_arm_mesh_and_matches_coal(tmp_path: Path) -> None:
     geometry = {g["link"]: g for g in m["model"]["geometry"]}
     assert all(geometry[lk]["geometry"] == ["mesh"] for lk in ARM_LINKS)
     assert any("panda_link8" in w and "no collision geometry" in w for w in m["warnings"])
+    # the part --human places is not "without data", a fixed base needs no base pose
+    absent = [w for w in m["warnings"] if w.startswith("human parts without data")]
+    assert absent and "right_hand" not in absent[0].split(": ", 1)[1].split(", ")
+    assert not any("no base pose" in w for w in m["warnings"])
     import pandas as pd
 
     pairs = pd.read_parquet(out / "pairs.parquet")

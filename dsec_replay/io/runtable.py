@@ -51,6 +51,15 @@ IntArray = NDArray[np.int64]
 SCHEMA_VERSION = 1
 BASE_COORDINATES = ("base_x", "base_y", "base_yaw")
 BASE_VELOCITIES = ("v_base_x", "v_base_y", "v_base_yaw")
+#: How the run table's warnings about human parts without data and a missing base pose begin
+#: (``loading.run_warnings`` drops what the run's options make moot).
+ABSENT_PARTS = "human parts without data (topic/frame not in the recording):"
+NO_BASE_POSE = "no odometry topic and no TF"
+
+
+def absent_parts_warning(names: list[str]) -> str:
+    """The warning naming the profile's human parts the recording has no data for."""
+    return f"{ABSENT_PARTS} {', '.join(names)}"
 
 
 @dataclass(frozen=True)
@@ -72,6 +81,7 @@ class HumanPartTrack:
     point_m: FloatArray
     point_b_m: FloatArray | None
     valid: NDArray[np.bool_]
+
 
 
 def gap_column(stream: str) -> str:
@@ -606,7 +616,7 @@ def build_run_table(
             f"base pose from TF {profile.world_frame} -> {profile.base_frame}; base velocities by finite differences"
         )
     elif base_source == "none":
-        warnings.append(f"no odometry topic and no TF {profile.world_frame} -> {profile.base_frame}: no base pose")
+        warnings.append(f"{NO_BASE_POSE} {profile.world_frame} -> {profile.base_frame}: no base pose")
 
     humans_info: dict[str, dict[str, Any]] = {}
     for part in profile.humans:
@@ -614,7 +624,7 @@ def build_run_table(
 
     absent = [name for name, info in humans_info.items() if not info["present"]]
     if absent:
-        warnings.append(f"human parts without data (topic/frame not in the recording): {', '.join(absent)}")
+        warnings.append(absent_parts_warning(absent))
 
     index = pd.Index(grid, dtype="int64", name="time_ns")
     frame = pd.DataFrame(data, index=index)
