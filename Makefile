@@ -15,11 +15,20 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 setup: $(STAMP)
+	@$(BYTECODE)
+
+# Byte-compile the package before it runs: pip byte-compiles what it installs, but not an
+# editable install's sources, and where PYTHONDONTWRITEBYTECODE is set (this machine, many
+# container images) Python never writes them on import: every command compiled the package's
+# ~130 modules again (guidance analyze: 5 % of its wall time, docs/performance.md, stop 17).
+# Only what changed is compiled again (0.07 s when nothing did); a read-only tree just skips it.
+BYTECODE := $(PY) -m compileall -q dsec_replay cli > /dev/null || true
 
 # The main job on a bundled recording: physics per critical pair, counterfactual replays under
 # fixed impedance, BEC and DSEC-Aware, tables, metrics and figures in reports/ee_hand_dsec_t000/.
 DEMO_RECORDING := fixtures/ee_hand_dsec_t000.bag
 demo: $(STAMP)
+	@$(BYTECODE)
 	$(VENV)/bin/dsec-replay analyze $(DEMO_RECORDING) --out reports/ee_hand_dsec_t000 --force
 
 # ruff and mypy first (their versions pinned in pyproject.toml's test extra), then the suite on
@@ -29,6 +38,7 @@ demo: $(STAMP)
 TEST_WORKERS ?= $(shell $(PYTHON) -c "import os; n = min(4, len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count() or 1); print(n if n > 1 else 0)")
 PYTEST_ARGS ?= -n $(TEST_WORKERS)
 test: $(STAMP)
+	@$(BYTECODE)
 	$(VENV)/bin/ruff check dsec_replay cli tests bench
 	$(VENV)/bin/mypy
 	$(PY) -m pytest $(PYTEST_ARGS)
