@@ -286,8 +286,33 @@ def _analyze(path: Path, out: Path, tree: Path | None, extra: list[str]) -> tupl
     return proc, _budget(proc.stderr)
 
 
+def _own_rss_mb() -> float:
+    """This process's resident set now, MB (``VmRSS``; nan where /proc is absent)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
+def _long_recording_in_child(tmp: Path, seconds: float) -> Path:
+    """:func:`_long_recording` in a process of its own. A child's peak RSS (``wait4``) counts the
+    memory its parent held when it was started (Linux carries the parent's resident set over
+    fork and exec into the child's ``ru_maxrss``): made in this process, the 600 s recording
+    (~3.5 GB while it is built) became every analyze row's "peak RSS"."""
+    path = tmp / f"long_{seconds:g}s.mcap"
+    if not path.exists():
+        proc = run([sys.executable, str(Path(__file__).resolve()), "--make-long", str(path), "--long-s", str(seconds)],
+                   env=_env())  # fmt: skip
+        if proc.code != 0 or not path.exists():
+            raise SystemExit(f"the long recording could not be made (exit {proc.code}): {proc.stderr.strip()[-500:]}")
+    return path
+
+
 def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
-    long_path = _long_recording(tmp, args.long_s)
+    long_path = _long_recording_in_child(tmp, args.long_s)
     cases = [("quick start", QUICK_START), ("guidance (10 s fixture)", GUIDANCE),
              (f"long ({args.long_s:g} s, camera)", long_path)]  # fmt: skip
     trees: list[tuple[str, Path | None]] = [("this tree", None)]
@@ -307,6 +332,8 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
         warm, _ = _analyze(QUICK_START, tmp / "warm", tree, [])
         print(f"- warm-up of {tree_label} (quick start, not in the table: fills the JIT caches): {warm.wall_s:.1f} s, "
               f"exit {warm.code}")  # fmt: skip
+    print(f"- peak RSS: the child's own (`wait4`), which Linux never reports below what the benchmark's process holds "
+          f"when it starts the child ({_own_rss_mb():.0f} MB here)")  # fmt: skip
     print()
     print("| recording | duration s | code | wall s | x real time | CPU s | x real time per CPU s | replays s | rest s | "
           "rest x real time | peak RSS MB | steps (s) |")  # fmt: skip
@@ -432,9 +459,13 @@ def main(argv: list[str] | None = None) -> int:
                         "with its code too, side by side")  # fmt: skip
     parser.add_argument("--section", help=argparse.SUPPRESS)  # one section, in this (child) process
     parser.add_argument("--tmp", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--make-long", type=Path, help=argparse.SUPPRESS)  # write the long recording here, exit
     args = parser.parse_args(argv)
     if args.long_s is None:
         args.long_s = 20.0 if args.quick else 600.0
+    if args.make_long:
+        _long_recording(args.make_long.parent, args.long_s)
+        return 0
     if args.section:
         if args.section == "sim":
             section_sim(args)
