@@ -49,8 +49,9 @@ DF_KEYS = {
 
 
 def _roles(path: Path) -> tuple[list[str], int, dict[str, str]]:
-    from dsec_replay.io.profile import load_profile, resolve_roles
+    from dsec_replay.io.profile import load_profile
     from dsec_replay.io.readers import open_recording
+    from dsec_replay.io.roles import resolve_roles
 
     with open_recording(path) as rec:
         matches = resolve_roles(load_profile(), rec)
@@ -107,8 +108,9 @@ def run_columns(path: Path, topics: list[str]) -> None:
 
 
 def run_streams(path: Path, topics: list[str], bulk: bool = True) -> None:
-    from dsec_replay.io.profile import load_profile, resolve_roles
+    from dsec_replay.io.profile import load_profile
     from dsec_replay.io.readers import open_recording
+    from dsec_replay.io.roles import resolve_roles
     from dsec_replay.io.streams import extract_streams
 
     with open_recording(path) as rec:

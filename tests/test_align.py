@@ -435,7 +435,7 @@ def test_controller_state_is_flattened_by_field() -> None:
         ("/dsec_controller/state", "dsec_msgs/msg/State", T0 + 10 * MS, ctrl(T0 + 10 * MS, [3.0, 4.0, 5.0], 20.0)),
     ]
     rec = FakeRecording(items)
-    from dsec_replay.io.profile import resolve_roles
+    from dsec_replay.io.roles import resolve_roles
     from dsec_replay.io.streams import extract_streams
 
     ss = extract_streams(rec, resolve_roles(load_profile(), rec))

@@ -17,8 +17,9 @@ import pytest
 
 from dsec_replay.errors import DsecReplayError
 from dsec_replay.io.bulk import Piece, read_bulk
-from dsec_replay.io.profile import load_profile, resolve_roles
+from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import FileRecording, open_recording
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.streams import extract_streams
 from tests.test_fastdecode import _get
 

@@ -19,8 +19,9 @@ from rosbags.typesys import Stores, get_typestore
 
 import dsec_replay.io.batches as batches
 from dsec_replay.io.bulk import Piece, read_bulk
-from dsec_replay.io.profile import load_profile, resolve_roles
+from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import open_recording
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.streams import extract_streams
 from tests.test_fastdecode_files import _compare
 

@@ -13,8 +13,9 @@ from rosbags.typesys import Stores, get_typestore
 
 import dsec_replay.io.bulk as bulk
 import dsec_replay.io.fastdecode as fastdecode
-from dsec_replay.io.profile import load_profile, resolve_roles
+from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import FileRecording, open_recording
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.streams import extract_streams
 
 

@@ -22,9 +22,9 @@ from dsec_replay.io.profile import (
     apply_map,
     load_profile,
     profile_from_dict,
-    resolve_roles,
 )
 from dsec_replay.io.readers import open_recording
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.runtable import build_run_table
 from tests.synth_recordings import _build
 

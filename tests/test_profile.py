@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from dsec_replay.errors import InputError, UsageError
+from dsec_replay.io.joint_columns import map_joint_columns
 from dsec_replay.io.profile import (
     ISO_REGIONS,
     apply_overrides,
     load_profile,
-    map_joint_columns,
     normalize_msgtype,
-    resolve_roles,
 )
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.streams import extract_streams
 from tests.test_align import JS, ODOM, T0, TWIST, FakeRecording, joint_state, odometry, twist
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from dsec_replay.errors import UsageError
-from dsec_replay.io.profile import load_profile, resolve_roles
+from dsec_replay.io.profile import load_profile
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.runtable import build_run_table
 from dsec_replay.io.streams import extract_streams
 from dsec_replay.io.timebase import choose_times, header_stamp_ns, measure_skew, time_to_ns

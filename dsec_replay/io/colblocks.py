@@ -3,7 +3,7 @@
 A collector used to keep one Python tuple / numpy array per message. Messages decoded in bulk
 (:mod:`dsec_replay.io.bulk`) arrive as (messages x values) arrays; :class:`Rows` keeps those as
 they are and per-message values (rosbags-decoded messages) as 1-row pieces, in message order.
-:func:`map_joint_blocks` is :func:`dsec_replay.io.profile.map_joint_columns` over blocks: one
+:func:`map_joint_blocks` is :func:`dsec_replay.io.joint_columns.map_joint_columns` over blocks: one
 vectorized assignment per block of messages that share their joint names.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dsec_replay.errors import InputError
-from dsec_replay.io.profile import JointColumns, joint_index
+from dsec_replay.io.joint_columns import JointColumns, joint_index
 
 FloatArray = NDArray[np.float64]
 
@@ -94,7 +94,7 @@ def runs(items: Sequence[Any]) -> list[tuple[Any, int]]:
 
 
 def map_joint_blocks(names: Sequence[tuple[str, ...]], rows: Rows, joint_names: Sequence[str]) -> JointColumns:
-    """:func:`dsec_replay.io.profile.map_joint_columns` of ``rows`` (same results and errors);
+    """:func:`dsec_replay.io.joint_columns.map_joint_columns` of ``rows`` (same results and errors);
     a 2-D block is mapped in one assignment when its messages share one name list."""
     targets = tuple(joint_names)
     col = {n: j for j, n in enumerate(targets)}

@@ -25,10 +25,10 @@ from dsec_replay.io.colblocks import Rows, map_joint_blocks, runs
 from dsec_replay.io.fastdecode import Group
 from dsec_replay.io.profile import (
     JOINT_TRAJECTORY_STATE,
-    RoleMatch,
     normalize_msgtype,
 )
 from dsec_replay.io.recording import Message
+from dsec_replay.io.roles import RoleMatch
 from dsec_replay.io.tf import TfBuffer
 from dsec_replay.io.timebase import (
     TimeChoice,

@@ -44,8 +44,9 @@ from typing import Any
 import numpy as np
 
 from dsec_replay.errors import DsecReplayError
-from dsec_replay.io.profile import Profile, apply_overrides, load_profile, resolve_roles
+from dsec_replay.io.profile import Profile, apply_overrides, load_profile
 from dsec_replay.io.recording import Recording
+from dsec_replay.io.roles import resolve_roles
 from dsec_replay.io.timebase import check_time_base, choose_times, header_stamp_ns, time_to_ns
 
 SCHEMA_VERSION = 1

@@ -1,4 +1,4 @@
-"""Profiles: which topic of a recording plays which role, and how a role is found.
+"""Profiles: which topic of a recording plays which role.
 
 A profile (TOML, see ``dsec_replay/io/data/ridgeback-6dof.toml``) maps *roles* (joint states,
 odometry, base command, wrench, IMU, TF, controller state, robot description, run info) to
@@ -6,32 +6,24 @@ topic names in order of preference, lists the accepted message types, and descri
 tracked human body parts (each a pose/point topic or a TF frame, with its ISO/TS 15066 body
 region and a radius in m).
 
-:func:`resolve_roles` matches a profile against an opened recording: a role is matched under
-its first name (``how="name"``), a later name (``"fallback"``), by a unique message type among
-the topics no other role claimed (``"type"``), or not at all (``"missing"``). Nothing is
-guessed silently: every match says how it was made.
-
-:func:`map_joint_columns` maps JointState name lists to a model's joints by *name*, never by
-position.
+This module holds the profile itself: the roles and their message types, :class:`RoleSpec`,
+:class:`HumanPart`, :class:`Profile`, parsing and loading (:func:`profile_from_dict`,
+:func:`load_profile`, the packaged profiles) and ``--map`` (:func:`apply_map`). How a profile's
+roles are found in a recording is :mod:`dsec_replay.io.roles`; JointState columns mapped by name
+are :mod:`dsec_replay.io.joint_columns`.
 """
 
 from __future__ import annotations
 
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from dsec_replay.errors import InputError, UsageError
-from dsec_replay.io.recording import Recording
 from dsec_replay.physics.iso15066 import load_body_model
-
-FloatArray = NDArray[np.float64]
 
 #: Body region ids of the ISO/TS 15066 body model, read from its data
 #: (``dsec_replay/physics/data/iso15066.toml``) so the two cannot drift apart.
@@ -93,8 +85,6 @@ INDEXED_HUMAN_TYPES = ("geometry_msgs/msg/PoseArray", "visualization_msgs/msg/Ma
 
 #: Column prefixes of other streams: a human part name may not start with them.
 _RESERVED_PREFIXES = ("q", "v", "tau", "base", "cmd", "wrench", "imu", "ctrl", "gap")
-
-HOWS = ("name", "fallback", "type", "missing", "frame")
 
 
 def normalize_msgtype(msgtype: str) -> str:
@@ -193,53 +183,6 @@ class Profile:
     world_aliases: tuple[str, ...] = ()
     base_frame: str = "base_link"
     source: str = ""
-
-
-@dataclass(frozen=True)
-class RoleMatch:
-    """How a role was matched in a recording.
-
-    Attributes:
-        role: role name (``humans.<part>`` / ``humans.<part>.b`` for human parts).
-        topic: the matched topic, None when missing or when the role is a TF frame.
-        how: ``"name"`` | ``"fallback"`` | ``"type"`` | ``"missing"`` | ``"frame"`` (a TF frame,
-            resolved when the run table is built).
-        msgtype: the matched topic's message type.
-        overridden: the topic came from ``--map``.
-        note: why a candidate was refused (wrong type, ambiguous type match...).
-        frame: the TF frame for ``how="frame"``.
-        fields: the role's custom field paths (:attr:`RoleSpec.fields`).
-        names: joint names of a custom joint message (:attr:`RoleSpec.names`).
-        ns: MarkerArray namespace of a human part's marker.
-    """
-
-    role: str
-    topic: str | None
-    how: str
-    msgtype: str | None = None
-    overridden: bool = False
-    note: str | None = None
-    frame: str | None = None
-    fields: tuple[str, ...] = ()
-    names: tuple[str, ...] = ()
-    ns: str | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        """Plain data (for ``inspect --json`` and run-table headers); ``fields`` / ``names``
-        only when set."""
-        out: dict[str, Any] = {
-            "topic": self.topic,
-            "how": self.how,
-            "msgtype": self.msgtype,
-            "overridden": self.overridden,
-            "note": self.note,
-            "frame": self.frame,
-        }
-        if self.fields:
-            out["fields"] = list(self.fields)
-        if self.names:
-            out["names"] = list(self.names)
-        return out
 
 
 # ------------------------------------------------------------------------------- loading
@@ -533,223 +476,3 @@ def apply_map(profile: Profile, items: Sequence[str]) -> Profile:
 def apply_overrides(profile: Profile, overrides: Iterable[str]) -> Profile:
     """Alias of :func:`apply_map` (kept for existing callers)."""
     return apply_map(profile, list(overrides))
-
-
-# ------------------------------------------------------------------------------- matching
-
-
-def _type_ok(spec: RoleSpec, msgtype: str) -> bool:
-    mt = normalize_msgtype(msgtype)
-    if spec.fields and spec.overridden:
-        return True  # a custom message read through named fields
-    if spec.overridden and mt in ROLE_TYPES.get(spec.role, ()):
-        return True
-    return not spec.types or mt in spec.types
-
-
-def fitting_topics(role: str, recording: Recording, profile: Profile | None = None) -> list[str]:
-    """Topics of ``recording`` whose type can fill ``role`` (the profile's types and the
-    built-in readers' :data:`ROLE_TYPES`; human parts: :data:`HUMAN_TYPES`), sorted."""
-    if role.startswith("humans."):
-        types: tuple[str, ...] = HUMAN_TYPES
-    else:
-        spec = profile.roles.get(role) if profile is not None else None
-        types = tuple(dict.fromkeys([*(spec.types if spec else ()), *ROLE_TYPES.get(role, ())]))
-    if not types:
-        return []
-    return sorted(t for t, info in recording.topics.items() if normalize_msgtype(info.msgtype) in types)
-
-
-def role_hint(role: str, recording: Recording, profile: Profile | None = None) -> str:
-    """What to do when ``role`` cannot be filled: the topics of a fitting type that exist in
-    the recording and the ``--map`` option that would map them (one line, no trailing dot)."""
-    cands = fitting_topics(role, recording, profile)
-    if not cands:
-        extra = " (a custom message: --map joint_states=TOPIC:POSITION,VELOCITY,EFFORT)" if role == "joint_states" else ""
-        return f"the recording has no topic of a type that fits {role}{extra}"
-    shown = ", ".join(f"{t} ({normalize_msgtype(recording.topics[t].msgtype)})" for t in cands[:6])
-    more = f" and {len(cands) - 6} more" if len(cands) > 6 else ""
-    return f"topics of a fitting type: {shown}{more}; map one with --map {role}={cands[0]}"
-
-
-def resolve_roles(profile: Profile, recording: Recording) -> dict[str, RoleMatch]:
-    """Match every role (and human part) of ``profile`` against ``recording``'s topics.
-
-    Order: all roles by name/fallback first (so a by-type search never steals a topic that
-    another role names), then by type among the topics not yet claimed. Human parts are
-    matched by name only (``humans.<part>`` and ``humans.<part>.b``); a part given as a TF
-    frame is reported with ``how="frame"``.
-    """
-    topics = recording.topics
-    out: dict[str, RoleMatch] = {}
-    claimed: set[str] = set()
-    pending: list[RoleSpec] = []
-    for role in ROLES:
-        spec = profile.roles.get(role)
-        if spec is None:
-            continue
-        notes: list[str] = []
-        for i, name in enumerate(spec.topics):
-            info = topics.get(name)
-            if info is None:
-                continue
-            if not _type_ok(spec, info.msgtype):
-                notes.append(f"{name} has type {info.msgtype}, expected {' or '.join(spec.types)}")
-                continue
-            how = "name" if i == 0 or spec.overridden else "fallback"
-            note = "; ".join(notes) or None
-            out[role] = RoleMatch(
-                role, name, how, info.msgtype, spec.overridden, note, fields=spec.fields, names=spec.names
-            )
-            claimed.add(name)
-            break
-        else:
-            if spec.overridden:
-                wanted = spec.topics[0]
-                note = notes[0] if notes else f"--map topic {wanted} is not in the recording"
-                out[role] = RoleMatch(role, None, "missing", None, True, note)
-            else:
-                pending.append(spec)
-                out[role] = RoleMatch(role, None, "missing", None, False, "; ".join(notes) or None)
-    for part in profile.humans:
-        for key, topic, frame, index, ns in (
-            (f"humans.{part.name}", part.topic, part.frame, part.index, part.ns),
-            (f"humans.{part.name}.b", part.topic_b, part.frame_b, part.index_b, part.ns_b),
-        ):
-            if topic is None and frame is None:
-                continue
-            if frame is not None:
-                out[key] = RoleMatch(key, None, "frame", "tf2_msgs/msg/TFMessage", frame=frame.lstrip("/"))
-                continue
-            assert topic is not None
-            info = topics.get(topic)
-            if info is None:
-                out[key] = RoleMatch(key, None, "missing", None, note=f"{topic} is not in the recording")
-            elif normalize_msgtype(info.msgtype) not in HUMAN_TYPES:
-                out[key] = RoleMatch(key, None, "missing", None, note=f"{topic} has type {info.msgtype}")
-            elif normalize_msgtype(info.msgtype) in INDEXED_HUMAN_TYPES and index is None:
-                note = f"{topic} is a {info.msgtype}: the profile must give 'index' for this part"
-                out[key] = RoleMatch(key, None, "missing", None, note=note)
-            else:
-                out[key] = RoleMatch(key, topic, "name", info.msgtype, ns=ns)
-                claimed.add(topic)
-    for spec in pending:
-        if not spec.by_type or not spec.types:
-            continue
-        candidates = sorted(
-            name for name, info in topics.items() if name not in claimed and _type_ok(spec, info.msgtype)
-        )
-        prior = out[spec.role].note
-        if len(candidates) == 1:
-            name = candidates[0]
-            tried = ", ".join(spec.topics) or "no names"
-            note = f"not found under {tried}; the only {topics[name].msgtype} topic"
-            out[spec.role] = RoleMatch(spec.role, name, "type", topics[name].msgtype, note=note)
-            claimed.add(name)
-        elif len(candidates) > 1:
-            note = f"ambiguous by type: {', '.join(candidates)} (use --map {spec.role}=TOPIC)"
-            out[spec.role] = RoleMatch(spec.role, None, "missing", None, note="; ".join(filter(None, [prior, note])))
-    for key, m in list(out.items()):
-        if m.how != "missing" or "ambiguous by type" in (m.note or ""):
-            continue
-        if key not in ROLE_TYPES and not key.startswith("humans."):
-            continue
-        if key in ("robot_description", "run_info"):
-            continue
-        cands = fitting_topics(key, recording, profile)
-        if cands:
-            hint = role_hint(key, recording, profile)
-            out[key] = replace(m, note="; ".join(filter(None, [m.note, hint])))
-    return out
-
-
-# ------------------------------------------------------------------------------- joints
-
-
-@dataclass(frozen=True)
-class JointColumns:
-    """Per-message joint values mapped to a fixed list of joint names.
-
-    Attributes:
-        joint_names: the target names (columns, in this order).
-        values: (N, len(joint_names)) float array; NaN where a message lacks a joint.
-        missing: target joints found in no message at all.
-        extra: names in the messages that are not among the targets.
-    """
-
-    joint_names: tuple[str, ...]
-    values: FloatArray
-    missing: tuple[str, ...] = field(default=())
-    extra: tuple[str, ...] = field(default=())
-
-
-def joint_index(
-    i: int,
-    key: tuple[str, ...],
-    col: dict[str, int],
-    cache: dict[tuple[str, ...], tuple[NDArray[np.intp], NDArray[np.intp]]],
-    seen: set[str],
-    extra: dict[str, None],
-) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """(positions in the message, target columns) of JointState message ``i``'s name list ``key``,
-    computed once per distinct list (``cache``); names found go to ``seen``, the others to ``extra``.
-
-    Raises:
-        InputError: the message names a joint twice.
-    """
-    idx = cache.get(key)
-    if idx is None:
-        if len(set(key)) != len(key):
-            msg = f"JointState message {i} names a joint twice: {list(key)}"
-            raise InputError(msg)
-        src = [k for k, n in enumerate(key) if n in col]
-        dst = [col[key[k]] for k in src]
-        idx = (np.asarray(src, dtype=np.intp), np.asarray(dst, dtype=np.intp))
-        cache[key] = idx
-        seen.update(key[k] for k in src)
-        for n in key:
-            if n not in col:
-                extra[n] = None
-    return idx
-
-
-def map_joint_columns(
-    name_lists: Sequence[Sequence[str]],
-    value_lists: Sequence[Sequence[float] | NDArray[Any]],
-    joint_names: Sequence[str],
-) -> JointColumns:
-    """Map JointState arrays to ``joint_names`` by name (never by position).
-
-    Args:
-        name_lists: per message, the JointState ``name`` list.
-        value_lists: per message, the matching values (``position``/``velocity``/``effort``);
-            an empty array (the field is optional in JointState) gives NaN for that message.
-        joint_names: the target joint names, e.g. the model's joints.
-
-    Returns:
-        :class:`JointColumns` with NaN where a message does not carry a joint.
-
-    Raises:
-        InputError: a message whose value array length differs from its name list (other
-            than empty), or a message naming a joint twice.
-    """
-    targets = tuple(joint_names)
-    col = {n: j for j, n in enumerate(targets)}
-    out = np.full((len(name_lists), len(targets)), np.nan)
-    seen: set[str] = set()
-    extra: dict[str, None] = {}
-    cache: dict[tuple[str, ...], tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
-    for i, (names, values) in enumerate(zip(name_lists, value_lists, strict=True)):
-        key = tuple(names)
-        arr = np.asarray(values, dtype=float)
-        if arr.size == 0:
-            continue
-        if arr.shape[0] != len(key):
-            msg = f"JointState message {i}: {arr.shape[0]} values for {len(key)} names"
-            raise InputError(msg)
-        idx = joint_index(i, key, col, cache, seen, extra)
-        out[i, idx[1]] = arr[idx[0]]
-    for key in cache:
-        seen.update(n for n in key if n in col)
-    missing = tuple(n for n in targets if n not in seen)
-    return JointColumns(targets, out, missing, tuple(extra))

@@ -36,11 +36,9 @@ from dsec_replay.io.profile import (
     ISO_REGIONS,
     HumanPart,
     Profile,
-    RoleMatch,
-    resolve_roles,
-    role_hint,
 )
 from dsec_replay.io.recording import Recording
+from dsec_replay.io.roles import RoleMatch, resolve_roles, role_hint
 from dsec_replay.io.streams import Stream, StreamSet, extract_streams, frame_id_counts
 from dsec_replay.io.tf import TfBuffer, quat_conjugate, quat_rotate
 from dsec_replay.io.timebase import check_time_base

@@ -46,8 +46,8 @@ from dsec_replay.io.collectors import (
     _make_collector,
     _Tf,
 )
-from dsec_replay.io.profile import RoleMatch
 from dsec_replay.io.recording import Message, Recording
+from dsec_replay.io.roles import RoleMatch
 from dsec_replay.io.tf import TfBuffer
 from dsec_replay.io.timebase import TimeChoice, check_time_base
 
@@ -102,7 +102,7 @@ def extract_streams(
 
     Args:
         recording: an opened recording.
-        matches: from :func:`dsec_replay.io.profile.resolve_roles`.
+        matches: from :func:`dsec_replay.io.roles.resolve_roles`.
         time_base: ``header`` | ``log``.
         joint_names: target joint names (e.g. the model's); None = every name seen, in order
             of first appearance.
