@@ -34,24 +34,33 @@ from typing import Any
 
 from dsec_replay.errors import InputError
 from dsec_replay.io.bulk import Piece, read_bulk
-from dsec_replay.io.collectors import (
+from dsec_replay.io.collectors import Stream, _Collector
+from dsec_replay.io.field_collectors import (
+    _POINT_PATHS,
     BASE_QUAT,
     CMD_COLUMNS,
     IMU_QUAT,
     ODOM_COLUMNS,
     WRENCH_COLUMNS,
-    Stream,
-    _Collector,
-    _JointStates,
-    _make_collector,
-    _Tf,
+    _Cmd,
+    _Flatten,
+    _Imu,
+    _IndexedPoint,
+    _Odom,
+    _Point,
+    _Wrench,
 )
+from dsec_replay.io.joint_collectors import _FieldJoints, _JointStates, _TrajectoryState
+from dsec_replay.io.profile import JOINT_TRAJECTORY_STATE, normalize_msgtype
 from dsec_replay.io.recording import Message, Recording
 from dsec_replay.io.roles import RoleMatch
 from dsec_replay.io.tf import TfBuffer
+from dsec_replay.io.tf_collector import _Tf
 from dsec_replay.io.timebase import TimeChoice, check_time_base
 
-# The collectors live in dsec_replay.io.collectors (split for size); re-exported here.
+# The collectors live in dsec_replay.io.collectors (base, Stream), .field_collectors,
+# .joint_collectors and .tf_collector (split for size); Stream and the column names are
+# re-exported here.
 __all__ = ["BASE_QUAT", "CMD_COLUMNS", "IMU_QUAT", "ODOM_COLUMNS", "WRENCH_COLUMNS", "Stream", "StreamSet",
            "extract_streams", "frame_id_counts"]  # fmt: skip
 
@@ -86,6 +95,40 @@ class StreamSet:
 
 TEXT_ROLES = ("robot_description", "run_info")
 TF_ROLES = ("tf", "tf_static")
+
+
+def _make_collector(
+    name: str, match: RoleMatch, joint_names: Sequence[str] | None, index: int | None = None
+) -> _Collector | None:
+    assert match.topic is not None and match.msgtype is not None
+    mt = normalize_msgtype(match.msgtype)
+    topic = match.topic
+    if name == "joint_states" and mt == JOINT_TRAJECTORY_STATE:
+        return _TrajectoryState(name, topic, mt, joint_names, match.fields[0] if match.fields else None)
+    if name == "joint_states" and match.fields:
+        return _FieldJoints(name, topic, mt, joint_names, match.fields, match.names)
+    if name == "joint_states" and mt == "sensor_msgs/msg/JointState":
+        return _JointStates(name, topic, mt, joint_names)
+    if name == "wrench" and (match.fields or mt in ("geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Wrench")):
+        return _Wrench(name, topic, mt, match.fields)
+    if name == "odometry" and mt == "nav_msgs/msg/Odometry":
+        return _Odom(name, topic, mt)
+    if name == "base_cmd" and mt in ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"):
+        return _Cmd(name, topic, mt)
+    if name == "imu" and mt == "sensor_msgs/msg/Imu":
+        return _Imu(name, topic, mt)
+    if name == "controller_state":
+        return _Flatten(name, topic, mt)
+    if name == "ee_goal" and mt in _POINT_PATHS:
+        return _Point(name, topic, mt, "ee_goal")
+    if name.startswith("humans."):
+        part, _, end = name.removeprefix("humans.").partition(".")
+        prefix = f"{part}_b" if end == "b" else part
+        if mt in _POINT_PATHS:
+            return _Point(name, topic, mt, prefix)
+        if mt in ("geometry_msgs/msg/PoseArray", "visualization_msgs/msg/MarkerArray") and index is not None:
+            return _IndexedPoint(name, topic, mt, prefix, index, match.ns)
+    return None
 
 
 def extract_streams(
