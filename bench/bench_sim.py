@@ -147,7 +147,7 @@ def _replays(names: list[str], repeat: int) -> None:
 
     from dsec_replay.io.profile import load_profile
     from dsec_replay.io.readers import open_recording
-    from dsec_replay.io.runtable import build_run_table
+    from dsec_replay.io.runtable_build import build_run_table
     from dsec_replay.metrics.completion import Target
     from dsec_replay.sim import compiled
     from dsec_replay.sim import counterfactual as cf

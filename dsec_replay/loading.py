@@ -24,8 +24,8 @@ from dsec_replay.io.runtable import (
     NO_BASE_POSE,
     RunTable,
     absent_parts_warning,
-    build_run_table,
 )
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import RobotModel

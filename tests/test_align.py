@@ -30,7 +30,7 @@ from dsec_replay.io.align import (
 )
 from dsec_replay.io.profile import HumanPart, load_profile
 from dsec_replay.io.recording import Health, Message, TopicInfo
-from dsec_replay.io.runtable import build_run_table
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.io.tf import TfBuffer
 
 MS = 1_000_000

@@ -9,7 +9,7 @@ import pytest
 
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import open_recording
-from dsec_replay.io.runtable import build_run_table
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
 from dsec_replay.physics.iso15066 import load_body_model

@@ -124,7 +124,7 @@ def test_flipped_stamp_bit_is_dropped_not_a_12_day_run(tmp_path: Path) -> None:
 def test_run_table_longer_than_the_index_is_a_clock_problem() -> None:
     from types import SimpleNamespace
 
-    from dsec_replay.io.runtable import _index_span_problem
+    from dsec_replay.io.runtable_build import _index_span_problem
 
     rec = SimpleNamespace(start_ns=0, end_ns=10 * 10**9)  # the index: 10 s of messages
     ok = np.array([0, 10_500_000_000], dtype=np.int64)  # within max(1 s, 10 %)

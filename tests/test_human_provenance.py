@@ -28,9 +28,11 @@ import pandas as pd
 import pytest
 
 from dsec_replay.errors import UsageError
+from dsec_replay.io.human_parts import _apply_run_info_humans
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import open_recording
-from dsec_replay.io.runtable import RunTable, _apply_run_info_humans, build_run_table
+from dsec_replay.io.runtable import RunTable
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.sim.engine import SimResult
 from dsec_replay.sim.recorder import DEFAULT_START_NS, body_info, plan_run, write_run
 

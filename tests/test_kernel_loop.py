@@ -15,7 +15,7 @@ import pytest
 from dsec_replay.errors import PhysicsError
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import open_recording
-from dsec_replay.io.runtable import build_run_table
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.metrics.completion import Target
 from dsec_replay.model import dynamics_kernel as D
 from dsec_replay.model.collision import default_primitives

@@ -25,7 +25,7 @@ from dsec_replay.io.profile import (
 )
 from dsec_replay.io.readers import open_recording
 from dsec_replay.io.roles import resolve_roles
-from dsec_replay.io.runtable import build_run_table
+from dsec_replay.io.runtable_build import build_run_table
 from tests.synth_recordings import _build
 
 T0 = 1_700_000_000_000_000_000

@@ -20,7 +20,8 @@ from dsec_replay.errors import InputError
 from dsec_replay.io.inspect import inspect_paths
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import MultiRecording, open_recording, open_recordings
-from dsec_replay.io.runtable import RunTable, build_run_table, sha256_of_path
+from dsec_replay.io.runtable import RunTable
+from dsec_replay.io.runtable_build import build_run_table, sha256_of_path
 from dsec_replay.sim.engine import SimResult
 from dsec_replay.sim.recorder import RunPlan, plan_run, write_plan
 

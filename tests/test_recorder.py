@@ -22,7 +22,8 @@ import pytest
 from dsec_replay.errors import OutputExistsError, UsageError
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.readers import open_recording
-from dsec_replay.io.runtable import RunTable, build_run_table
+from dsec_replay.io.runtable import RunTable
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.sim.engine import SimResult
 from dsec_replay.sim.recorder import (
     CONTROLLER_STATE_TYPE,

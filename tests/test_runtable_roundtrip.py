@@ -16,7 +16,8 @@ import pandas.testing as pdt
 import pytest
 
 from dsec_replay.io.profile import load_profile
-from dsec_replay.io.runtable import RunTable, build_run_table, sha256_of_path
+from dsec_replay.io.runtable import RunTable
+from dsec_replay.io.runtable_build import build_run_table, sha256_of_path
 
 readers = pytest.importorskip("dsec_replay.io.readers", reason="reader front not written yet")
 synth = pytest.importorskip("tests.synth_recordings")

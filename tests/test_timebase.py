@@ -10,7 +10,7 @@ import pytest
 from dsec_replay.errors import UsageError
 from dsec_replay.io.profile import load_profile
 from dsec_replay.io.roles import resolve_roles
-from dsec_replay.io.runtable import build_run_table
+from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.io.streams import extract_streams
 from dsec_replay.io.timebase import choose_times, header_stamp_ns, measure_skew, time_to_ns
 from tests.test_align import JS, T0, TWIST, FakeRecording, joint_state, twist

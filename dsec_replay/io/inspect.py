@@ -165,8 +165,8 @@ def inspect_recording(
             skew[name] = choice.as_dict()
     stamped = [v["skew_median_ns"] for v in skew.values() if v["used"] == "header" and v["skew_median_ns"] is not None]
     if stamped:
-        # runtable imports pandas: only when stamps were read
-        from dsec_replay.io.runtable import CLOCK_OFFSET_LIMIT_NS
+        # runtable_build imports pandas: only when stamps were read
+        from dsec_replay.io.runtable_build import CLOCK_OFFSET_LIMIT_NS
 
         offset = float(np.median(np.asarray(stamped, dtype=np.float64)))
         if abs(offset) > CLOCK_OFFSET_LIMIT_NS:

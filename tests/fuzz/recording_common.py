@@ -20,7 +20,7 @@ def read_all(path: Path) -> None:
     """What ``analyze`` does to a recording before physics: open it, decode every message,
     build the run table (each step under the contract: returns or raises DsecReplayError)."""
     from dsec_replay.io.readers import open_recording
-    from dsec_replay.io.runtable import build_run_table
+    from dsec_replay.io.runtable_build import build_run_table
 
     def run() -> None:
         with open_recording(path) as rec:
@@ -34,6 +34,6 @@ def read_all(path: Path) -> None:
 def prime() -> None:
     """Import (under instrumentation) and warm what :func:`read_all` uses."""
     import dsec_replay.io.readers
-    import dsec_replay.io.runtable  # noqa: F401
+    import dsec_replay.io.runtable_build  # noqa: F401
 
     _profile()
