@@ -116,7 +116,7 @@ def _mcap_layout(path: Path, data: bytes) -> Layout:
 
 
 def _bag_layout(path: Path, data: bytes) -> Layout:
-    from dsec_replay.io.recovery import ros1_header
+    from dsec_replay.io.recovery_ros1 import ros1_header
 
     pos = 13
     (hlen,) = struct.unpack_from("<I", data, pos)

@@ -13,10 +13,11 @@ is without that parse:
   each message record's opcode, channel and log time are checked vectorized.
 
 A chunk whose index disagrees with its records (or a recovered file, a partial chunk, a sqlite3
-file) is read by the record parsers of :mod:`dsec_replay.io.recovery`, exactly as
-:meth:`Source.raw` reads it. A corrupt chunk is skipped and counted as :meth:`Source.raw` does.
-Only the wanted channels' payloads are located; a camera topic in the same chunk is
-decompressed with it (one chunk at a time) but never copied or decoded.
+file) is read by the record parsers of :mod:`dsec_replay.io.recovery_ros1` and
+:mod:`dsec_replay.io.recovery_mcap`, exactly as :meth:`Source.raw` reads it. A corrupt chunk is
+skipped and counted as :meth:`Source.raw` does. Only the wanted channels' payloads are located;
+a camera topic in the same chunk is decompressed with it (one chunk at a time) but never copied
+or decoded.
 """
 
 from __future__ import annotations
@@ -30,17 +31,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dsec_replay.io.recovery import (
-    OP_CHUNK,
-    ChunkError,
-    TornRecord,
-    decompress,
-    mcap_chunk_content,
-    mcap_records,
-    note_skipped,
-    ros1_chunk_records,
-    ros1_header,
-)
+from dsec_replay.io.recovery import ChunkError, TornRecord, decompress, note_skipped
+from dsec_replay.io.recovery_mcap import OP_CHUNK, mcap_chunk_content, mcap_records
+from dsec_replay.io.recovery_ros1 import ros1_chunk_records, ros1_header
 
 IntArray = NDArray[np.int64]
 

@@ -7,7 +7,7 @@ and decompressed here (with a size bound against decompression bombs, CRC checke
 corrupt chunk is skipped with a warning instead of ending the read.
 
 Without a summary/footer (a recorder that died) or with a torn last chunk, the file is read by
-:func:`dsec_replay.io.recovery.scan_mcap`.
+:func:`dsec_replay.io.recovery_mcap.scan_mcap`.
 
 Profiles: ``ros2`` (cdr messages, ``ros2msg``/``ros2idl`` schemas), ``ros1`` (``ros1``
 messages, ``ros1msg`` schemas, which rosbags' own MCAP reader refuses: decoded here with rosbags'
@@ -25,14 +25,13 @@ from typing import Any
 
 from dsec_replay.errors import RecordingError
 from dsec_replay.io.recording import Health
-from dsec_replay.io.recovery import (
+from dsec_replay.io.recovery import note_recovery, stream_messages
+from dsec_replay.io.recovery_mcap import (
     MCAP_MAGIC,
     McapSegment,
     McapTables,
     mcap_load_segment,
-    note_recovery,
     scan_mcap,
-    stream_messages,
 )
 from dsec_replay.io.typestore import Definition, Source, SourceChannel, norm_type
 

@@ -28,7 +28,9 @@ from typing import Any
 from dsec_replay.errors import InputError, RecordingError
 from dsec_replay.io.mcap_reader import McapSource
 from dsec_replay.io.recording import FORMATS, Health, Message, TopicInfo
-from dsec_replay.io.recovery import DEFAULT_MAX_CHUNK_BYTES, MCAP_MAGIC, ROS1_MAGIC
+from dsec_replay.io.recovery import DEFAULT_MAX_CHUNK_BYTES
+from dsec_replay.io.recovery_mcap import MCAP_MAGIC
+from dsec_replay.io.recovery_ros1 import ROS1_MAGIC
 from dsec_replay.io.ros1 import Ros1Source
 from dsec_replay.io.ros2 import SQLITE_MAGIC, Db3Source, compare_metadata, read_metadata
 from dsec_replay.io.typestore import Decoder, Source, TypeResolver, UndecodableError

@@ -6,7 +6,7 @@ hold a wanted connection inside the time window. Messages are decoded with rosba
 (:mod:`dsec_replay.io.typestore`), from the definitions in the connection records.
 
 A bag without index (``index_pos`` 0, ``.bag.active``), with a torn end or an unreadable index
-is read by :func:`dsec_replay.io.recovery.scan_ros1`. A chunk that turns out corrupt while
+is read by :func:`dsec_replay.io.recovery_ros1.scan_ros1`. A chunk that turns out corrupt while
 reading is skipped (``Health.skipped_chunks``, a warning) and reading goes on.
 """
 
@@ -20,19 +20,16 @@ from typing import Any, BinaryIO
 
 from dsec_replay.errors import RecordingError
 from dsec_replay.io.recording import Health
-from dsec_replay.io.recovery import (
+from dsec_replay.io.recovery import ChunkError, TornRecord, note_recovery, stream_messages
+from dsec_replay.io.recovery_ros1 import (
     ROS1_MAGIC,
-    ChunkError,
     Ros1Chunk,
     Ros1Conn,
-    TornRecord,
-    note_recovery,
     ros1_connection,
     ros1_load_chunk,
     ros1_read_chunk_header,
     ros1_record,
     scan_ros1,
-    stream_messages,
 )
 from dsec_replay.io.typestore import Definition, Source, SourceChannel, norm_type
 
