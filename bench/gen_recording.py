@@ -2,11 +2,11 @@
 
 One ee_hand trial under DSEC-Aware is simulated once; its 1 kHz frame is tiled end to end until it
 lasts ``seconds`` (as bench_recorder.py does) and written with the simulator's recorder
-(:func:`dsec_replay.sim.recorder.plan_run` / ``write_plan``: every topic of the ``ridgeback-6dof``
-profile at its real rate). ``camera_kb`` > 0 adds a 15 Hz ``/camera/image/compressed`` topic of
-random bytes of that size, built lazily per message (the recorder's own ``camera=True`` holds
-~60 kB images in memory; here the file size is set by the image size, so that a 2 GB file needs
-not be a 40-minute run).
+(:func:`dsec_replay.sim.run_plan.plan_run` / :func:`dsec_replay.sim.recorder.write_plan`: every
+topic of the ``ridgeback-6dof`` profile at its real rate). ``camera_kb`` > 0 adds a 15 Hz
+``/camera/image/compressed`` topic of random bytes of that size, built lazily per message (the
+recorder's own ``camera=True`` holds ~60 kB images in memory; here the file size is set by the
+image size, so that a 2 GB file needs not be a 40-minute run).
 
 Usage: ``.venv/bin/python bench/gen_recording.py OUT.bag|OUT.mcap --seconds 20 --camera-kb 0``
 """
@@ -31,7 +31,8 @@ def generate(path: Path, seconds: float, camera_kb: float = 0.0, fmt: str | None
     from dsec_replay.model.robot import RobotModel
     from dsec_replay.physics.iso15066 import load_body_model
     from dsec_replay.sim.engine import SimResult
-    from dsec_replay.sim.recorder import RATES_HZ, TopicPlan, plan_run, sample_times_ns, write_plan
+    from dsec_replay.sim.recorder import write_plan
+    from dsec_replay.sim.run_plan import RATES_HZ, TopicPlan, plan_run, sample_times_ns
     from dsec_replay.sim.runner import run_trial
 
     model = RobotModel.default()

@@ -11,7 +11,7 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dsec_replay.io.fastdecode import decode_batch, walk
-from dsec_replay.sim.recorder import CONTROLLER_STATE_TYPE, controller_state_msg
+from dsec_replay.sim.recorder_messages import CONTROLLER_STATE_TYPE, controller_state_msg
 
 TYPES = [
     "sensor_msgs/msg/JointState",

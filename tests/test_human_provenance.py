@@ -34,7 +34,8 @@ from dsec_replay.io.readers import open_recording
 from dsec_replay.io.runtable import RunTable
 from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.sim.engine import SimResult
-from dsec_replay.sim.recorder import DEFAULT_START_NS, body_info, plan_run, write_run
+from dsec_replay.sim.recorder import write_run
+from dsec_replay.sim.run_plan import DEFAULT_START_NS, body_info, plan_run
 
 START_NS = DEFAULT_START_NS
 SEED = 3

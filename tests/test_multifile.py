@@ -23,7 +23,8 @@ from dsec_replay.io.readers import MultiRecording, open_recording, open_recordin
 from dsec_replay.io.runtable import RunTable
 from dsec_replay.io.runtable_build import build_run_table, sha256_of_path
 from dsec_replay.sim.engine import SimResult
-from dsec_replay.sim.recorder import RunPlan, plan_run, write_plan
+from dsec_replay.sim.recorder import write_plan
+from dsec_replay.sim.run_plan import RunPlan, plan_run
 
 ROWS = 400  # 0.4 s of the 1 kHz simulated frame
 SPLIT = {"a_joints.bag": ("bag", {"/joint_states"}), "b_wrench.mcap": ("mcap", {"/wrist_ft"})}

@@ -25,13 +25,9 @@ from dsec_replay.io.readers import open_recording
 from dsec_replay.io.runtable import RunTable
 from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.sim.engine import SimResult
-from dsec_replay.sim.recorder import (
-    CONTROLLER_STATE_TYPE,
-    DEFAULT_START_NS,
-    NOISE,
-    human_dropouts,
-    write_run,
-)
+from dsec_replay.sim.recorder import write_run
+from dsec_replay.sim.recorder_messages import CONTROLLER_STATE_TYPE
+from dsec_replay.sim.run_plan import DEFAULT_START_NS, NOISE, human_dropouts
 
 START_NS = DEFAULT_START_NS
 DURATION_NS = 1_299_000_000  # last control step kept: 1.299 s
@@ -380,7 +376,7 @@ def test_bad_format_and_missing_column(sim: dict[str, Any], tmp_path: Path) -> N
 
 
 def test_sample_count_formula_matches_math() -> None:
-    from dsec_replay.sim.recorder import sample_times_ns
+    from dsec_replay.sim.run_plan import sample_times_ns
 
     t = sample_times_ns(DURATION_NS, 30.0)
     assert len(t) == math.floor(1.299 * 30) + 1 == 39

@@ -20,7 +20,8 @@ from dsec_replay.physics.iso15066 import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.engine import CONTROLLERS, Controller
 from dsec_replay.sim.evaluate import TrialSummary, summarize
-from dsec_replay.sim.recorder import FORMATS, body_info, write_run
+from dsec_replay.sim.recorder import FORMATS, write_run
+from dsec_replay.sim.run_plan import body_info
 from dsec_replay.sim.runner import TrialRun, run_trials
 from dsec_replay.sim.scenarios import scenario_ids
 
