@@ -46,7 +46,8 @@ from numpy.typing import NDArray
 from dsec_replay.errors import ModelError
 from dsec_replay.model.distance import COINCIDENT_TOLERANCE_M, ClosestPoints
 from dsec_replay.model.primitives import MeshHull, Primitive
-from dsec_replay.model.robot import Kinematics, RobotModel, _captured_native_stderr
+from dsec_replay.model.robot import Kinematics, RobotModel
+from dsec_replay.model.urdf import _captured_native_stderr
 
 __all__ = [
     "CollisionGeometry",

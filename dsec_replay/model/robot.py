@@ -1,7 +1,10 @@
-"""A small typed adapter over Pinocchio: the only module that calls ``pin.*``.
+"""A small typed adapter over Pinocchio: :class:`RobotModel` and its :class:`Kinematics` batches.
 
 Pinocchio's Python API is camelCase, untyped and stateful (``model``/``data`` pairs). This
-module wraps it once so the rest of the code sees plain numpy arrays with units.
+module wraps it once so the rest of the code sees plain numpy arrays with units. Reading the
+URDF into a Pinocchio model (its checks, the base joint, the default armature) is
+:mod:`dsec_replay.model.urdf`; the joint tree as arrays for compiled code is
+:mod:`dsec_replay.model.kinematic_tree`.
 
 Coordinates
 -----------
@@ -16,9 +19,8 @@ in the order of Pinocchio's velocity vector:
 * each revolute/prismatic joint contributes its angle (rad) or displacement (m); a
   continuous (unbounded) joint contributes its angle, converted to Pinocchio's (cos, sin).
 
-``base="fixed"`` attaches the URDF root link to the world. Pinocchio then folds the root link
-(and links fixed to it) into the world and drops their mass, which is right for an arm bolted
-to a table and wrong for a mobile base: give a mobile robot a planar base.
+``base="fixed"`` attaches the URDF root link to the world (and drops its mass: give a mobile
+robot a planar base, see :mod:`dsec_replay.model.urdf`).
 
 Frames and Jacobians
 --------------------
@@ -29,13 +31,7 @@ attached to a link, so that the point's world velocity is ``J_p @ v``.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
-import re
-import sys
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,45 +40,12 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from dsec_replay.errors import ModelError
+from dsec_replay.model.kinematic_tree import KinematicTree, build_kinematic_tree, build_q_layout
+from dsec_replay.model.urdf import DEFAULT_ARMATURE_KGM2, build_model, read_urdf_file
 
 FloatArray = NDArray[np.float64]
 
 BASE_COORDINATES = ("base_x", "base_y", "base_yaw")
-
-#: Reflected rotor inertia (kg m^2) of the default model's UR5e-class joints: harmonic drives with
-#: ratio ~100 put I_rotor N^2 on each joint, about 0.3 kg m^2 on the size-3 (shoulder, elbow)
-#: joints and 0.04 kg m^2 on the size-1 wrists (order-of-magnitude values, see docs/model.md).
-DEFAULT_ARMATURE_KGM2 = {
-    "arm_shoulder_pan_joint": 0.3,
-    "arm_shoulder_lift_joint": 0.3,
-    "arm_elbow_joint": 0.3,
-    "arm_wrist_1_joint": 0.04,
-    "arm_wrist_2_joint": 0.04,
-    "arm_wrist_3_joint": 0.04,
-}
-
-_UNSAFE_XML = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
-
-
-class _NativeStderr:
-    text: str = ""
-
-
-@contextlib.contextmanager
-def _captured_native_stderr() -> Iterator[_NativeStderr]:
-    """Capture what native code (urdfdom) writes to file descriptor 2."""
-    holder = _NativeStderr()
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield holder
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            holder.text = tmp.read().decode("utf-8", "replace")
 
 
 @dataclass(frozen=True)
@@ -103,33 +66,6 @@ class Kinematics:
     joint_translation_m: FloatArray
     jacobian_world: FloatArray
     mass_matrix: FloatArray
-
-
-@dataclass(frozen=True)
-class KinematicTree:
-    """The joint tree of a model as arrays (joint 0 is the universe).
-
-    Attributes:
-        parent: parent joint id of every joint.
-        jtype: 0 universe, 1 revolute, 2 prismatic, 3 planar base.
-        axis: unit axis of a revolute or prismatic joint, in its joint frame.
-        place_r / place_t: placement of every joint frame in its parent's (rotation, m).
-        idx_v: first velocity index of every joint.
-        q_plain / v_plain / q_cos / q_sin / v_trig: the map from coordinates to Pinocchio's q
-            (copied entries; cos/sin pairs of angles), as :meth:`RobotModel.to_pinocchio_q`.
-    """
-
-    parent: NDArray[np.int64]
-    jtype: NDArray[np.int64]
-    axis: FloatArray
-    place_r: FloatArray
-    place_t: FloatArray
-    idx_v: NDArray[np.int64]
-    q_plain: NDArray[np.int64]
-    v_plain: NDArray[np.int64]
-    q_cos: NDArray[np.int64]
-    q_sin: NDArray[np.int64]
-    v_trig: NDArray[np.int64]
 
 
 class RobotModel:
@@ -153,7 +89,7 @@ class RobotModel:
             if frame.type == pin.FrameType.BODY:
                 self._link_frame.setdefault(frame.name, fid)
         self._support_mask = self._build_support_masks()
-        self._q_layout = self._build_q_layout()
+        self._q_layout = build_q_layout(model)
         self.armature: dict[str, float] = {}
 
     # ------------------------------------------------------------------ loading
@@ -170,37 +106,13 @@ class RobotModel:
         Raises:
             ModelError: the document is not a loadable URDF, or ``base`` is unknown.
         """
-        if base not in ("planar", "fixed"):
-            msg = f"unknown base type {base!r}: use 'planar' or 'fixed'"
-            raise ModelError(msg)
-        if _UNSAFE_XML.search(urdf_text):
-            msg = "URDF refused: it declares a DOCTYPE or ENTITY (not allowed in URDF)"
-            raise ModelError(msg)
-        try:
-            with _captured_native_stderr() as native:
-                if base == "planar":
-                    model = pin.buildModelFromXML(urdf_text, pin.JointModelPlanar(), "base_planar")
-                else:
-                    model = pin.buildModelFromXML(urdf_text)
-        except (RuntimeError, ValueError) as err:
-            # urdfdom explains itself on the C++ stderr; its first line is the useful one.
-            detail = [ln.strip() for ln in native.text.splitlines() if ln.strip().startswith("Error:")]
-            first = detail[0].removeprefix("Error:").strip() if detail else str(err).strip().splitlines()[0]
-            msg = f"cannot load URDF: {first}"
-            raise ModelError(msg) from err
-        if model.nv == 0:
-            msg = "URDF has no movable joint (and the base is fixed): nothing to analyse"
-            raise ModelError(msg)
+        model = build_model(urdf_text, base)
         return cls(model, urdf_text, base, name or str(model.name))
 
     @classmethod
     def from_urdf_file(cls, path: Path, *, base: str = "planar", name: str | None = None) -> RobotModel:
         """Load a URDF file (see :meth:`from_urdf_string`)."""
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            msg = f"cannot read URDF {path}: {err}"
-            raise ModelError(msg) from err
+        text = read_urdf_file(path)
         return cls.from_urdf_string(text, base=base, name=name)
 
     @classmethod
@@ -254,34 +166,6 @@ class RobotModel:
                 msg = f"joint {jname!r} of type {short} is not supported (planar, revolute, prismatic, continuous are)"
                 raise ModelError(msg)
         return names, continuous
-
-    def _build_q_layout(self) -> tuple[NDArray[np.int64], ...]:
-        """Index arrays mapping coordinates to q: copied entries, and (cos, sin) pairs of angles."""
-        plain_q: list[int] = []
-        plain_v: list[int] = []
-        cos_q: list[int] = []
-        sin_q: list[int] = []
-        trig_v: list[int] = []
-        iq = 0
-        iv = 0
-        for jid in range(1, self._model.njoints):
-            joint = self._model.joints[jid]
-            if joint.shortname() == "JointModelPlanar":
-                plain_q += [iq, iq + 1]
-                plain_v += [iv, iv + 1]
-                cos_q.append(iq + 2)
-                sin_q.append(iq + 3)
-                trig_v.append(iv + 2)
-            elif joint.nq == 2:
-                cos_q.append(iq)
-                sin_q.append(iq + 1)
-                trig_v.append(iv)
-            else:
-                plain_q.append(iq)
-                plain_v.append(iv)
-            iq += joint.nq
-            iv += joint.nv
-        return tuple(np.array(x, dtype=np.int64) for x in (plain_q, plain_v, cos_q, sin_q, trig_v))
 
     def _build_support_masks(self) -> NDArray[np.bool_]:
         masks = np.zeros((self._model.njoints, self.nv), dtype=bool)
@@ -608,36 +492,7 @@ class RobotModel:
         """The joint tree as arrays for the compiled simulator (:mod:`dsec_replay.sim.kernel`),
         or None when a joint's motion is not a pure rotation, a pure translation or the planar
         base (the simulator then runs its reference implementation)."""
-        model = self._model
-        nj = model.njoints
-        data = model.createData()
-        q0 = pin.neutral(model)
-        pin.computeJointJacobians(model, data, q0)
-        jtype = np.zeros(nj, dtype=np.int64)
-        axis = np.zeros((nj, 3))
-        place_r = np.tile(np.eye(3), (nj, 1, 1))
-        place_t = np.zeros((nj, 3))
-        idx_v = np.zeros(nj, dtype=np.int64)
-        parent = np.zeros(nj, dtype=np.int64)
-        for jid in range(1, nj):
-            joint = model.joints[jid]
-            parent[jid] = int(model.parents[jid])
-            place_r[jid] = np.asarray(model.jointPlacements[jid].rotation)
-            place_t[jid] = np.asarray(model.jointPlacements[jid].translation)
-            idx_v[jid] = int(joint.idx_v)
-            if joint.shortname() == "JointModelPlanar":
-                jtype[jid] = 3
-                continue
-            # the motion subspace in the joint frame: (linear; angular) of the one DOF
-            s = np.reshape(pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL), (6, model.nv))[:, joint.idx_v]
-            lin, ang = s[:3], s[3:]
-            if np.linalg.norm(ang) > 0.5 and np.linalg.norm(lin) < 1e-12:
-                jtype[jid], axis[jid] = 1, ang / np.linalg.norm(ang)
-            elif np.linalg.norm(lin) > 0.5 and np.linalg.norm(ang) < 1e-12:
-                jtype[jid], axis[jid] = 2, lin / np.linalg.norm(lin)
-            else:
-                return None
-        return KinematicTree(parent, jtype, axis, place_r, place_t, idx_v, *self._q_layout)
+        return build_kinematic_tree(self._model, self._q_layout)
 
     @property
     def gravity_mps2(self) -> FloatArray:

@@ -25,7 +25,7 @@ import pandas as pd
 from dsec_replay.compile_once import ensure_compiled
 from dsec_replay.errors import PhysicsError
 from dsec_replay.model import dynamics_kernel
-from dsec_replay.model.robot import KinematicTree
+from dsec_replay.model.kinematic_tree import KinematicTree
 from dsec_replay.sim import kernel, kernel_inputs, kernel_loop
 from dsec_replay.sim import kernel_kinematics as kinematics
 from dsec_replay.sim import kernel_layout as K

@@ -52,8 +52,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dsec_replay.errors import PhysicsError
+from dsec_replay.model.kinematic_tree import KinematicTree
 from dsec_replay.model.primitives import Primitive
-from dsec_replay.model.robot import KinematicTree, RobotModel
+from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics.energy import BoundParams
 from dsec_replay.sim.constants import Layout, primitive_heights
 from dsec_replay.sim.spec import (
