@@ -29,7 +29,7 @@ def generate(path: Path, seconds: float, camera_kb: float = 0.0, fmt: str | None
 
     from dsec_replay.model.collision import default_primitives
     from dsec_replay.model.robot import RobotModel
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
     from dsec_replay.sim.engine import SimResult
     from dsec_replay.sim.recorder import write_plan
     from dsec_replay.sim.run_plan import RATES_HZ, TopicPlan, plan_run, sample_times_ns

@@ -233,7 +233,7 @@ def _long_recording(tmp: Path, seconds: float) -> Path:
 
     from dsec_replay.model.collision import default_primitives
     from dsec_replay.model.robot import RobotModel
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
     from dsec_replay.sim.engine import SimResult
     from dsec_replay.sim.recorder import write_run
     from dsec_replay.sim.runner import run_trial

@@ -45,7 +45,7 @@ import numpy as np
 
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import DEFAULT_CONTACT_FORCE_FRACTION, LawParams
 from dsec_replay.sim.evaluate import TrialSummary, summarize
 from dsec_replay.sim.runner import TrialRun, run_trials

@@ -21,7 +21,7 @@ def demo(
     from dsec_replay.demo import demo_run
     from dsec_replay.model.collision import default_primitives
     from dsec_replay.model.robot import RobotModel
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
     from dsec_replay.physics.params import LawParams
     from dsec_replay.recompute import bec_damping_column, recompute
 

@@ -87,7 +87,7 @@ MAX_COORDINATE_M = 1.0e4
 def _check_part(part: str) -> None:
     """A --human part must name an ISO/TS 15066 body region (or an alias): else exit 2."""
     from dsec_replay.errors import DsecReplayError
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
 
     try:
         load_body_model().region(part)

@@ -75,7 +75,7 @@ from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
 from dsec_replay.options import AnalyzeOptions, RunOptions, load_config
 from dsec_replay.overlap import Forked, import_meanwhile
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.physics.params import LawParams
 from dsec_replay.progress import StepClock
 from dsec_replay.recompute import (

@@ -39,7 +39,8 @@ import pandas as pd
 
 from dsec_replay.errors import InputError, UsageError
 from dsec_replay.metrics.blocks import unique_times
-from dsec_replay.physics.iso15066 import BodyModel, BodyRegion, check_contact, load_body_model
+from dsec_replay.physics.body_model import BodyModel, BodyRegion, load_body_model
+from dsec_replay.physics.iso15066 import check_contact
 
 if TYPE_CHECKING:
     from dsec_replay.analysis import Analysis

@@ -30,7 +30,7 @@ from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.options import AnalyzeOptions
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from dsec_replay.errors import InputError, PhysicsError
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import Kinematics, RobotModel
 from dsec_replay.physics import damping, energy, impact, laws_kernel
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.physics.params import LawParams
 
 FloatArray = NDArray[np.float64]

@@ -23,7 +23,7 @@ from dsec_replay.metrics.contacts import Evidence
 from dsec_replay.model.primitives import BodyPart
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
 from dsec_replay.options import AnalyzeOptions
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.tracks import causal_linear_fit
 
 #: Body-part tracks are smoothed over this window (s) before the physics (tracking noise).

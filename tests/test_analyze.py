@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.recompute import bec_damping_column
 from dsec_replay_cli.app import app
 

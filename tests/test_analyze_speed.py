@@ -27,7 +27,7 @@ from dsec_replay.errors import InputError
 from dsec_replay.model.robot import Kinematics, RobotModel
 from dsec_replay.overlap import Forked
 from dsec_replay.physics import damping, energy, impact
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.physics.params import LawParams
 from dsec_replay.recompute import (
     STATE_COLUMNS,

@@ -16,7 +16,7 @@ from dsec_replay.metrics.contacts import (
     simulated_evidence,
 )
 from dsec_replay.metrics.phases import energy_by_phase
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 
 T0 = 1_700_000_000_000_000_000
 DT_NS = 1_000_000  # 1 kHz, the replays' grid

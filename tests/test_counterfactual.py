@@ -12,7 +12,7 @@ from dsec_replay.io.readers import open_recording
 from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import BASE_COORDINATES, RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.sim.counterfactual import replay
 from dsec_replay.sim.evaluate import summarize
 

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.render import figures as F
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,7 +18,7 @@ import pytest
 from dsec_replay.analysis import AnalyzeOptions, analyze_recording
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.contact import LinearSpring
 from dsec_replay.sim.engine import Body, SimConfig, SimInputs, Simulator

@@ -73,7 +73,7 @@ def _with_power_columns(frame: pd.DataFrame, pairs: list[str]) -> pd.DataFrame:
 def sim() -> dict[str, Any]:
     from dsec_replay.model.collision import default_primitives
     from dsec_replay.model.robot import RobotModel
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
     from dsec_replay.physics.params import LawParams
     from dsec_replay.sim.campaign import run_info
     from dsec_replay.sim.runner import run_trial
@@ -157,7 +157,7 @@ def test_recorder_adds_the_body_model_when_absent(sim: dict[str, Any]) -> None:
 
 
 def test_campaign_run_info_lists_objects_apart(sim: dict[str, Any]) -> None:
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
     from dsec_replay.physics.params import LawParams
     from dsec_replay.sim.campaign import run_info
     from dsec_replay.sim.runner import TrialRun

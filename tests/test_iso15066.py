@@ -17,14 +17,16 @@ import numpy as np
 import pytest
 
 from dsec_replay.errors import InputError, PhysicsError
-from dsec_replay.physics.iso15066 import (
-    ENERGY_SOURCE_F_QS,
+from dsec_replay.physics.body_model import (
     ENERGY_SOURCE_F_T,
     ENERGY_SOURCE_TABLE_A4,
     BodyModel,
     BodyRegion,
-    check_contact,
     load_body_model,
+)
+from dsec_replay.physics.iso15066 import (
+    ENERGY_SOURCE_F_QS,
+    check_contact,
     max_relative_speed_mps,
     reduced_mass_kg,
     transferred_energy_j,

@@ -17,7 +17,7 @@ from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.metrics.completion import DONE_SPEED_MPS, Target
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.sim import counterfactual as cf
 from dsec_replay.sim import kernel_inputs as ki
 from dsec_replay.sim.replay_time import ProgressClock

@@ -20,7 +20,7 @@ from dsec_replay.metrics.completion import Target
 from dsec_replay.model import dynamics_kernel as D
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.sim import compiled, kernel_loop
 from dsec_replay.sim import counterfactual as cf
 from dsec_replay.sim.engine import ImpedanceParams

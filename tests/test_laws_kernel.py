@@ -20,7 +20,7 @@ from dsec_replay.errors import PhysicsError
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.primitives import BodyPart
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.recompute import _compiled_laws, _pair_laws
 

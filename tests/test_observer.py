@@ -14,7 +14,7 @@ from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.primitives import BodyPart
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics import observer as ob
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.sim.runner import run_trial
 from tests.urdf_builders import planar_two_link, prismatic_point_mass
 

@@ -286,7 +286,7 @@ def test_law_params_validation() -> None:
     with pytest.raises(PhysicsError):
         LawParams(e_max_j=float("inf"))
     lp = LawParams().resolve(200.0)
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
 
     assert lp.bound_for(load_body_model().region("hand")).e_min_j == pytest.approx(140.0**2 / 150e3)
     assert lp.as_dict()["bec_bound_j"] == pytest.approx(0.5 * 200.0 * 0.25**2)

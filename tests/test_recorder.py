@@ -59,7 +59,7 @@ def _n(rate_hz: int) -> int:
 def sim() -> dict[str, Any]:
     from dsec_replay.model.collision import default_primitives
     from dsec_replay.model.robot import RobotModel
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
     from dsec_replay.sim.runner import run_trial
 
     model = RobotModel.default()

@@ -16,7 +16,7 @@ from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.metrics.completion import Target
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.compiled import log_frame, path_grid
 from dsec_replay.sim.counterfactual import inputs_from_run_table, replay

@@ -15,7 +15,7 @@ import pytest
 from dsec_replay.errors import PhysicsError, UsageError
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim import compiled
 from dsec_replay.sim import kernel_inputs as ki

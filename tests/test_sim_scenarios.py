@@ -14,7 +14,7 @@ import pytest
 
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.sim.evaluate import TrialSummary, summarize
 from dsec_replay.sim.runner import run_trials
 from dsec_replay.sim.scenarios import COLLISION_SCENARIOS, build_inputs
@@ -60,7 +60,7 @@ def test_peak_force_fi_above_both_and_dsec_within_its_criterion(scenario: str) -
     DSEC-Aware's mean peak stays below the struck region's F_QS, which its bound at contact
     guarantees by construction (E_min = (F_T/2)^2/(2k), docs/physics.md). Whether DSEC-Aware
     also beats BEC depends on that criterion (docs/simulation.md): it is not asserted here."""
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
 
     means = {}
     for controller in CONTROLLERS:

@@ -101,7 +101,7 @@ def test_size_within_the_documented_budget(analysis: Any, rrd: Path) -> None:
 def test_worst_pair_series(analysis: Any, content: dict[str, Any]) -> None:
     """distance, v_proj, F_T and the rest for the worst pair of each source; values are table
     values at the same instants, and the extremes survive the decimation exactly."""
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
 
     for source in SOURCES:
         worst = _worst(analysis, source)

@@ -21,7 +21,7 @@ import pytest
 from dsec_replay.analysis import Analysis, AnalyzeOptions, analyze_recording
 from dsec_replay.model.robot import RobotModel
 from dsec_replay.physics import energy, impact
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import LawParams
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from dsec_replay.errors import InputError, UsageError
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 
 #: Body region ids of the ISO/TS 15066 body model, read from its data
 #: (``dsec_replay/physics/data/iso15066.toml``) so the two cannot drift apart.

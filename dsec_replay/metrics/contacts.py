@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.metrics.blocks import pair_groups
 from dsec_replay.physics import impact
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.physics.observer import detect_contact, free_motion_threshold
 
 #: A pair on a sensed link within this distance (m) of the body part may be in contact.

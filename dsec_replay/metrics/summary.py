@@ -24,7 +24,7 @@ from dsec_replay.metrics.phases import (
     braking_by_pair,
     energy_by_phase,
 )
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 
 
 def peak_danger_index(pairs: pd.DataFrame, t0_ns: int) -> dict[str, Any]:

@@ -15,7 +15,7 @@ yaw about x, y, z).
 A :class:`BodyPart` is a human part swept by a sphere of ``radius_m``: a point (radius 0),
 a sphere, or a capsule between two tracked points (for example a forearm from elbow to
 wrist). Its ``region`` is a key of the ISO/TS 15066 body model
-(:mod:`dsec_replay.physics.iso15066`).
+(:mod:`dsec_replay.physics.body_model`).
 """
 
 from __future__ import annotations

@@ -172,7 +172,7 @@ def region_limits(analysis: Analysis | FigureData, region: str) -> dict[str, Any
         for c in s.get("contacts") or []:
             if c["body_region"] == region:
                 return dict(c["limits"])
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
 
     r = load_body_model(analysis.metrics.get("body_model", {}).get("profile", "iso15066")).region(region)
     return {"f_qs_n": r.f_qs_n, "f_t_n": r.transient_force_limit_n(), "energy_limit_j": r.energy_limit_j(),

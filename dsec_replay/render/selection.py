@@ -87,7 +87,7 @@ def _region_limits(
                 for k in ("f_qs_n", "f_t_n", "energy_limit_j")
                 if lim.get(k) is not None
             }
-    from dsec_replay.physics.iso15066 import load_body_model
+    from dsec_replay.physics.body_model import load_body_model
 
     profile = str((analysis.metrics.get("body_model") or {}).get("profile") or "iso15066")
     try:

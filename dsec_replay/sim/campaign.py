@@ -16,7 +16,7 @@ from dsec_replay import __version__
 from dsec_replay.errors import OutputExistsError, UsageError
 from dsec_replay.model.collision import default_primitives
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import load_body_model
+from dsec_replay.physics.body_model import load_body_model
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.engine import CONTROLLERS, Controller
 from dsec_replay.sim.evaluate import TrialSummary, summarize

@@ -78,7 +78,7 @@ from dsec_replay.io.runtable import RunTable
 from dsec_replay.metrics.completion import DONE_SPEED_MPS, Target
 from dsec_replay.model.primitives import BodyPart, Primitive
 from dsec_replay.model.robot import BASE_COORDINATES, Kinematics, RobotModel
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.contact import LinearSpring
 from dsec_replay.sim.engine import (

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 from dsec_replay.model.primitives import Primitive
 from dsec_replay.model.robot import RobotModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.physics.energy import BoundParams
-from dsec_replay.physics.iso15066 import BodyModel
 from dsec_replay.physics.params import LawParams
 from dsec_replay.sim.engine import Controller, SimConfig, SimResult, Simulator
 from dsec_replay.sim.scenarios import Trial, build_inputs

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from dsec_replay.errors import UsageError
 from dsec_replay.model.robot import RobotModel
-from dsec_replay.physics.iso15066 import BodyModel
+from dsec_replay.physics.body_model import BodyModel
 from dsec_replay.sim.contact import LinearSpring
 from dsec_replay.sim.engine import Body, SimInputs, SimState
 from dsec_replay.sim.kernel_inputs import speed_tracking_tables
