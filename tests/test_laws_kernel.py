@@ -41,7 +41,10 @@ def _assert_equal_to_reference(geo: PairGeometry, t_s: np.ndarray, params: LawPa
             np.testing.assert_array_equal(got[col], values, err_msg=col)
         else:
             assert np.isfinite(got[col]).all(), col
-            np.testing.assert_allclose(got[col], values, rtol=1e-12, atol=1e-300, err_msg=col)
+            # 1e-10: LLVM may fuse a*b+c and vectorize where numpy rounds each step; on an AVX-512
+            # machine 3 of 158 910 DSEC damping values of the fixtures came out 1.3e-11 apart (a
+            # few ulp through the law's ratios); a wrong law term differs by far more than this
+            np.testing.assert_allclose(got[col], values, rtol=1e-10, atol=1e-300, err_msg=col)
     return got
 
 
