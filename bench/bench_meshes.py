@@ -13,7 +13,7 @@ gave the same numbers bit for bit (they must). The robot is the Panda of example
 places around it and inside an object at every 4th sample; without ``../shared/data`` the
 one-link URDF of ``tests/data/meshes``.
 
-Usage: ``python bench/bench_meshes.py [--samples N] [--repeat R] [--quick]``.
+Usage: ``python bench/bench_meshes.py [--samples N] [--repeat R] [--quick]``; exit 2 where the two differ.
 """
 
 from __future__ import annotations
@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{robot}; {n} samples per object, best of {repeat}\n")
     print("| human | dsec-replay us/query | baseline (per-sample reference) us/query | speed-up | same numbers |")
     print("|---|---|---|---|---|")
+    differ = []
     for label, capsule in (("sphere r 0.04 m", False), ("capsule r 0.04 m", True)):
         best = {"batch": float("inf"), "reference": float("inf")}
         same = True
@@ -79,6 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         us = {k: v / queries * 1e6 for k, v in best.items()}
         print(f"| {label} | {us['batch']:.1f} | {us['reference']:.1f} | {us['reference'] / us['batch']:.2f}x | "
               f"{'yes, bit for bit' if same else 'NO'} |")  # fmt: skip
+        if not same:
+            differ.append(label)
+    if differ:
+        print(f"\nthe batch and the reference differ ({', '.join(differ)}): a defect, exit 2")
+        return 2
     return 0
 
 

@@ -21,9 +21,11 @@ from dsec_replay.io.profile import apply_map, load_profile
 from dsec_replay.io.readers import open_recording, open_recordings
 from dsec_replay.io.runtable import (
     ABSENT_PARTS,
+    BASE_FROM_TF,
     NO_BASE_POSE,
     RunTable,
     absent_parts_warning,
+    part_warning_prefix,
 )
 from dsec_replay.io.runtable_build import build_run_table
 from dsec_replay.model.collision import resolve_primitives, scan_urdf_collisions
@@ -84,19 +86,27 @@ def load_run(path: Path | Sequence[Path], options: AnalyzeOptions, *, read: Read
 
 
 def run_warnings(rt: RunTable, options: AnalyzeOptions, model: RobotModel) -> list[str]:
-    """The run table's warnings that still hold for this run (metrics.json ``warnings``): the
-    parts ``--human`` places are not listed as without data (the table is read before the run's
-    options are applied: the batch caches it for any of them), and a fixed base needs no base
-    pose."""
+    """The run table's warnings that still hold for this run (metrics.json ``warnings``; the
+    table is read before the run's options apply: the batch caches it for any of them). A part
+    ``--human`` places is not listed as without data, nor warned about its recorded track (the
+    placement replaces it); a fixed base needs no base pose, from odometry or TF."""
     given = set(options.humans)
     humans = rt.header.get("humans") or {}
     absent = [name for name, info in humans.items() if not info.get("present") and name not in given]
+    placed = tuple(part_warning_prefix(name) for name in sorted(given))
+    fixed = model.base == "fixed"
     out: list[str] = []
     for warning in rt.header.get("warnings", []):
         if warning.startswith(ABSENT_PARTS):
-            if absent:
+            if not humans:
+                out.append(warning)  # no per-part entries to refine it by: kept as read
+            elif absent:
                 out.append(absent_parts_warning(absent))
-        elif not (warning.startswith(NO_BASE_POSE) and model.base == "fixed"):
+        elif placed and warning.startswith(placed):
+            continue
+        elif fixed and warning.startswith((NO_BASE_POSE, BASE_FROM_TF)):
+            continue
+        else:
             out.append(warning)
     return out
 

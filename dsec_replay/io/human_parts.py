@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dsec_replay.io.profile import ISO_REGIONS, HumanPart, Profile
-from dsec_replay.io.runtable import gap_column
+from dsec_replay.io.runtable import gap_column, part_warning
 from dsec_replay.io.streams import Stream, StreamSet
 from dsec_replay.io.tf import TfBuffer
 
@@ -37,19 +37,19 @@ def _to_world(
         sel = frames == fr
         if fr in ("", world):
             if fr == "":
-                warnings.append(f"human part {part}: empty frame_id taken as the world frame {world}")
+                warnings.append(part_warning(part, f"empty frame_id taken as the world frame {world}"))
             continue
         if tf.can_transform(world, fr):
             tr = tf.lookup(world, fr, stream.times_ns[sel])
             pts[sel] = tr.apply(pts[sel])
             bad = int((~tr.valid).sum())
             if bad:
-                warnings.append(f"human part {part}: {bad} samples in {fr} without a TF to {world} at their time (NaN)")
+                warnings.append(part_warning(part, f"{bad} samples in {fr} without a TF to {world} at their time (NaN)"))
         elif fr in profile.world_aliases:
-            warnings.append(f"human part {part}: frame {fr} taken as the world frame {world} (no TF between them)")
+            warnings.append(part_warning(part, f"frame {fr} taken as the world frame {world} (no TF between them)"))
         else:
             pts[sel] = np.nan
-            warnings.append(f"human part {part}: frame {fr} has no TF to {world}; its samples are NaN")
+            warnings.append(part_warning(part, f"frame {fr} has no TF to {world}; its samples are NaN"))
     for k, c in enumerate(cols):
         stream.columns[c] = pts[:, k]
 
@@ -97,7 +97,7 @@ def _apply_run_info_humans(
             continue
         msg = _take_run_info_part(part, rec_humans[part.name], humans_info[part.name])
         if msg:
-            warnings.append(f"human part {part.name}: {msg}")
+            warnings.append(part_warning(part.name, msg))
     untracked = sorted(str(k) for k in rec_humans if k not in humans_info)
     if untracked:
         warnings.append(
@@ -178,7 +178,7 @@ def _human_from_tf(
             pts[~tr.valid] = np.nan
             flags[key] = ~tr.valid
         else:
-            warnings.append(f"human part {part.name}: no TF from frame {fr} to {profile.world_frame}: NaN")
+            warnings.append(part_warning(part.name, f"no TF from frame {fr} to {profile.world_frame}: NaN"))
             pts = np.full((grid.size, 3), np.nan)
             flags[key] = np.ones(grid.size, dtype=bool)
         for k, c in enumerate(cols):

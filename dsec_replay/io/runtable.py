@@ -42,6 +42,19 @@ ABSENT_PARTS = "human parts without data (topic/frame not in the recording):"
 NO_BASE_POSE = "no odometry topic and no TF"
 
 
+#: Starts the warning of a base pose taken from TF (moot for a fixed base).
+BASE_FROM_TF = "base pose from TF"
+
+
+def part_warning(name: str, what: str) -> str:
+    """A warning about one human part's recorded track (moot where ``--human`` places the part)."""
+    return f"{part_warning_prefix(name)}{what}"
+
+
+def part_warning_prefix(name: str) -> str:
+    return f"human part {name}: "
+
+
 def absent_parts_warning(names: list[str]) -> str:
     """The warning naming the profile's human parts the recording has no data for."""
     return f"{ABSENT_PARTS} {', '.join(names)}"

@@ -30,6 +30,7 @@ from dsec_replay.io.recording import Recording
 from dsec_replay.io.roles import RoleMatch, resolve_roles, role_hint
 from dsec_replay.io.runtable import (
     BASE_COORDINATES,
+    BASE_FROM_TF,
     BASE_VELOCITIES,
     NO_BASE_POSE,
     SCHEMA_VERSION,
@@ -302,7 +303,7 @@ def build_run_table(
             data[c] = np.where(vbad, np.nan, data[c])
         flags[gap_column("odometry")] = vbad
         warnings.append(
-            f"base pose from TF {profile.world_frame} -> {profile.base_frame}; base velocities by finite differences"
+            f"{BASE_FROM_TF} {profile.world_frame} -> {profile.base_frame}; base velocities by finite differences"
         )
     elif base_source == "none":
         warnings.append(f"{NO_BASE_POSE} {profile.world_frame} -> {profile.base_frame}: no base pose")
