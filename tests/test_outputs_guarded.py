@@ -9,7 +9,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -109,15 +108,19 @@ def test_signal_mid_run_one_line_previous_intact(work: Path, sig: signal.Signals
     exe = [sys.executable, "-m", "dsec_replay_cli", "analyze", str(work / "dir" / "run.bag"), "--out", str(work / "good")]
     assert subprocess.run([*exe, *FAST], capture_output=True, check=False).returncode == 0
     before = _digest(work / "good")
-    for delay in (0.0, 2.0):
+    # at the start, and mid-run: as soon as the run says its first step is done (a fixed delay
+    # let a fast machine finish the run before the signal came)
+    for after in ("analyzing", "load done"):
         proc = subprocess.Popen([*exe, "--force", "--no-rerun"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         assert proc.stderr is not None
-        first = proc.stderr.readline()  # our code runs (a signal during interpreter start-up is Python's)
-        assert "analyzing" in first, first
-        time.sleep(delay)
+        seen = ""
+        while after not in seen:  # our code runs (a signal during interpreter start-up is Python's)
+            line = proc.stderr.readline()
+            assert line, f"the run ended before {after!r}: {seen}"
+            seen += line
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=120)
-        err = first + err
+        err = seen + err
         assert proc.returncode == code, err
         assert "Traceback" not in err
         assert err.strip().splitlines()[-1].startswith(("dsec-replay: interrupted", "dsec-replay: terminated"))
@@ -134,7 +137,8 @@ def test_usage_errors_are_one_line() -> None:
         assert len(lines) == 1 and lines[0].startswith("dsec-replay: error:"), proc.stderr
 
 
-@pytest.mark.parametrize(("env", "needle"), [({"DSEC_REPLAY_MAX_SECONDS": "2"}, "wall-clock budget of 2 s")])
+# 0.5 s: below any machine's analyze of the file (2 s was not, on a fast one)
+@pytest.mark.parametrize(("env", "needle"), [({"DSEC_REPLAY_MAX_SECONDS": "0.5"}, "wall-clock budget of 0.5 s")])
 def test_wall_clock_guard(work: Path, env: dict[str, str], needle: str) -> None:
     """Issue 12 deliver 2: a command past its budget ends in one line, exit 3, nothing half-written."""
     cmd = [sys.executable, "-m", "dsec_replay_cli", "analyze", str(work / "dir" / "run.bag"), "--out", str(work / "g")]
