@@ -307,6 +307,25 @@ def test_batch_is_the_per_sample_reference_bit_for_bit() -> None:
         _assert_same_points(got, ref)
 
 
+def test_batch_is_the_reference_on_the_surface_and_inside() -> None:
+    """A point human (radius 0) on the hull's vertices (distance 0), at its centroid (inside) and
+    around it, as a point, a 1e-13 m capsule and a zero-length one: coal reaches its zero-distance
+    and penetration answers, and the batch still equals the per-sample reference bit for bit."""
+    urdf = DATA / "tiny_link4.urdf"
+    model = RobotModel.from_urdf_file(urdf, base="fixed")
+    geom = load_collision_geometry(model, urdf)
+    verts = _hull_world(geom)
+    rng = np.random.default_rng(3)
+    a = np.concatenate([verts[:40], np.tile(verts.mean(axis=0), (10, 1)), verts.mean(axis=0) + rng.normal(size=(30, 3)) * 0.2])
+    coords = np.zeros((len(a), 1))
+    for cap in (None, a + np.array([0.0, 0.0, 1e-13]), a.copy()):
+        got = closest_points_batch(geom, coords, 0, a, cap, 0.0)
+        _assert_same_points(got, closest_points_reference(geom, coords, 0, a, cap, 0.0))
+        d = got.distance_m
+        assert (np.abs(d) <= 1e-9).sum() >= 30 and (d < -1e-9).sum() >= 10 and (d > 1e-9).any()
+        assert np.isfinite(got.direction).all()
+
+
 @needs_panda
 @pytest.mark.shared_data
 def test_panda_batch_is_the_per_sample_reference_bit_for_bit(panda) -> None:
