@@ -30,7 +30,7 @@ class KinematicTree:
         place_r / place_t: placement of every joint frame in its parent's (rotation, m).
         idx_v: first velocity index of every joint.
         q_plain / v_plain / q_cos / q_sin / v_trig: the map from coordinates to Pinocchio's q
-            (copied entries; cos/sin pairs of angles), as :meth:`RobotModel.to_pinocchio_q`.
+            (copied entries; cos/sin pairs of angles), as :meth:`~dsec_replay.model.robot.RobotModel.to_pinocchio_q`.
     """
 
     parent: NDArray[np.int64]
