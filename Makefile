@@ -18,10 +18,11 @@ setup: $(STAMP)
 	@$(BYTECODE)
 
 # Byte-compile the package before it runs: pip byte-compiles what it installs, but not an
-# editable install's sources, and where PYTHONDONTWRITEBYTECODE is set (this machine, many
-# container images) Python never writes them on import: every command compiled the package's
-# ~130 modules again (guidance analyze: 5 % of its wall time, docs/performance.md, stop 17).
-# Only what changed is compiled again (0.07 s when nothing did); a read-only tree just skips it.
+# editable install's sources, and where PYTHONDONTWRITEBYTECODE is set (many container images)
+# Python never writes them on import: every command compiled the package's ~130 modules again
+# (guidance analyze: 5 % of its wall time, docs/performance.md, stop 17). Only what changed is
+# compiled again (0.07 s when nothing did); where the files cannot be written (a read-only
+# tree) compileall's errors are discarded and the commands run from source, as before.
 BYTECODE := $(PY) -m compileall -q dsec_replay cli > /dev/null || true
 
 # The main job on a bundled recording: physics per critical pair, counterfactual replays under

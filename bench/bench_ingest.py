@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from procstat import status_mb  # bench/: this script's folder
 
 TOPICS = ["/joint_states", "/wrist_ft", "/odometry/filtered"]
 JOINTS = [f"arm_joint_{i}" for i in range(1, 7)] + ["front_rocker", "finger_left", "finger_right"]
@@ -189,13 +190,8 @@ def _summary(out: dict[str, Any]) -> dict[str, Any]:
 def _peak_rss_mb() -> float:
     """This process's peak resident set, MB (VmHWM: unlike ru_maxrss, not inherited from the
     parent across fork/exec); ru_maxrss where /proc is absent."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak = status_mb().get("VmHWM")
+    return peak if peak is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def main() -> None:

@@ -27,21 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from procstat import status_mb  # bench/: this script's folder
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _status_mb(pid: int) -> dict[str, float]:
-    """VmRSS, RssAnon and RssFile of one process (MB); empty where it is gone."""
-    out: dict[str, float] = {}
-    try:
-        with open(f"/proc/{pid}/status") as fh:
-            for line in fh:
-                key = line.split(":", 1)[0]
-                if key in ("VmRSS", "RssAnon", "RssFile"):
-                    out[key] = int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return out
 
 
 def _descendants(pid: int) -> list[int]:
@@ -81,7 +69,7 @@ def _peak_mb(cmd: list[str], tree: Path = ROOT) -> Peak:
         best: dict[str, float] = {}
         while proc.poll() is None:
             for pid in _descendants(proc.pid):
-                now = _status_mb(pid)
+                now = status_mb(pid)
                 if now.get("VmRSS", 0.0) > best.get("VmRSS", 0.0):
                     best = now
             time.sleep(0.01)

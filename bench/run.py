@@ -54,6 +54,8 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+from procstat import status_mb  # bench/: this script's folder
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "bench"
 SECTIONS = ("sim", "analyze", "first-run", "meshes", "extract", "memory", "batch")
@@ -286,17 +288,6 @@ def _analyze(path: Path, out: Path, tree: Path | None, extra: list[str]) -> tupl
     return proc, _budget(proc.stderr)
 
 
-def _own_rss_mb() -> float:
-    """This process's resident set now, MB (``VmRSS``; nan where /proc is absent)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float("nan")
-
-
 def _long_recording_in_child(tmp: Path, seconds: float) -> Path:
     """:func:`_long_recording` in a process of its own. A child's peak RSS (``wait4``) counts the
     memory its parent held when it was started (Linux carries the parent's resident set over
@@ -333,7 +324,7 @@ def section_analyze(args: argparse.Namespace, tmp: Path) -> None:
         print(f"- warm-up of {tree_label} (quick start, not in the table: fills the JIT caches): {warm.wall_s:.1f} s, "
               f"exit {warm.code}")  # fmt: skip
     print(f"- peak RSS: the child's own (`wait4`), which Linux never reports below what the benchmark's process holds "
-          f"when it starts the child ({_own_rss_mb():.0f} MB here)")  # fmt: skip
+          f"when it starts the child ({status_mb().get('VmRSS', float('nan')):.0f} MB here)")  # fmt: skip
     print()
     print("| recording | duration s | code | wall s | x real time | CPU s | x real time per CPU s | replays s | rest s | "
           "rest x real time | peak RSS MB | steps (s) |")  # fmt: skip

@@ -99,7 +99,8 @@ def install(budget: Budget) -> None:
     if budget.seconds is None:
         return
     seconds = budget.seconds
-    msg = (f"the command ran past its wall-clock budget of {seconds:.3g} s (derived from "
+    shown = f"{seconds:.1f}".rstrip("0").rstrip(".")  # 2 s, 0.5 s, 1234.6 s
+    msg = (f"the command ran past its wall-clock budget of {shown} s (derived from "
            f"{budget.input_mb:.1f} MB of input; DSEC_REPLAY_MAX_SECONDS overrides, 0 disables)")  # fmt: skip
     deadline = time.monotonic() + seconds
     fired = False

@@ -83,7 +83,6 @@ def shift_headlines(
         # only the headline is kept: the shift's tables go before the next shift's are built (held
         # until the name is rebound, two pairs tables were alive at once: +90 MB on a 30 s run)
         del rec, est, groups, ev, m
-    del observed
     return shifts
 
 

@@ -36,23 +36,21 @@ IntArray = NDArray[np.int64]
 SCHEMA_VERSION = 1
 BASE_COORDINATES = ("base_x", "base_y", "base_yaw")
 BASE_VELOCITIES = ("v_base_x", "v_base_y", "v_base_yaw")
-#: How the run table's warnings about human parts without data and a missing base pose begin
-#: (``loading.run_warnings`` drops what the run's options make moot).
+#: How the run table's warnings about human parts without data, a missing base pose and a base
+#: pose taken from TF begin (``loading.run_warnings`` drops what the run's options make moot).
 ABSENT_PARTS = "human parts without data (topic/frame not in the recording):"
 NO_BASE_POSE = "no odometry topic and no TF"
-
-
-#: Starts the warning of a base pose taken from TF (moot for a fixed base).
 BASE_FROM_TF = "base pose from TF"
+
+
+def part_warning_prefix(name: str) -> str:
+    """How every warning about one human part's recorded track begins."""
+    return f"human part {name}: "
 
 
 def part_warning(name: str, what: str) -> str:
     """A warning about one human part's recorded track (moot where ``--human`` places the part)."""
     return f"{part_warning_prefix(name)}{what}"
-
-
-def part_warning_prefix(name: str) -> str:
-    return f"human part {name}: "
 
 
 def absent_parts_warning(names: list[str]) -> str:
